@@ -1,0 +1,348 @@
+"""Seamless loop cycles (paper III-2).
+
+A cycle spans SS of stance i to SS of the next stance of the same foot. Stance i and
+stance i+1 are aligned by dynamic time warping over root-relative joint positions;
+the start of the cycle is replaced by a blend that begins on stance i+1's poses
+(moved back by one cycle's root displacement and heading change) and ends on stance
+i's, so that copies laid end to end have no seam.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+from scipy.spatial.transform import Rotation
+
+from .ik import solve_leg
+from .keytimes import KeyTimeParams, KeyTimes, Stance, foot_signals
+from .kinematics import Pose, global_pose
+from .metrics import planted_speeds
+from .quat import continuous, multiply, slerp
+from .rig import SIDES, BodyMeasures, Rig, foot_positions
+from .skeleton import Motion
+
+
+class CycleError(ValueError):
+    """No loop cycle can be built from this clip's stances."""
+
+
+@dataclass(frozen=True)
+class KeyTime:
+    """A key time of the cycle: kind "SS"/"MS"/"ES", foot, frame relative to the cycle start."""
+
+    kind: str
+    foot: str
+    frame: int
+
+    @property
+    def label(self) -> str:
+        return f"{self.kind}_{self.foot[0].upper()}"
+
+
+@dataclass(frozen=True)
+class GroundTransform:
+    """A rotation about the up axis through `pivot`, then a translation: x -> R (x - pivot) + pivot + shift."""
+
+    rotation: Rotation
+    pivot: np.ndarray
+    shift: np.ndarray
+
+    def inverse(self) -> "GroundTransform":
+        inverse = self.rotation.inv()
+        # x = R (y - p) + p + s  =>  y = R^-1 (x - p - s) + p
+        return GroundTransform(inverse, self.pivot + self.shift, -self.shift)
+
+    def then(self, other: "GroundTransform") -> "GroundTransform":
+        """This transform followed by `other`, as a rotation about this pivot plus a shift."""
+        rotation = other.rotation * self.rotation
+        origin = self.apply(self.pivot[None])[0]
+        moved = other.apply(origin[None])[0]
+        return GroundTransform(rotation, self.pivot, moved - self.pivot)
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        return self.rotation.apply(points - self.pivot) + self.pivot + self.shift
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """A loop cycle: `motion` holds N frames; frame N would be frame 0 moved by `transform`.
+
+    start/end: the clip frames [start, end) it was cut from; keytimes: its ordered key
+    times; transform: the root displacement and heading change of one cycle.
+    """
+
+    motion: Motion
+    foot: str
+    start: int
+    end: int
+    keytimes: list[KeyTime]
+    transform: GroundTransform
+    root_joint: int
+    stance_index: int
+    dtw_cost: float = 0.0
+    stances: list[Stance] = field(default_factory=list)
+
+    @property
+    def frames(self) -> int:
+        return self.motion.frame_count
+
+    @property
+    def displacement(self) -> np.ndarray:
+        return self.transform.shift
+
+    @property
+    def heading_change(self) -> float:
+        """Heading change per cycle, radians about the up axis."""
+        return float(np.linalg.norm(self.transform.rotation.as_rotvec()))
+
+    def to_dict(self) -> dict:
+        return {"foot": self.foot, "start": self.start, "end": self.end, "frames": self.frames,
+                "stance_index": self.stance_index,
+                "keytimes": [{"kind": k.kind, "foot": k.foot, "frame": k.frame} for k in self.keytimes],
+                "displacement": [round(float(v), 6) for v in self.displacement],
+                "heading_change_degrees": round(float(np.degrees(self.heading_change)), 4)}
+
+
+def root_motion_joint(motion: Motion, rig: Rig) -> int:
+    """The highest joint above (or at) the pelvis whose transform changes over the clip."""
+    chain = []
+    joint = rig["pelvis"]
+    while joint >= 0:
+        chain.append(joint)
+        joint = int(motion.skeleton.parents[joint])
+    for joint in reversed(chain):
+        start = motion.skeleton.channel_starts[joint]
+        stop = motion.skeleton.channel_starts[joint + 1]
+        if stop > start and np.ptp(motion.channels[:, start:stop], axis=0).max() > 1e-9:
+            return joint
+    return rig["pelvis"]
+
+
+def facing(pose: Pose, rig: Rig, body: BodyMeasures) -> np.ndarray:
+    """(F, 3) unit ground-plane facing direction of the pelvis (from the hips' left-right axis)."""
+    left = pose.positions[:, rig["left_hip"]] - pose.positions[:, rig["right_hip"]]
+    forward = np.cross(left, body.up)
+    forward[:, body.up_axis] = 0.0
+    return forward / np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-12)
+
+
+def signed_angle(a: np.ndarray, b: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Signed angle from ground vectors a to b about `up`, radians (broadcasting over leading axes)."""
+    return np.arctan2(np.cross(a, b) @ up, np.sum(a * b, axis=-1))
+
+
+def ground_transform(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, first: Stance,
+                     second: Stance) -> GroundTransform:
+    """The ground-plane motion of one cycle: the pelvis heading change from SS of `first` to SS of `second`,
+    and the shift that lays the planted foot of `first` onto the planted foot of `second` (so a blend
+    between the two stances does not slide the support foot)."""
+    ankle, toe = (body.horizontal(track) for track in foot_positions(motion, pose, rig, first.foot))
+
+    def planted(track: np.ndarray, stance: Stance) -> np.ndarray:
+        return track[stance.ff:max(stance.ho, stance.ff + 1)].mean(axis=0)
+
+    # Heading from the planted foot itself, so the whole foot (heel and toe) lands on its twin.
+    angle = float(signed_angle(planted(toe, first) - planted(ankle, first),
+                               planted(toe, second) - planted(ankle, second), body.up))
+    rotation = Rotation.from_rotvec(angle * body.up)
+    pivot = body.horizontal(pose.positions[first.ss, rig["pelvis"]])
+    shift = planted(ankle, second) - pivot - rotation.apply(planted(ankle, first) - pivot)
+    return GroundTransform(rotation, pivot, shift)
+
+
+def parent_transform(motion: Motion, joint: int) -> tuple[np.ndarray, np.ndarray]:
+    """Global rotation matrix (3, 3) and position (3,) of the joint's parent in frame 0 (identity for a root)."""
+    parent = int(motion.skeleton.parents[joint])
+    if parent < 0:
+        return np.eye(3), np.zeros(3)
+    pose = global_pose(motion.with_channels(motion.channels[:1]))
+    return pose.rotations[0, parent], pose.positions[0, parent]
+
+
+def move_root(rotations: np.ndarray, translations: np.ndarray, joint: int, parent: tuple[np.ndarray, np.ndarray],
+              transform: GroundTransform) -> tuple[np.ndarray, np.ndarray]:
+    """Apply a ground transform to the whole body through the root-motion joint's local channels.
+
+    rotations (F, J, 4) and translations (F, J, 3) are local; the joint's static parent
+    transform `parent` (rotation matrix, position) is taken into account.
+    """
+    parent_rot, parent_pos = parent
+    rotations = rotations.copy()
+    translations = translations.copy()
+    global_pos = parent_pos + translations[:, joint] @ parent_rot.T
+    moved = transform.apply(global_pos)
+    translations[:, joint] = (moved - parent_pos) @ parent_rot
+    conjugated = Rotation.from_matrix(parent_rot.T @ transform.rotation.as_matrix() @ parent_rot)
+    rotations[:, joint] = multiply(np.broadcast_to(conjugated.as_quat(), rotations[:, joint].shape),
+                                   rotations[:, joint])
+    return rotations, translations
+
+
+def dtw_path(cost: np.ndarray) -> tuple[np.ndarray, float]:
+    """Dynamic time warping over an (A, B) cost matrix: for each row, the mean matched column; mean path cost."""
+    rows, cols = cost.shape
+    total = np.full((rows + 1, cols + 1), np.inf)
+    total[0, 0] = 0.0
+    for i in range(1, rows + 1):
+        row = total[i]
+        above = total[i - 1]
+        for j in range(1, cols + 1):
+            row[j] = cost[i - 1, j - 1] + min(above[j - 1], above[j], row[j - 1])
+    i, j = rows, cols
+    matched: list[list[int]] = [[] for _ in range(rows)]
+    steps = 0
+    while i > 0 and j > 0:
+        matched[i - 1].append(j - 1)
+        steps += 1
+        moves = (total[i - 1, j - 1], total[i - 1, j], total[i, j - 1])
+        best = int(np.argmin(moves))
+        if best == 0:
+            i, j = i - 1, j - 1
+        elif best == 1:
+            i -= 1
+        else:
+            j -= 1
+    mapping = np.array([np.mean(m) if m else 0.0 for m in matched])
+    return mapping, float(total[rows, cols] / max(steps, 1))
+
+
+def _sample_local(rotations: np.ndarray, translations: np.ndarray, times: np.ndarray):
+    """Local pose at fractional frames: translations lerped, rotations slerped."""
+    low = np.clip(np.floor(times).astype(int), 0, rotations.shape[0] - 1)
+    high = np.clip(low + 1, 0, rotations.shape[0] - 1)
+    weight = times - low
+    rot = slerp(rotations[low], rotations[high], np.broadcast_to(weight[:, None], rotations[low].shape[:2]))
+    trans = translations[low] + (translations[high] - translations[low]) * weight[:, None, None]
+    return rot, trans
+
+
+def _events(stances: list[Stance], start: int, end: int) -> list[KeyTime]:
+    """Key times in [start, end), completed by events one period later where missing."""
+    period = end - start
+    events: dict[tuple[str, str], int] = {}
+    all_events = [((kind, s.foot), frame) for s in stances for kind, frame in (("SS", s.ss), ("MS", s.ms), ("ES", s.es))]
+    for key, frame in all_events:
+        if start <= frame < end:
+            events.setdefault(key, frame - start)
+    for key, frame in all_events:
+        if key not in events and end <= frame < end + period:
+            events[key] = frame - end
+        elif key not in events and start - period <= frame < start:
+            events[key] = frame - start + period
+    ordered = sorted(events.items(), key=lambda item: (item[1], item[0][0] != "SS"))
+    return [KeyTime(kind, foot, frame) for (kind, foot), frame in ordered]
+
+
+def _root_relative(pose: Pose, pelvis: int) -> np.ndarray:
+    return (pose.positions - pose.positions[:, pelvis:pelvis + 1]).reshape(pose.positions.shape[0], -1)
+
+
+def candidate_cycles(keytimes: KeyTimes) -> list[tuple[int, Stance, Stance]]:
+    """(index in keytimes.stances, stance i, stance i+1) for consecutive stances of one foot."""
+    out = []
+    for foot in SIDES:
+        indexed = [(k, s) for k, s in enumerate(keytimes.stances) if s.foot == foot]
+        out.extend((k, a, b) for (k, a), (_, b) in zip(indexed[:-1], indexed[1:]))
+    return sorted(out, key=lambda c: c[1].ss)
+
+
+def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures, start_stance: int | None = None,
+                foot: str | None = None, pose: Pose | None = None, params: KeyTimeParams = KeyTimeParams()) -> Cycle:
+    """The loop cycle starting at stance `start_stance` (index into keytimes.stances), or the most regular one."""
+    pose = global_pose(motion) if pose is None else pose
+    candidates = candidate_cycles(keytimes)
+    if foot is not None:
+        candidates = [c for c in candidates if c[1].foot == foot]
+    if not candidates:
+        counts = {side: len(keytimes.of_foot(side)) for side in SIDES}
+        extra = f" ({keytimes.reason})" if keytimes.reason else ""
+        raise CycleError(f"found {counts['left']} left and {counts['right']} right stance"
+                         f"{'s' if counts['right'] != 1 else ''}; a loop cycle needs two complete stances of "
+                         f"the same foot{' (' + foot + ')' if foot else ''}{extra}")
+    if start_stance is not None:
+        chosen = [c for c in candidates if c[0] == start_stance]
+        if not chosen:
+            valid = ", ".join(str(c[0]) for c in candidates)
+            raise CycleError(f"stance {start_stance} cannot start a cycle: it needs a later stance of the same "
+                             f"foot; stances that can: {valid}")
+        candidates = chosen
+    relative = _root_relative(pose, rig["pelvis"])
+    speeds, planted = planted_speeds(motion, rig, body, pose, params)
+    clip_skate = max(float(speeds[planted].mean()) if planted.any() else 0.0, 1e-9)
+    periods = np.array([b.ss - a.ss for _, a, b in candidates], dtype=float)
+    typical = float(np.median(periods))
+    scored = []
+    for (index, first, second), period in zip(candidates, periods):
+        window = int(min(first.es - first.ss, second.es - second.ss, period))
+        a = relative[first.ss:first.ss + window]
+        b = relative[second.ss:second.ss + window]
+        cost = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=-1) / relative.shape[1] * 3)
+        mapping, path_cost = dtw_path(cost)
+        events = _events(keytimes.stances, first.ss, second.ss)
+        missing = 6 - len(events)
+        inside = planted[first.ss:second.ss]
+        skate = float(speeds[first.ss:second.ss][inside].mean()) if inside.any() else clip_skate
+        # Regular (DTW cost, typical period), complete key times, and no more foot skate than the clip.
+        score = (path_cost / body.leg_length + abs(period - typical) / typical + 0.5 * max(missing, 0)
+                 + 2.0 * max(skate / clip_skate - 0.9, 0.0))
+        scored.append((score, index, first, second, window, mapping, path_cost, events))
+    score, index, first, second, window, mapping, path_cost, events = min(scored, key=lambda s: s[0])
+
+    start, end = first.ss, second.ss
+    root = root_motion_joint(motion, rig)
+    parent = parent_transform(motion, root)
+    transform = ground_transform(motion, pose, rig, body, first, second)
+    rotations = continuous(np.array(motion.rotations), axis=0)
+    translations = np.array(motion.translations)
+    cycle_rot = rotations[start:end].copy()
+    cycle_trans = translations[start:end].copy()
+    if window >= 2:
+        later_rot, later_trans = _sample_local(rotations, translations, second.ss + mapping)
+        later_rot, later_trans = move_root(later_rot, later_trans, root, parent, transform.inverse())
+        ramp = np.arange(window) / (window - 1)
+        weight = ramp * ramp * (3 - 2 * ramp)
+        cycle_rot[:window] = slerp(later_rot, cycle_rot[:window], np.broadcast_to(weight[:, None], (window, rotations.shape[1])))
+        cycle_trans[:window] = later_trans + (cycle_trans[:window] - later_trans) * weight[:, None, None]
+        cycle_rot = _lock_blended_feet(motion, pose, rig, body, cycle_rot, cycle_trans, start, window, params)
+    cycle_motion = Motion.from_pose(motion.skeleton, motion.frame_time, cycle_rot, cycle_trans,
+                                    name=f"{motion.name}_cycle" if motion.name else "cycle")
+    relative_stances = [Stance(s.foot, s.ss - start, s.ff - start, s.ms - start, s.ho - start, s.es - start, s.strike)
+                        for s in keytimes.stances if s.es > start and s.ss < end]
+    return Cycle(cycle_motion, first.foot, start, end, events, transform, root, index, path_cost, relative_stances)
+
+
+def _lock_blended_feet(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, rotations: np.ndarray,
+                       translations: np.ndarray, start: int, window: int, params: KeyTimeParams) -> np.ndarray:
+    """Keep planted feet where stance i has them during the blend, so blending two poses does not slide them."""
+    frames = np.arange(start, start + rotations.shape[0])
+    ramp_in = max(2, int(round(params.min_run * motion.fps)) + 1)
+    ramp = np.clip(np.arange(frames.size) / ramp_in, 0.0, 1.0) * (np.arange(frames.size) < window)
+    for side in SIDES:
+        signals = foot_signals(foot_positions(motion, pose, rig, side), body, motion.fps, params)
+        contact = (signals.ankle_planted | signals.toe_planted)[frames].astype(float)
+        weight = np.minimum(gaussian_filter1d(contact, max(1.0, 0.02 * motion.fps)), contact) * ramp
+        ankle = rig[f"{side}_ankle"]
+        rotations = solve_leg(motion.skeleton, rotations, translations, rig[f"{side}_hip"], rig[f"{side}_knee"],
+                              ankle, pose.positions[frames, ankle], weight, pose.rotations[frames, ankle])
+    return rotations
+
+
+def repeat(cycle: Cycle, count: int) -> Motion:
+    """`count` copies of the cycle laid end to end, each continuing from where the last one ended."""
+    if count < 1:
+        raise ValueError(f"repeat count must be at least 1, got {count}")
+    motion = cycle.motion
+    rotations = np.array(motion.rotations)
+    translations = np.array(motion.translations)
+    parent = parent_transform(motion, cycle.root_joint)
+    identity = GroundTransform(Rotation.identity(), cycle.transform.pivot, np.zeros(3))
+    parts_rot, parts_trans = [], []
+    step = identity
+    for _ in range(count):
+        rot, trans = move_root(rotations, translations, cycle.root_joint, parent, step)
+        parts_rot.append(rot)
+        parts_trans.append(trans)
+        step = step.then(cycle.transform)
+    return Motion.from_pose(motion.skeleton, motion.frame_time, np.concatenate(parts_rot), np.concatenate(parts_trans),
+                            name=motion.name)

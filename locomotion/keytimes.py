@@ -1,0 +1,282 @@
+"""Foot key times (paper III-1, Table 1) and foot phases (paper IV, Table 2).
+
+Per foot, the ankle and toe are smoothed with a Savitzky-Golay filter whose window
+follows the fps; a joint is *planted* while it is near its own ground level and its
+speed and Laplacian-of-Gaussian acceleration are near zero. Then, per stance:
+SS = one joint planted while the other still moves (heel or toe strike), FF = both
+planted (foot flat), MS = the swing foot's ankle highest while both are planted,
+HO = the first joint lifting after MS (heel off), ES = both moving again.
+Every threshold is in leg lengths and seconds.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+from scipy.ndimage import binary_closing, binary_opening, gaussian_laplace
+from scipy.signal import savgol_filter
+
+from .kinematics import Pose, global_pose
+from .rig import SIDES, BodyMeasures, Rig, find_rig, foot_positions, measure_body
+from .skeleton import Motion
+
+
+@dataclass(frozen=True)
+class KeyTimeParams:
+    """Detection thresholds, relative to leg length (L) and time (s)."""
+
+    smoothing_window: float = 0.083    # Savitzky-Golay window, seconds (10 frames at 120 fps)
+    smoothing_degree: int = 4          # lowered automatically when the window is short
+    speed: float = 0.5                 # planted below this speed, L/s ...
+    relative_speed: float = 0.1        # ... or below this fraction of the joint's 95th-percentile speed
+    acceleration: float = 0.0          # if > 0, planted also needs |LoG acceleration| below this, L/s^2
+    log_sigma: float = 0.02            # Laplacian-of-Gaussian sigma, seconds
+    height: float = 0.12               # planted only this close to the joint's own ground level, L
+    min_run: float = 0.04              # planted/moving runs shorter than this are noise, seconds
+    min_stance: float = 0.08           # a contact shorter than this is not a stance, seconds
+    min_swing_travel: float = 0.15     # a foot must travel this far between stances, L
+
+
+@dataclass(frozen=True)
+class Stance:
+    """One foot stance; frames are 0-based in the clip, `es` is the first frame with both joints moving."""
+
+    foot: str
+    ss: int
+    ff: int
+    ms: int
+    ho: int
+    es: int
+    strike: str
+
+    def phases(self) -> dict:
+        """Foot strike, foot flat and push off durations in frames."""
+        return {"foot": self.foot, "fs": self.ff - self.ss, "ff": self.ho - self.ff, "po": self.es - self.ho}
+
+
+@dataclass(frozen=True)
+class FootSignals:
+    """Per-foot signals, each (F,): heights above the joint's ground level (L), speeds (L/s), planted flags."""
+
+    ankle_height: np.ndarray
+    toe_height: np.ndarray
+    ankle_speed: np.ndarray
+    toe_speed: np.ndarray
+    ankle_planted: np.ndarray
+    toe_planted: np.ndarray
+
+
+@dataclass(frozen=True)
+class KeyTimes:
+    """Stances of both feet sorted by `ss`; `reason` says why there are none (or is empty)."""
+
+    stances: list[Stance]
+    fps: float
+    frames: int
+    reason: str = ""
+
+    def of_foot(self, foot: str) -> list[Stance]:
+        return [s for s in self.stances if s.foot == foot]
+
+    def phase_table(self) -> dict:
+        """Mean FS/FF/PO per foot in frames and seconds, like Table 2 of the paper."""
+        table = {}
+        for foot in SIDES:
+            rows = [s.phases() for s in self.of_foot(foot)]
+            entry = {}
+            for key in ("fs", "ff", "po"):
+                frames = float(np.mean([r[key] for r in rows])) if rows else None
+                entry[key] = frames
+                entry[key + "_seconds"] = None if frames is None else frames / self.fps
+            entry["stances"] = len(rows)
+            table[foot] = entry
+        return table
+
+    def to_dict(self) -> dict:
+        """JSON-ready stances (frames and seconds) and phases."""
+        def seconds(frame: int) -> float:
+            return round(frame / self.fps, 6)
+        stances = []
+        for s in self.stances:
+            row = asdict(s)
+            row.update({f"{k}_seconds": seconds(getattr(s, k)) for k in ("ss", "ff", "ms", "ho", "es")})
+            stances.append(row)
+        phases = []
+        for s in self.stances:
+            row = s.phases()
+            row.update({f"{k}_seconds": seconds(row[k]) for k in ("fs", "ff", "po")})
+            phases.append(row)
+        return {"stances": stances, "phases": phases, "reason": self.reason or None}
+
+
+def smoothing(fps: float, params: KeyTimeParams) -> tuple[int, int]:
+    """Savitzky-Golay window (odd, frames) and degree for this fps."""
+    window = max(5, int(round(params.smoothing_window * fps)))
+    window += 1 - window % 2
+    degree = min(params.smoothing_degree, window - 3)
+    return window, max(degree, 1)
+
+
+def _runs(flags: np.ndarray) -> np.ndarray:
+    """(R, 2) start/stop (exclusive) of each run of True."""
+    padded = np.concatenate([[False], flags, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return edges.reshape(-1, 2)
+
+
+def _clean(flags: np.ndarray, frames: int) -> np.ndarray:
+    if frames < 2:
+        return flags
+    structure = np.ones(frames, dtype=bool)
+    # Closing fills short gaps, opening removes short blips; pad so clip edges are not eroded.
+    padded = np.pad(flags, frames, mode="edge")
+    padded = binary_opening(binary_closing(padded, structure), structure)
+    return padded[frames:-frames]
+
+
+def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, fps: float,
+                 params: KeyTimeParams) -> FootSignals:
+    """Smoothed heights, speeds and planted flags of an (ankle, toe) pair of (F, 3) tracks."""
+    window, degree = smoothing(fps, params)
+    min_run = max(1, int(round(params.min_run * fps)))
+    out = {}
+    for joint, track in zip(("ankle", "toe"), positions):
+        frames = track.shape[0]
+        if frames > window:
+            velocity = savgol_filter(track, window, degree, deriv=1, axis=0, mode="interp") * fps
+            smooth = savgol_filter(track, window, degree, axis=0, mode="interp")
+        else:
+            velocity = np.gradient(track, axis=0) * fps if frames > 1 else np.zeros_like(track)
+            smooth = track
+        speed = np.linalg.norm(velocity, axis=1) / body.leg_length
+        height = body.height(smooth)
+        height = (height - np.percentile(height, 5)) / body.leg_length
+        threshold = max(params.speed, params.relative_speed * float(np.percentile(speed, 95)))
+        planted = (speed < threshold) & (height < params.height)
+        if params.acceleration > 0:
+            sigma = max(params.log_sigma * fps, 0.5)
+            accel = np.stack([gaussian_laplace(track[:, a], sigma) for a in range(3)], axis=1)
+            accel = np.linalg.norm(accel, axis=1) * fps * fps / body.leg_length
+            planted &= accel < params.acceleration
+        out[joint] = (height, speed, _clean(planted, min_run))
+    return FootSignals(out["ankle"][0], out["toe"][0], out["ankle"][1], out["toe"][1],
+                       out["ankle"][2], out["toe"][2])
+
+
+def _first(flags: np.ndarray, start: int, stop: int, default: int) -> int:
+    hits = np.flatnonzero(flags[start:stop])
+    return start + int(hits[0]) if hits.size else default
+
+
+def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.ndarray,
+                     fps: float, params: KeyTimeParams) -> list[Stance]:
+    contact = signals.ankle_planted | signals.toe_planted
+    both = signals.ankle_planted & signals.toe_planted
+    frames = contact.size
+    stances = []
+    for ss, es in _runs(contact):
+        if ss == 0 or es >= frames:
+            continue  # cut by the clip: its SS or ES is not in the data
+        if es - ss < params.min_stance * fps:
+            continue
+        ankle_first = bool(signals.ankle_planted[ss])
+        toe_first = bool(signals.toe_planted[ss])
+        if ankle_first and toe_first:
+            strike = "heel" if signals.ankle_height[ss] <= signals.toe_height[ss] + 0.05 else "toe"
+        else:
+            strike = "heel" if ankle_first else "toe"
+        flat = np.flatnonzero(both[ss:es])
+        if flat.size:
+            ff = ss + int(flat[0])
+            last_flat = ss + int(flat[-1])
+            window = slice(ff, last_flat + 1)
+        else:
+            # No moment with both joints down (running on the toes): MS within the whole contact.
+            ff = last_flat = None
+            window = slice(ss, es)
+        ms = window.start + int(np.argmax(swing_ankle_height[window]))
+        if ff is None:
+            ff, ho = ms, ms
+        else:
+            ho = last_flat + 1
+        stances.append(Stance(foot, int(ss), int(ff), int(ms), int(min(ho, es)), int(es), strike))
+    return stances
+
+
+def _reject_shuffles(stances: list[Stance], ankle: np.ndarray, leg_length: float,
+                     params: KeyTimeParams) -> list[Stance]:
+    """Merge consecutive stances of one foot that did not travel: a shuffle, not a step."""
+    kept: list[Stance] = []
+    for stance in stances:
+        if kept:
+            previous = kept[-1]
+            travel = np.linalg.norm(ankle[stance.ss] - ankle[previous.es - 1]) / leg_length
+            if travel < params.min_swing_travel:
+                kept[-1] = replace(previous, es=stance.es, ho=stance.ho)
+                continue
+        kept.append(stance)
+    return kept
+
+
+def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures | None = None,
+                    params: KeyTimeParams = KeyTimeParams(), pose: Pose | None = None) -> KeyTimes:
+    """Find every complete stance of both feet."""
+    rig = find_rig(motion.skeleton) if rig is None else rig
+    pose = global_pose(motion) if pose is None else pose
+    body = measure_body(motion, rig, pose) if body is None else body
+    fps = motion.fps
+    signals = {}
+    tracks = {}
+    for side in SIDES:
+        tracks[side] = foot_positions(motion, pose, rig, side)
+        signals[side] = foot_signals(tracks[side], body, fps, params)
+    stances: list[Stance] = []
+    for side, other in (("left", "right"), ("right", "left")):
+        found = _stances_of_foot(side, signals[side], signals[other].ankle_height, fps, params)
+        horizontal = body.horizontal(tracks[side][0])
+        stances.extend(_reject_shuffles(found, horizontal, body.leg_length, params))
+    stances.sort(key=lambda s: s.ss)
+    reason = ""
+    if not stances:
+        contact = {side: (signals[side].ankle_planted | signals[side].toe_planted) for side in SIDES}
+        if all(c.all() for c in contact.values()):
+            reason = "both feet stay on the ground for the whole clip: this is not locomotion"
+        elif motion.frame_count < 2 * fps * params.min_stance:
+            reason = "the clip is too short to hold a complete stance"
+        else:
+            reason = ("no complete stance found: no foot lands and lifts again inside the clip "
+                      "(every contact is cut by the clip's start or end, or the feet never stop)")
+    elif _only_shuffles(stances, tracks, body):
+        reason = "the feet only shuffle in place: this is not locomotion"
+        stances = []
+    return KeyTimes(stances, fps, motion.frame_count, reason)
+
+
+def _only_shuffles(stances: list[Stance], tracks, body: BodyMeasures) -> bool:
+    """True when no foot ever moves far between contacts (a bow, a weight shift)."""
+    travel = 0.0
+    for side in SIDES:
+        ankle = body.horizontal(tracks[side][0])
+        travel = max(travel, float(np.ptp(ankle, axis=0).max()) / body.leg_length)
+    return travel < 0.15
+
+
+def override_stances(keytimes: KeyTimes, overrides: list[dict]) -> KeyTimes:
+    """Replace stances by caller-given key times ({"foot","ss","ms","es", optional "ff","ho","strike"})."""
+    stances = []
+    for k, row in enumerate(overrides):
+        foot = row.get("foot")
+        if foot not in SIDES:
+            raise ValueError(f"stance {k}: foot must be 'left' or 'right', got {foot!r}")
+        try:
+            ss, ms, es = (int(row[key]) for key in ("ss", "ms", "es"))
+        except KeyError as missing:
+            raise ValueError(f"stance {k}: missing key time {missing.args[0]!r}") from None
+        ff = int(row.get("ff", ss))
+        ho = int(row.get("ho", ms))
+        if not 0 <= ss <= ff <= ms <= ho <= es <= keytimes.frames:
+            raise ValueError(f"stance {k} ({foot}): key times must satisfy 0 <= ss <= ff <= ms <= ho <= es <= "
+                             f"{keytimes.frames}, got ss={ss} ff={ff} ms={ms} ho={ho} es={es}")
+        stances.append(Stance(foot, ss, ff, ms, ho, es, str(row.get("strike", "heel"))))
+    stances.sort(key=lambda s: s.ss)
+    return KeyTimes(stances, keytimes.fps, keytimes.frames, "" if stances else "no stances given")

@@ -1,0 +1,50 @@
+"""Vectorised quaternion helpers (x, y, z, w order, as scipy)."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def align_hemisphere(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Flip each quaternion of `q` to the hemisphere of `reference` (same shapes (..., 4))."""
+    sign = np.where(np.sum(q * reference, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    return q * sign
+
+
+def continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Flip signs along `axis` so consecutive quaternions stay in one hemisphere."""
+    q = np.moveaxis(np.asarray(q, dtype=np.float64), axis, 0)
+    dots = np.sum(q[1:] * q[:-1], axis=-1)
+    flips = np.concatenate([np.zeros((1,) + dots.shape[1:]), np.cumsum(dots < 0, axis=0)], axis=0)
+    out = q * np.where(flips % 2 == 1, -1.0, 1.0)[..., None]
+    return np.moveaxis(out, 0, axis)
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical interpolation from q0 to q1 (..., 4) by weights t broadcast against (...,)."""
+    q1 = align_hemisphere(q1, q0)
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    dot = np.clip(np.sum(q0 * q1, axis=-1, keepdims=True), -1.0, 1.0)
+    theta = np.arccos(dot)
+    sin_theta = np.sin(theta)
+    small = sin_theta < 1e-6
+    safe = np.where(small, 1.0, sin_theta)
+    w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+    w1 = np.where(small, t, np.sin(t * theta) / safe)
+    out = w0 * q0 + w1 * q1
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def about_axis(angles: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) rotating by `angles` (radians) about the unit 3-vector `axis`."""
+    return Rotation.from_rotvec(np.asarray(angles)[..., None] * np.asarray(axis)).as_quat()
+
+
+def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of (..., 4) quaternions (x, y, z, w)."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
