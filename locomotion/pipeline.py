@@ -1,0 +1,130 @@
+"""The library's front door: whole operations on clips, shared by the CLI and the service.
+
+Every function takes Motions and plain parameters and returns JSON-ready dicts (and a
+Motion where one is made); every user-facing failure is a PipelineError with a message
+that says what is wrong.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from .cycle import Cycle, CycleError, build_cycle, repeat
+from .keytimes import KeyTimes, KeyTimeParams, detect_keytimes, override_stances
+from .kinematics import Pose, global_pose
+from .rig import BodyMeasures, Rig, RigError, find_rig, measure_body
+from .skeleton import Motion
+
+Progress = Callable[..., None]
+AXES = "xyz"
+
+
+class PipelineError(ValueError):
+    """A clear, user-facing reason why an operation cannot be done on these clips."""
+
+
+def _no_progress(fraction: float, message: str = "") -> None:
+    return None
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """Everything known about one clip: rig, body measures, pose, key times and (if any) its loop cycle."""
+
+    motion: Motion
+    rig: Rig
+    body: BodyMeasures
+    pose: Pose
+    keytimes: KeyTimes
+    cycle: Cycle | None
+    cycle_error: str | None
+
+
+def rig_of(motion: Motion, roles: dict | None = None) -> tuple[Rig, BodyMeasures, Pose]:
+    """Rig roles, body measures and global pose, with RigError turned into PipelineError."""
+    try:
+        rig = find_rig(motion.skeleton, roles)
+        pose = global_pose(motion)
+        return rig, measure_body(motion, rig, pose), pose
+    except RigError as error:
+        raise PipelineError(str(error)) from None
+
+
+def analyse(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None,
+            start_stance: int | None = None, params: KeyTimeParams = KeyTimeParams()) -> Analysis:
+    """Rig, key times (or the caller's `stances`) and the loop cycle of a clip."""
+    rig, body, pose = rig_of(motion, roles)
+    keytimes = detect_keytimes(motion, rig, body, params, pose)
+    if stances is not None:
+        try:
+            keytimes = override_stances(keytimes, stances)
+        except ValueError as error:
+            raise PipelineError(str(error)) from None
+    try:
+        cycle, cycle_error = build_cycle(motion, keytimes, rig, body, start_stance, pose=pose, params=params), None
+    except CycleError as error:
+        cycle, cycle_error = None, str(error)
+    return Analysis(motion, rig, body, pose, keytimes, cycle, cycle_error)
+
+
+def clip_info(motion: Motion, roles: dict | None = None) -> dict:
+    """Frames, fps, duration, joints, channels, up axis, leg length, units guess and rig roles."""
+    rig, body, _ = rig_of(motion, roles)
+    return {
+        "name": motion.name,
+        "frames": motion.frame_count,
+        "fps": round(motion.fps, 6),
+        "frame_time": motion.frame_time,
+        "duration": round(motion.duration, 6),
+        "joints": motion.skeleton.joint_count,
+        "channels": motion.skeleton.channel_count,
+        "up_axis": AXES[body.up_axis],
+        "leg_length": round(body.leg_length, 6),
+        "units": body.units,
+        "metres_per_unit": body.metres_per_unit if body.units != "unknown" else None,
+        "forward": [round(float(v), 6) for v in body.forward],
+        "rig": rig.names(),
+    }
+
+
+def analysis_dict(analysis: Analysis) -> dict:
+    """The JSON form of an analysis (what `locomotion analyze --json` prints)."""
+    keytimes = analysis.keytimes.to_dict()
+    return {
+        "name": analysis.motion.name,
+        "frames": analysis.motion.frame_count,
+        "fps": round(analysis.motion.fps, 6),
+        "leg_length": round(analysis.body.leg_length, 6),
+        "up_axis": AXES[analysis.body.up_axis],
+        "units": analysis.body.units,
+        "rig": analysis.rig.names(),
+        "stances": keytimes["stances"],
+        "phases": keytimes["phases"],
+        "phase_table": analysis.keytimes.phase_table(),
+        "stance_reason": keytimes["reason"],
+        "cycle": None if analysis.cycle is None else analysis.cycle.to_dict(),
+        "cycle_error": analysis.cycle_error,
+    }
+
+
+def analyze_clip(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None) -> dict:
+    """Key times, foot phases and loop cycle of a clip as JSON-ready data."""
+    return analysis_dict(analyse(motion, roles, stances))
+
+
+def run_cycle(motion: Motion, params: dict | None = None, progress: Progress = _no_progress) -> tuple[Motion, dict]:
+    """The clip's loop cycle repeated `repeat` times (default 1), starting at `start_stance` if given."""
+    params = dict(params or {})
+    repeats = int(params.get("repeat", 1))
+    if repeats < 1:
+        raise PipelineError(f"repeat must be at least 1, got {repeats}")
+    progress(0.1, "analysing")
+    analysis = analyse(motion, params.get("roles"), params.get("stances"), params.get("start_stance"))
+    if analysis.cycle is None:
+        raise PipelineError(analysis.cycle_error or "no loop cycle")
+    progress(0.7, "repeating")
+    out = repeat(analysis.cycle, repeats)
+    progress(1.0, "done")
+    report = {"cycle": analysis.cycle.to_dict(), "repeat": repeats, "output_frames": out.frame_count,
+              "input_frames": motion.frame_count}
+    return out, report
