@@ -1,0 +1,85 @@
+"""The `locomotion` command: help, exit codes, clear errors without tracebacks."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from locomotion.cli import build_parser, main
+
+SUBCOMMANDS = ["info", "convert", "synth", "analyze", "cycle", "table", "transfer", "synthesize", "serve"]
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "locomotion.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("command", SUBCOMMANDS)
+def test_every_subcommand_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        build_parser().parse_args([command, "--help"])
+    assert exit_info.value.code == 0
+    assert command in capsys.readouterr().out
+
+
+def test_bad_usage_exits_2():
+    result = run("info")
+    assert result.returncode == 2
+    assert "required" in result.stderr
+
+
+def test_missing_file_is_a_clear_error(tmp_path):
+    result = run("info", str(tmp_path / "nope.bvh"))
+    assert result.returncode == 1
+    assert "no such file" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_malformed_file_names_the_line(tmp_path):
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Xposition Yposition Wrotation\n}\nMOTION\n")
+    result = run("analyze", str(bad))
+    assert result.returncode == 1
+    assert "line 5" in result.stderr and "unknown channel 'Wrotation'" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_info_and_analyze_json_on_a_real_clip(shared_data, capsys):
+    clip = str(shared_data / "bandai" / "walk_normal_001.bvh")
+    assert main(["info", clip, "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["up_axis"] == "y" and info["units"] == "cm" and info["rig"]["left_ankle"] == "Foot_L"
+    assert main(["analyze", clip, "--json"]) == 0
+    analysis = json.loads(capsys.readouterr().out)
+    assert {"frames", "fps", "leg_length", "up_axis", "stances", "phases", "cycle"} <= set(analysis)
+    assert [s["ss"] for s in analysis["stances"]] == sorted(s["ss"] for s in analysis["stances"])
+    assert {s["foot"] for s in analysis["stances"]} == {"left", "right"}
+    assert analysis["cycle"]["end"] > analysis["cycle"]["start"]
+
+
+def test_cycle_command_writes_a_loop(shared_data, tmp_path, capsys):
+    from locomotion import read_bvh
+    out = tmp_path / "cycle.bvh"
+    clip = str(shared_data / "bandai" / "walk_tired_001.bvh")
+    assert main(["cycle", clip, "-o", str(out), "--repeat", "2"]) == 0
+    looped = read_bvh(out)
+    assert "repeated 2 times" in capsys.readouterr().out
+    assert main(["analyze", clip, "--json"]) == 0
+    cycle = json.loads(capsys.readouterr().out)["cycle"]
+    assert looped.frame_count == 2 * (cycle["end"] - cycle["start"])
+
+
+def test_cycle_of_a_bow_fails_with_the_reason(shared_data, capsys):
+    result = run("cycle", str(shared_data / "bandai" / "bow_normal_001.bvh"), "-o", "/dev/null")
+    assert result.returncode == 1
+    assert "a loop cycle needs two complete stances of the same foot" in result.stderr
+
+
+def test_table_lists_every_clip(shared_data, capsys):
+    clips = [str(shared_data / "bandai" / f"walk_{s}_001.bvh") for s in ("normal", "tired")]
+    assert main(["table", *clips, "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["clip"] for r in rows] == clips
+    assert all(r["table"]["left"]["stances"] > 0 for r in rows)
