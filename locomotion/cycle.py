@@ -180,15 +180,18 @@ def move_root(rotations: np.ndarray, translations: np.ndarray, joint: int, paren
 
 
 def dtw_path(cost: np.ndarray) -> tuple[np.ndarray, float]:
-    """Dynamic time warping over an (A, B) cost matrix: for each row, the mean matched column; mean path cost."""
+    """Dynamic time warping over an (A, B) cost matrix: for each row, the mean matched column; mean path cost.
+
+    The accumulated cost is filled one anti-diagonal at a time, so the Python loop runs A + B times.
+    """
     rows, cols = cost.shape
     total = np.full((rows + 1, cols + 1), np.inf)
     total[0, 0] = 0.0
-    for i in range(1, rows + 1):
-        row = total[i]
-        above = total[i - 1]
-        for j in range(1, cols + 1):
-            row[j] = cost[i - 1, j - 1] + min(above[j - 1], above[j], row[j - 1])
+    for diagonal in range(2, rows + cols + 1):
+        i = np.arange(max(1, diagonal - cols), min(rows, diagonal - 1) + 1)
+        j = diagonal - i
+        best = np.minimum(np.minimum(total[i - 1, j - 1], total[i - 1, j]), total[i, j - 1])
+        total[i, j] = cost[i - 1, j - 1] + best
     i, j = rows, cols
     matched: list[list[int]] = [[] for _ in range(rows)]
     steps = 0
@@ -196,10 +199,10 @@ def dtw_path(cost: np.ndarray) -> tuple[np.ndarray, float]:
         matched[i - 1].append(j - 1)
         steps += 1
         moves = (total[i - 1, j - 1], total[i - 1, j], total[i, j - 1])
-        best = int(np.argmin(moves))
-        if best == 0:
+        best_move = int(np.argmin(moves))
+        if best_move == 0:
             i, j = i - 1, j - 1
-        elif best == 1:
+        elif best_move == 1:
             i -= 1
         else:
             j -= 1
@@ -268,7 +271,7 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
                              f"foot; stances that can: {valid}")
         candidates = chosen
     relative = _root_relative(pose, rig["pelvis"])
-    speeds, planted = planted_speeds(motion, rig, body, pose, params)
+    speeds, planted = planted_speeds(motion, rig, body, pose, params, keytimes.signals)
     clip_skate = max(float(speeds[planted].mean()) if planted.any() else 0.0, 1e-9)
     periods = np.array([b.ss - a.ss for _, a, b in candidates], dtype=float)
     typical = float(np.median(periods))
@@ -304,7 +307,9 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
         weight = ramp * ramp * (3 - 2 * ramp)
         cycle_rot[:window] = slerp(later_rot, cycle_rot[:window], np.broadcast_to(weight[:, None], (window, rotations.shape[1])))
         cycle_trans[:window] = later_trans + (cycle_trans[:window] - later_trans) * weight[:, None, None]
-        cycle_rot = _lock_blended_feet(motion, pose, rig, body, cycle_rot, cycle_trans, start, window, params)
+        signals = keytimes.signals or {side: foot_signals(foot_positions(motion, pose, rig, side), body, motion.fps,
+                                                          params) for side in SIDES}
+        cycle_rot = _lock_blended_feet(motion, pose, rig, signals, cycle_rot, cycle_trans, start, window, params)
     cycle_motion = Motion.from_pose(motion.skeleton, motion.frame_time, cycle_rot, cycle_trans,
                                     name=f"{motion.name}_cycle" if motion.name else "cycle")
     relative_stances = [Stance(s.foot, s.ss - start, s.ff - start, s.ms - start, s.ho - start, s.es - start, s.strike)
@@ -312,15 +317,14 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
     return Cycle(cycle_motion, first.foot, start, end, events, transform, root, index, path_cost, relative_stances)
 
 
-def _lock_blended_feet(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, rotations: np.ndarray,
+def _lock_blended_feet(motion: Motion, pose: Pose, rig: Rig, signals: dict, rotations: np.ndarray,
                        translations: np.ndarray, start: int, window: int, params: KeyTimeParams) -> np.ndarray:
     """Keep planted feet where stance i has them during the blend, so blending two poses does not slide them."""
     frames = np.arange(start, start + rotations.shape[0])
     ramp_in = max(2, int(round(params.min_run * motion.fps)) + 1)
     ramp = np.clip(np.arange(frames.size) / ramp_in, 0.0, 1.0) * (np.arange(frames.size) < window)
     for side in SIDES:
-        signals = foot_signals(foot_positions(motion, pose, rig, side), body, motion.fps, params)
-        contact = (signals.ankle_planted | signals.toe_planted)[frames].astype(float)
+        contact = (signals[side].ankle_planted | signals[side].toe_planted)[frames].astype(float)
         weight = np.minimum(gaussian_filter1d(contact, max(1.0, 0.02 * motion.fps)), contact) * ramp
         ankle = rig[f"{side}_ankle"]
         rotations = solve_leg(motion.skeleton, rotations, translations, rig[f"{side}_hip"], rig[f"{side}_knee"],

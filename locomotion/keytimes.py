@@ -10,7 +10,7 @@ Every threshold is in leg lengths and seconds.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from scipy.ndimage import binary_closing, binary_opening, gaussian_laplace
@@ -74,6 +74,7 @@ class KeyTimes:
     fps: float
     frames: int
     reason: str = ""
+    signals: dict = field(default_factory=dict, repr=False, compare=False)  # foot -> FootSignals
 
     def of_foot(self, foot: str) -> list[Stance]:
         return [s for s in self.stances if s.foot == foot]
@@ -249,7 +250,7 @@ def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures |
     elif _only_shuffles(stances, tracks, body):
         reason = "the feet only shuffle in place: this is not locomotion"
         stances = []
-    return KeyTimes(stances, fps, motion.frame_count, reason)
+    return KeyTimes(stances, fps, motion.frame_count, reason, signals)
 
 
 def _only_shuffles(stances: list[Stance], tracks, body: BodyMeasures) -> bool:
@@ -279,4 +280,4 @@ def override_stances(keytimes: KeyTimes, overrides: list[dict]) -> KeyTimes:
                              f"{keytimes.frames}, got ss={ss} ff={ff} ms={ms} ho={ho} es={es}")
         stances.append(Stance(foot, ss, ff, ms, ho, es, str(row.get("strike", "heel"))))
     stances.sort(key=lambda s: s.ss)
-    return KeyTimes(stances, keytimes.fps, keytimes.frames, "" if stances else "no stances given")
+    return KeyTimes(stances, keytimes.fps, keytimes.frames, "" if stances else "no stances given", keytimes.signals)

@@ -28,15 +28,16 @@ def seam_ratio(pose: Pose, pelvis: int, seams: list[int], reference_median: floa
 
 
 def planted_speeds(motion: Motion, rig: Rig, body: BodyMeasures, pose: Pose | None = None,
-                   params: KeyTimeParams = KeyTimeParams()) -> tuple[np.ndarray, np.ndarray]:
+                   params: KeyTimeParams = KeyTimeParams(), signals: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal speeds (F - 1, 4) of left ankle, left toe, right ankle, right toe in leg lengths per
-    second, and whether each joint is planted on both ends of that frame step (F - 1, 4)."""
+    second, and whether each joint is planted on both ends of that frame step (F - 1, 4).
+    `signals` (foot -> FootSignals, as KeyTimes.signals) saves recomputing the planted flags."""
     pose = global_pose(motion) if pose is None else pose
     speeds, planted = [], []
     for side in SIDES:
         tracks = foot_positions(motion, pose, rig, side)
-        signals = foot_signals(tracks, body, motion.fps, params)
-        for track, flags in zip(tracks, (signals.ankle_planted, signals.toe_planted)):
+        foot = signals[side] if signals else foot_signals(tracks, body, motion.fps, params)
+        for track, flags in zip(tracks, (foot.ankle_planted, foot.toe_planted)):
             horizontal = body.horizontal(track)
             speeds.append(np.linalg.norm(np.diff(horizontal, axis=0), axis=1) * motion.fps / body.leg_length)
             planted.append(flags[1:] & flags[:-1])
