@@ -1,0 +1,9 @@
+"""The REST service over `locomotion`: `service.app.create_app`, started by `service.server.serve`."""
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("locomotion")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0"

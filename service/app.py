@@ -1,0 +1,539 @@
+"""The FastAPI app: sessions, the clip library, jobs. A thin layer over `locomotion`.
+
+`create_app(settings)` has no side effects; opening the data directory, generating the
+example library and starting the job pool happen in the lifespan (server start-up).
+"""
+
+import asyncio
+import contextlib
+import fcntl
+import json
+import logging
+import re
+import sqlite3
+import time
+import unicodedata
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Depends, FastAPI, Query, Request, Response
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from pydantic import TypeAdapter, ValidationError
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+
+from . import __version__
+from .analysis import describe, parse_bvh, pipeline, user_errors
+from .config import Settings
+from .examples import ExampleClip, ensure_examples
+from .jobs import JobRunner, bvh_limits
+from .limits import BodyLimitMiddleware
+from .models import (Clip, ClipFromJob, ClipList, ClipSummary, Health, Job, JobAccepted, JobList, JobReport,
+                     JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
+from .problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
+from .store import IN_FLIGHT, Store, new_id
+
+log = logging.getLogger("service")
+BVH_MEDIA_TYPE = "text/plain; charset=utf-8"
+_BVH_EXAMPLE = ("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 90 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation "
+                "Xrotation Yrotation\n  ...\n}\nMOTION\nFrames: 120\nFrame Time: 0.0333333\n0 90 0 0 0 0 ...\n")
+
+
+# --- OpenAPI helpers ----------------------------------------------------------------------------
+_PROBLEM_EXAMPLES = {
+    400: ("The request could not be read (for example a malformed multipart body)",
+          {"type": "about:blank", "title": "Bad Request", "status": 400,
+           "detail": "There was an error parsing the body"}),
+    401: ("No bearer token, or a token that is not valid (or whose session expired)",
+          {"type": "/problems/unauthorized", "title": "Missing or invalid bearer token", "status": 401,
+           "detail": "send the session token as 'Authorization: Bearer <token>'"}),
+    404: ("The session, clip or job is not there (or is not the caller's)",
+          {"type": "/problems/not-found", "title": "Not found", "status": 404,
+           "detail": "no clip c_3f9a01b2c4d5e6f7 in this session"}),
+    409: ("The request conflicts with the object's state or a limit",
+          {"type": "/problems/job-not-finished", "title": "The job has no result", "status": 409,
+           "detail": "job j_9c8b7a6f5e4d3c2b is running: its result is there once it succeeded"}),
+    413: ("The request body is over the upload limit",
+          {"type": "/problems/payload-too-large", "title": "The request body is too large", "status": 413,
+           "detail": "the request body is over the limit of 33554432 bytes"}),
+    422: ("The request (or the BVH) is not valid; parse errors name the line",
+          Problem.model_config["json_schema_extra"]["examples"][0]),
+    429: ("Too many jobs in flight for this session; retry after the seconds in Retry-After",
+          {"type": "/problems/too-many-jobs", "title": "Too many jobs in flight", "status": 429,
+           "detail": "the session has 8 jobs queued or running (the limit); wait for one to finish"}),
+}
+
+
+def problems(*statuses: int) -> dict:
+    """OpenAPI responses for the problem documents a route can answer with."""
+    out = {}
+    for status in statuses:
+        description, example = _PROBLEM_EXAMPLES[status]
+        out[status] = {"description": description, "content": {PROBLEM_MEDIA_TYPE: {
+            "schema": {"$ref": "#/components/schemas/Problem"}, "example": example}}}
+    return out
+
+
+def ok(model, status: int = 200, description: str = "Success", headers: dict | None = None) -> dict:
+    """OpenAPI response for a JSON success, with the model's first example."""
+    example = model.model_config["json_schema_extra"]["examples"][0]
+    response: dict = {"description": description, "content": {"application/json": {"example": example}}}
+    if headers:
+        response["headers"] = headers
+    return {status: response}
+
+
+def bvh_response(description: str) -> dict:
+    return {200: {"description": description, "content": {"text/plain": {
+        "schema": {"type": "string"}, "example": _BVH_EXAMPLE}},
+        "headers": {"Content-Disposition": {"description": "attachment; filename=\"<name>.bvh\"",
+                                            "schema": {"type": "string"}}}}}
+
+
+_UPLOAD_BODY = {
+    "required": True,
+    "description": "The BVH file as multipart field `file`, or the raw BVH text as the body (with ?name=), "
+                   "or JSON `{\"from_job\": ...}` to add a job's result to the library.",
+    "content": {
+        "multipart/form-data": {"schema": {
+            "type": "object", "required": ["file"],
+            "properties": {"file": {"type": "string", "format": "binary", "description": "the BVH file"},
+                           "name": {"type": "string", "maxLength": 200, "description": "clip name (default: "
+                                    "the file name)"},
+                           "roles": {"type": "string", "description": "JSON object: rig role -> joint name"}}}},
+        "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
+        "text/plain": {"schema": {"type": "string"}, "example": _BVH_EXAMPLE},
+        "application/json": {"schema": ClipFromJob.model_json_schema(),
+                             "example": ClipFromJob.model_config["json_schema_extra"]["examples"][0]},
+    },
+}
+
+
+# --- helpers ------------------------------------------------------------------------------------
+def timestamp(seconds: float | None) -> datetime | None:
+    return None if seconds is None else datetime.fromtimestamp(seconds, tz=timezone.utc)
+
+
+def clean_name(raw: str | None, fallback: str = "clip") -> str:
+    """A clip name from a file name: no folders, no .bvh, no control characters, at most 200 chars."""
+    name = (raw or "").replace("\\", "/").rsplit("/", 1)[-1]
+    name = re.sub(r"\.bvh$", "", name, flags=re.IGNORECASE)
+    name = "".join(ch for ch in name if unicodedata.category(ch)[0] != "C").strip()
+    return name[:200] or fallback
+
+
+def parse_roles(raw: str | dict | None) -> dict[str, str] | None:
+    """Rig role overrides from a JSON object (role -> joint name)."""
+    if raw in (None, "", {}):
+        return None
+    try:
+        roles = json.loads(raw) if isinstance(raw, str) else raw
+    except json.JSONDecodeError as error:
+        raise _invalid(["roles"], f"roles must be a JSON object (role -> joint name): {error.msg}") from None
+    if not isinstance(roles, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in roles.items()):
+        raise _invalid(["roles"], "roles must be a JSON object mapping role names to joint names")
+    return roles
+
+
+def _invalid(loc: list[str], message: str) -> RequestValidationError:
+    return RequestValidationError([{"loc": tuple(loc), "msg": message, "type": "value_error"}])
+
+
+def _loads(text: str | None) -> Any:
+    return json.loads(text) if text else None
+
+
+def clip_summary(row: sqlite3.Row) -> dict:
+    info = json.loads(row["info"])
+    return {"id": row["id"], "name": row["name"], "origin": row["origin"], "created_at": timestamp(row["created_at"]),
+            "size": row["size"], "frames": info.get("frames", 0), "fps": info.get("fps", 0.0),
+            "duration": info.get("duration", 0.0), "joints": info.get("joints", 0), "source_job": row["source_job"],
+            "keytimes_overridden": bool(row["overridden"] if "overridden" in row.keys() else row["stances"])}
+
+
+def clip_document(row: sqlite3.Row) -> dict:
+    return {**clip_summary(row), "roles": _loads(row["roles"]), "info": json.loads(row["info"]),
+            "analysis": json.loads(row["analysis"])}
+
+
+@dataclass
+class Context:
+    """What the routes share: settings, store, job runner, the example library."""
+
+    settings: Settings
+    store: Store
+    runner: JobRunner
+    examples: list[ExampleClip] = field(default_factory=list)
+    lock_file: Any = None
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The ASGI app for `settings` (default: from the environment)."""
+    settings = settings or Settings.from_env()
+    store = Store(settings.db_path, settings.sessions_dir)
+    ctx = Context(settings, store, JobRunner(settings, store))
+    limits = bvh_limits(settings)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI):
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        ctx.lock_file = open(settings.data_dir / "server.lock", "w")
+        try:
+            fcntl.flock(ctx.lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise RuntimeError(f"another server is using the data directory {settings.data_dir}") from None
+        store.initialise()
+        await run_in_threadpool(pipeline)  # import the library now, not in the first upload
+        if settings.examples:
+            ctx.examples = await run_in_threadpool(ensure_examples, settings.example_root, limits)
+        ctx.runner.start()
+        await run_in_threadpool(cleanup)
+        task = asyncio.create_task(cleanup_loop())
+        log.info("serving data directory %s (%d job workers, %d example clips)", settings.data_dir,
+                 settings.workers, len(ctx.examples))
+        try:
+            yield
+        finally:
+            task.cancel()
+            ctx.runner.shutdown()
+            ctx.lock_file.close()
+
+    def cleanup() -> None:
+        """Delete expired sessions (cancelling their jobs) and folders a crash left behind."""
+        for session_id in store.expired_sessions():
+            for job_id in store.delete_session(session_id):
+                ctx.runner.cancel(job_id)
+            log.info("session %s expired and was deleted", session_id)
+        for folder in store.orphan_session_dirs():
+            import shutil
+            shutil.rmtree(folder, ignore_errors=True)
+
+    async def cleanup_loop() -> None:
+        while True:
+            await asyncio.sleep(settings.cleanup_interval_seconds)
+            try:
+                await run_in_threadpool(cleanup)
+            except Exception:  # keep cleaning on the next round
+                log.exception("session clean-up failed")
+
+    app = FastAPI(
+        title="locomotion",
+        version=__version__,
+        summary="Temporal transfer of locomotion style for BVH motion capture",
+        description="Upload BVH locomotion clips into a session's library, get their foot key times and "
+                    "loop cycles, re-time one clip with the timing of another, and walk cycles along a path. "
+                    "Every error is an RFC 9457 problem document (application/problem+json).",
+        lifespan=lifespan,
+        generate_unique_id_function=lambda route: route.name,
+    )
+    app.add_middleware(BodyLimitMiddleware, limit=settings.max_upload_bytes)
+    install_handlers(app)
+    app.state.context = ctx
+    bearer = HTTPBearer(auto_error=False, description="the `token` from POST /v1/sessions")
+
+    def current_session(sid: str, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+                        ) -> sqlite3.Row:
+        if credentials is None or not credentials.credentials:
+            raise ApiError("unauthorized", "send the session token as 'Authorization: Bearer <token>'",
+                           headers={"WWW-Authenticate": "Bearer"})
+        session = store.session_for_token(credentials.credentials)
+        if session is None:
+            raise ApiError("unauthorized", "the token is not valid, or its session has expired",
+                           headers={"WWW-Authenticate": 'Bearer error="invalid_token"'})
+        if session["id"] != sid:
+            raise ApiError("not-found", f"no session {sid}")
+        return session
+
+    SessionRow = Annotated[sqlite3.Row, Depends(current_session)]
+
+    def clip_row(session_id: str, clip_id: str) -> sqlite3.Row:
+        row = store.get_clip(session_id, clip_id)
+        if row is None:
+            raise ApiError("not-found", f"no clip {clip_id} in this session")
+        return row
+
+    def job_row(session_id: str, job_id: str) -> sqlite3.Row:
+        row = store.get_job(session_id, job_id)
+        if row is None:
+            raise ApiError("not-found", f"no job {job_id} in this session")
+        return row
+
+    def job_document(row: sqlite3.Row) -> dict:
+        base = f"/v1/sessions/{row['session_id']}/jobs/{row['id']}"
+        succeeded = row["status"] == "succeeded"
+        return {"id": row["id"], "kind": row["kind"], "status": row["status"],
+                "progress": min(max(float(row["progress"]), 0.0), 1.0), "message": row["message"] or "",
+                "error": row["error"], "created_at": timestamp(row["created_at"]),
+                "started_at": timestamp(row["started_at"]), "finished_at": timestamp(row["finished_at"]),
+                "params": json.loads(row["params"])["request"],
+                "result": f"{base}/result" if succeeded else None, "report": f"{base}/report" if succeeded else None}
+
+    def check_clip_room(session_id: str, db: sqlite3.Connection | None = None) -> None:
+        count = (db or store.db).execute("SELECT COUNT(*) FROM clips WHERE session_id = ?",
+                                         (session_id,)).fetchone()[0]
+        if count >= settings.max_clips_per_session:
+            raise ApiError("clip-limit", f"the session holds {count} clips, the limit is "
+                           f"{settings.max_clips_per_session}: delete some first")
+
+    def store_clip(session_id: str, data: bytes, name: str, roles: dict | None, origin: str,
+                   source_job: str | None = None) -> dict:
+        """Parse, analyse and keep a clip (runs in the thread pool: analysis is CPU work)."""
+        check_clip_room(session_id)
+        motion = parse_bvh(data, name, limits)
+        info, analysis = describe(motion, roles)
+        clip_id = new_id("c")
+        path = store.clip_path(session_id, clip_id)
+        store.write_file(path, data)
+        try:
+            with store.transaction() as db:
+                if db.execute("SELECT 1 FROM sessions WHERE id = ?", (session_id,)).fetchone() is None:
+                    raise ApiError("not-found", f"no session {session_id}")
+                check_clip_room(session_id, db)
+                store.insert_clip(db, clip_id=clip_id, session_id=session_id, name=name, origin=origin,
+                                  size=len(data), info=info, analysis=analysis, roles=roles, source_job=source_job)
+        except BaseException:
+            path.unlink(missing_ok=True)
+            raise
+        return clip_document(store.get_clip(session_id, clip_id))
+
+    def clip_from_job(session_id: str, request: ClipFromJob) -> dict:
+        job = store.get_job(session_id, request.from_job)
+        if job is None:
+            raise ApiError("not-found", f"no job {request.from_job} in this session")
+        result = store.result_path(session_id, job["id"])
+        if job["status"] != "succeeded" or not result.is_file():
+            raise ApiError("job-not-finished", f"job {job['id']} is {job['status']}: only a succeeded job's "
+                           "result can become a clip")
+        name = clean_name(request.name or job["result_name"], fallback=job["id"])
+        return store_clip(session_id, result.read_bytes(), name, None, "job", source_job=job["id"])
+
+    # --- routes ---------------------------------------------------------------------------------
+    @app.get("/healthz", tags=["service"], summary="Liveness check", response_model=Health, responses=ok(Health))
+    def healthz() -> dict:
+        running = store.db.execute("SELECT COUNT(*) FROM jobs WHERE status = 'running'").fetchone()[0]
+        return {"status": "ok", "version": __version__, "workers": settings.workers, "jobs_running": running,
+                "examples": len(ctx.examples)}
+
+    api = APIRouter(prefix="/v1")
+
+    @api.post("/sessions", tags=["sessions"], status_code=201, summary="Create a session",
+              response_model=SessionCreated, responses={**ok(SessionCreated, 201, "The session and its token"),
+                                                         **problems(422)})
+    def create_session(examples: Annotated[bool, Query(description="start with the bundled example "
+                                                                   "library")] = True) -> dict:
+        session, token = store.create_session(settings.session_ttl_seconds)
+        if examples and ctx.examples:
+            now = time.time()
+            with store.transaction() as db:
+                for example in ctx.examples:
+                    clip_id = new_id("c")
+                    store.link_or_copy(example.path, store.clip_path(session["id"], clip_id))
+                    store.insert_clip(db, clip_id=clip_id, session_id=session["id"], name=example.name,
+                                      origin="example", size=example.size, info=example.info,
+                                      analysis=example.analysis, created_at=now)
+        return {"id": session["id"], "token": token, "created_at": timestamp(session["created_at"]),
+                "expires_at": timestamp(session["expires_at"]), "clips": store.count_clips(session["id"])}
+
+    @api.get("/sessions/{sid}", tags=["sessions"], summary="Get a session", response_model=SessionInfo,
+             responses={**ok(SessionInfo), **problems(401, 404, 422)})
+    def get_session(session: SessionRow) -> dict:
+        clips, jobs = store.session_counts(session["id"])
+        return {"id": session["id"], "created_at": timestamp(session["created_at"]),
+                "expires_at": timestamp(session["expires_at"]), "clips": clips, "jobs": jobs}
+
+    @api.delete("/sessions/{sid}", tags=["sessions"], status_code=204, summary="Delete a session",
+                description="Deletes the session's clips, jobs and results; jobs in flight are cancelled.",
+                response_class=Response, responses={204: {"description": "Deleted"}, **problems(401, 404, 422)})
+    def delete_session(session: SessionRow) -> Response:
+        for job_id in store.delete_session(session["id"]):
+            ctx.runner.cancel(job_id)
+        return Response(status_code=204)
+
+    @api.post("/sessions/{sid}/clips", tags=["clips"], status_code=201, summary="Add a clip to the library",
+              description="Upload a BVH file (multipart field `file`, or the raw body with `?name=`), or add a "
+                          "finished job's result (`{\"from_job\": \"<job id>\"}`). The answer holds the clip's "
+                          "metadata and analysis. Parse errors are 422 problems naming the line.",
+              response_model=Clip, openapi_extra={"requestBody": _UPLOAD_BODY},
+              responses={**ok(Clip, 201, "The stored clip with its analysis"),
+                         **problems(400, 401, 404, 409, 413, 422)})
+    async def add_clip(request: Request, session: SessionRow,
+                       name: Annotated[str | None, Query(max_length=200, description="clip name (raw uploads "
+                                                                                      "need it)")] = None,
+                       roles: Annotated[str | None, Query(max_length=10000, description="JSON object: rig role "
+                                                                                         "-> joint name")] = None
+                       ) -> Response:
+        media_type = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+        if media_type == "application/json":
+            try:
+                payload = ClipFromJob.model_validate_json(await request.body())
+            except ValidationError as error:
+                raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in error.errors()]) from None
+            document = await run_in_threadpool(clip_from_job, session["id"], payload)
+        else:
+            if media_type == "multipart/form-data":
+                form = await request.form(max_files=2, max_fields=16)
+                upload = form.get("file")
+                if not isinstance(upload, UploadFile):
+                    raise _invalid(["body", "file"], "a multipart upload needs the BVH file in the field 'file'")
+                data = await upload.read()
+                name = clean_name(name or _text(form.get("name")) or upload.filename, fallback="upload")
+                roles = roles or _text(form.get("roles"))
+            else:
+                data = await request.body()
+                if not name:
+                    raise _invalid(["query", "name"], "a raw BVH body needs the clip name as ?name=")
+                name = clean_name(name)
+            document = await run_in_threadpool(store_clip, session["id"], data, name, parse_roles(roles), "upload")
+        return JSONResponse(jsonable_encoder(Clip.model_validate(document)), status_code=201,
+                            headers={"Location": f"/v1/sessions/{session['id']}/clips/{document['id']}"})
+
+    @api.get("/sessions/{sid}/clips", tags=["clips"], summary="List the clips", response_model=ClipList,
+             responses={**ok(ClipList), **problems(401, 404, 422)})
+    def list_clips(session: SessionRow) -> dict:
+        return {"items": [clip_summary(row) for row in store.list_clips(session["id"])]}
+
+    @api.get("/sessions/{sid}/clips/{cid}", tags=["clips"], summary="Get a clip with its analysis",
+             response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422)})
+    def get_clip(session: SessionRow, cid: str) -> dict:
+        return clip_document(clip_row(session["id"], cid))
+
+    @api.get("/sessions/{sid}/clips/{cid}/bvh", tags=["clips"], summary="Download a clip's BVH",
+             response_class=FileResponse, responses={**bvh_response("The BVH file"), **problems(401, 404, 422)})
+    def get_clip_bvh(session: SessionRow, cid: str) -> FileResponse:
+        row = clip_row(session["id"], cid)
+        return FileResponse(store.clip_path(session["id"], cid), media_type=BVH_MEDIA_TYPE,
+                            filename=f"{row['name']}.bvh")
+
+    @api.patch("/sessions/{sid}/clips/{cid}/keytimes", tags=["clips"], summary="Override a clip's key times",
+               description="Replace the detected stances (SS, MS, ES per foot, in frames); the phases and the "
+                           "loop cycle are recomputed from them. `{\"stances\": null}` goes back to detection.",
+               response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422)})
+    def patch_keytimes(session: SessionRow, cid: str, patch: Annotated[KeytimesPatch, Body()]) -> dict:
+        row = clip_row(session["id"], cid)
+        stances = None if patch.stances is None else [s.model_dump(exclude_none=True) for s in patch.stances]
+        frames = json.loads(row["info"]).get("frames", 0)
+        for index, stance in enumerate(stances or []):
+            if stance["es"] > frames:
+                raise _invalid(["body", "stances", str(index), "es"],
+                               f"frame {stance['es']} is past the end of the clip ({frames} frames)")
+        data = store.clip_path(session["id"], cid).read_bytes()
+        motion = parse_bvh(data, row["name"], limits)
+        _, analysis = describe(motion, _loads(row["roles"]), stances)
+        store.update_clip_analysis(session["id"], cid, analysis, stances)
+        return clip_document(clip_row(session["id"], cid))
+
+    @api.delete("/sessions/{sid}/clips/{cid}", tags=["clips"], status_code=204, summary="Delete a clip",
+                response_class=Response, responses={204: {"description": "Deleted"}, **problems(401, 404, 422)})
+    def delete_clip(session: SessionRow, cid: str) -> Response:
+        clip_row(session["id"], cid)
+        store.delete_clip(session["id"], cid)
+        return Response(status_code=204)
+
+    @api.post("/sessions/{sid}/jobs", tags=["jobs"], status_code=202, summary="Start a job",
+              description="Starts a `cycle`, `transfer` or `synthesize` job on clips of the session (named by "
+                          "id). Poll the job at the URL in `Location`.",
+              response_model=JobAccepted,
+              responses={**ok(JobAccepted, 202, "Queued", headers={"Location": {
+                  "description": "URL of the job", "schema": {"type": "string"}}}),
+                  **problems(401, 404, 422, 429)})
+    def create_job(session: SessionRow, job: Annotated[JobRequest, Body()], response: Response) -> dict:
+        session_id = session["id"]
+        sources: list[dict] = []
+        run: dict[str, Any] = {"input": job.input}
+        if job.kind == "transfer":
+            sources = job.sources()
+            run["timing"] = sources
+        elif job.kind == "synthesize":
+            run["path"] = job.path
+            run["schedule"] = job.schedule
+            try:
+                run["timing_clips"] = sorted({str(key) for key in pipeline().schedule_clip_keys(job.schedule)})
+            except user_errors() as error:
+                raise _invalid(["body", "schedule"], str(error)) from None
+        run["options"] = {k: v for k, v in job.options().items() if v is not None}
+        named = [job.input] + [s["clip"] for s in sources] + run.get("timing_clips", [])
+        for clip_id in dict.fromkeys(named):
+            clip_row(session_id, clip_id)
+        input_name = store.get_clip(session_id, job.input)["name"]
+        job_id = new_id("j")
+        with store.transaction() as db:
+            in_flight = store.count_in_flight(db, session_id)
+            if in_flight >= settings.max_jobs_in_flight:
+                raise ApiError("too-many-jobs", f"the session has {in_flight} jobs queued or running (the limit "
+                               f"is {settings.max_jobs_in_flight}); wait for one to finish",
+                               headers={"Retry-After": "5"})
+            store.insert_job(db, job_id=job_id, session_id=session_id, kind=job.kind,
+                             params={"request": job.model_dump(mode="json", exclude_none=True), "run": run})
+            db.execute("UPDATE jobs SET result_name = ? WHERE id = ?", (f"{input_name}_{job.kind}", job_id))
+        ctx.runner.submit(job_id)
+        response.headers["Location"] = f"/v1/sessions/{session_id}/jobs/{job_id}"
+        return {"id": job_id, "status": "queued"}
+
+    @api.get("/sessions/{sid}/jobs", tags=["jobs"], summary="List the jobs", response_model=JobList,
+             responses={**ok(JobList), **problems(401, 404, 422)})
+    def list_jobs(session: SessionRow) -> dict:
+        return {"items": [job_document(row) for row in store.list_jobs(session["id"])]}
+
+    @api.get("/sessions/{sid}/jobs/{jid}", tags=["jobs"], summary="Get a job's status and progress",
+             response_model=Job, responses={**ok(Job), **problems(401, 404, 422)})
+    def get_job(session: SessionRow, jid: str) -> dict:
+        return job_document(job_row(session["id"], jid))
+
+    def finished_job(session_id: str, job_id: str) -> sqlite3.Row:
+        row = job_row(session_id, job_id)
+        if row["status"] != "succeeded":
+            state = f"failed: {row['error']}" if row["status"] == "failed" else row["status"]
+            raise ApiError("job-not-finished", f"job {job_id} is {state}; the result is there once it succeeded")
+        return row
+
+    @api.get("/sessions/{sid}/jobs/{jid}/result", tags=["jobs"], summary="Download a job's result BVH",
+             response_class=FileResponse, responses={**bvh_response("The result BVH"), **problems(401, 404, 409, 422)})
+    def get_job_result(session: SessionRow, jid: str) -> FileResponse:
+        row = finished_job(session["id"], jid)
+        path = store.result_path(session["id"], jid)
+        if not path.is_file():
+            raise ApiError("not-found", f"the result file of job {jid} is missing")
+        return FileResponse(path, media_type=BVH_MEDIA_TYPE, filename=f"{row['result_name'] or jid}.bvh")
+
+    @api.get("/sessions/{sid}/jobs/{jid}/report", tags=["jobs"], summary="Get a job's report",
+             response_model=JobReport, responses={**ok(JobReport), **problems(401, 404, 409, 422)})
+    def get_job_report(session: SessionRow, jid: str) -> dict:
+        return _loads(finished_job(session["id"], jid)["report"]) or {}
+
+    @api.delete("/sessions/{sid}/jobs/{jid}", tags=["jobs"], summary="Cancel a job",
+                description="Cancels a queued or running job (a running job stops at its next progress step; "
+                            "its result is discarded). Cancelling a cancelled job is a no-op; a finished job "
+                            "gives 409.",
+                response_model=Job, responses={**ok(Job), **problems(401, 404, 409, 422)})
+    def cancel_job(session: SessionRow, jid: str) -> dict:
+        row = job_row(session["id"], jid)
+        if row["status"] in IN_FLIGHT and store.finish_job(jid, "cancelled"):
+            ctx.runner.cancel(jid)
+        row = job_row(session["id"], jid)
+        if row["status"] in ("succeeded", "failed"):
+            raise ApiError("job-finished", f"job {jid} already {row['status']}: there is nothing to cancel")
+        return job_document(row)
+
+    app.include_router(api)
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = get_openapi(title=app.title, version=app.version, summary=app.summary,
+                                 description=app.description, routes=app.routes)
+            components = schema.setdefault("components", {}).setdefault("schemas", {})
+            components["Problem"] = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi
+    return app
+
+
+def _text(value: Any) -> str | None:
+    return value if isinstance(value, str) and value else None

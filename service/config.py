@@ -1,0 +1,71 @@
+"""Service settings: data directory and limits, from arguments or LOCOMOTION_* environment variables."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+DEFAULT_DATA_DIR = "./var"
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything the app needs to know; every limit is configurable (env: LOCOMOTION_<FIELD>)."""
+
+    data_dir: Path = field(default_factory=lambda: Path(DEFAULT_DATA_DIR))
+    max_upload_bytes: int = 32 * 1024 * 1024
+    max_clips_per_session: int = 1000
+    max_jobs_in_flight: int = 8
+    session_ttl_seconds: int = 7 * 24 * 3600
+    cleanup_interval_seconds: int = 3600
+    workers: int = field(default_factory=_cores)
+    worker_nice: int = 10            # job processes yield the CPU to the API process
+    max_joints: int = 1000
+    max_depth: int = 256
+    max_frames: int = 1_000_000
+    examples: bool = True            # bundle the example library at all
+    examples_dir: Path | None = None  # where the generated examples live (default: data_dir/examples)
+
+    @classmethod
+    def from_env(cls, data_dir: str | os.PathLike | None = None, **overrides) -> "Settings":
+        """Settings from LOCOMOTION_* variables; `data_dir` and `overrides` win over the environment."""
+        values: dict = {}
+        for f in fields(cls):
+            raw = os.environ.get(f"LOCOMOTION_{f.name.upper()}")
+            if raw is None or raw == "":
+                continue
+            if f.name in ("data_dir", "examples_dir"):
+                values[f.name] = Path(raw)
+            elif f.name == "examples":
+                values[f.name] = raw.strip().lower() not in ("0", "false", "no", "off")
+            else:
+                try:
+                    values[f.name] = int(raw)
+                except ValueError:
+                    raise ValueError(f"LOCOMOTION_{f.name.upper()} must be a whole number, got {raw!r}") from None
+        if data_dir is not None:
+            values["data_dir"] = Path(data_dir)
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        settings = cls(**values)
+        return replace(settings, data_dir=Path(settings.data_dir).resolve(),
+                       examples_dir=Path(settings.examples_dir).resolve() if settings.examples_dir else None,
+                       workers=max(1, settings.workers))
+
+    @property
+    def db_path(self) -> Path:
+        return self.data_dir / "locomotion.sqlite3"
+
+    @property
+    def sessions_dir(self) -> Path:
+        return self.data_dir / "sessions"
+
+    @property
+    def example_root(self) -> Path:
+        return self.examples_dir or (self.data_dir / "examples")

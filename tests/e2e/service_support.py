@@ -1,0 +1,115 @@
+"""Helpers of the end-to-end service tests: a real uvicorn process on 127.0.0.1 (random free port)."""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class Server:
+    """`python -m service` in a subprocess, with its own data directory and LOCOMOTION_* settings."""
+
+    def __init__(self, data_dir: Path, env: dict[str, str] | None = None, log_path: Path | None = None):
+        self.data_dir = data_dir
+        self.env = {**os.environ, **(env or {})}
+        self.log_path = log_path or data_dir.with_suffix(".log")
+        self.process: subprocess.Popen | None = None
+        self.port = 0
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self, timeout: float = 90.0) -> "Server":
+        self.port = free_port()
+        log = open(self.log_path, "ab")
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(self.port),
+             "--data-dir", str(self.data_dir)], cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"server exited with {self.process.returncode}:\n{self.log()}")
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1.0).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        raise RuntimeError(f"server did not come up in {timeout} s:\n{self.log()}")
+
+    def alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def stop(self) -> None:
+        if self.alive():
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+    def kill9(self) -> None:
+        assert self.process is not None
+        os.kill(self.process.pid, signal.SIGKILL)
+        self.process.wait()
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+
+    def client(self, token: str | None = None, timeout: float = 30.0) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        return httpx.Client(base_url=self.url, headers=headers, timeout=timeout)
+
+
+def new_session(server: Server, examples: bool = False) -> tuple[str, httpx.Client]:
+    """A new session id and a client that sends its token."""
+    answer = httpx.post(f"{server.url}/v1/sessions", params={"examples": str(examples).lower()}, timeout=30)
+    assert answer.status_code == 201, answer.text
+    body = answer.json()
+    return body["id"], server.client(body["token"])
+
+
+def upload(client: httpx.Client, session_id: str, path: Path, name: str | None = None) -> dict:
+    answer = client.post(f"/v1/sessions/{session_id}/clips", files={"file": (path.name, path.read_bytes())},
+                         params={"name": name} if name else None)
+    assert answer.status_code == 201, answer.text
+    return answer.json()
+
+
+def wait_job(client: httpx.Client, session_id: str, job_id: str, timeout: float = 60.0,
+             until: tuple[str, ...] = ("succeeded", "failed", "cancelled")) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = client.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()
+        if job["status"] in until:
+            return job
+        time.sleep(0.05)
+    raise AssertionError(f"job {job_id} still {job['status']} after {timeout} s")
+
+
+def assert_problem(answer: httpx.Response, status: int) -> dict:
+    """The answer is an RFC 9457 problem document with this status (and no traceback)."""
+    assert answer.status_code == status, answer.text
+    assert answer.headers["content-type"].startswith("application/problem+json"), answer.headers
+    body = answer.json()
+    assert body["status"] == status
+    assert {"type", "title", "detail"} <= set(body)
+    assert "Traceback" not in answer.text
+    return body
