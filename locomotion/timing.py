@@ -1,0 +1,485 @@
+"""Global timing transfer (paper IV-1, Eq. 1), phase edits, timing blends, and the whole `transfer`.
+
+Key times of the input cycle are matched to the source cycle's by label (kind and foot,
+feet mirrored when the cycles start on different feet). Between consecutive matched key
+times lie the phases; each output phase gets the length of Eq. (1)
+
+    è_i = o_i ë_i / ö_i,    ê_i = N_T è_i / Σ_k è_k
+
+with arc lengths in leg lengths and durations in seconds, so that only timing crosses
+over between skeletons, units and frame rates. Output frames are mapped onto the input
+cycle piecewise linearly inside phases and sampled (root lerp, rotation slerp).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .cycle import Cycle, CycleError, KeyTime, build_cycle, move_root, parent_transform, repeat
+from .keytimes import KeyTimes, detect_keytimes
+from .kinematics import Pose, global_pose
+from .quat import continuous, slerp
+from .rig import SIDES, BodyMeasures, Rig, RigError, find_rig, measure_body
+from .skeleton import Motion
+
+IN_PLACE_SPEED = 0.15   # leg lengths per second: below this a phase counts as walking on the spot
+METHODS = ("ratio", "arclength")
+
+
+class TransferError(ValueError):
+    """A transfer cannot be done; the message names the clip and what is wrong."""
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """Everything the transfer needs to know about one clip."""
+
+    motion: Motion
+    rig: Rig
+    body: BodyMeasures
+    pose: Pose
+    keytimes: KeyTimes
+    cycle: Cycle
+
+    @property
+    def fps(self) -> float:
+        return self.motion.fps
+
+
+@dataclass(frozen=True)
+class Correspondence:
+    """Matched key times: labels (input naming), frames in the input and the source cycle, each (K,)."""
+
+    labels: tuple[str, ...]
+    input_frames: np.ndarray
+    source_frames: np.ndarray
+    mirrored: bool = False
+    dropped_input: tuple[str, ...] = ()
+    dropped_source: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class TimingResult:
+    """The re-timed loop cycle and its bookkeeping (phase lengths in frames of each clip's own fps).
+
+    phase i runs from key time `labels[i]` to `labels[i + 1]` (the last one wraps to the cycle end).
+    warp: (N_out + 1,) input-cycle time of every output frame (the last entry is the wrap).
+    """
+
+    motion: Motion
+    cycle: Cycle
+    labels: tuple[str, ...]
+    keytimes: list[KeyTime]
+    target_times: np.ndarray
+    input_phases: np.ndarray
+    source_phases: np.ndarray | None
+    target_phases: np.ndarray
+    warp: np.ndarray
+    method: str
+    source_frames: int | None
+    mirrored: bool = False
+    dropped: tuple[str, ...] = ()
+    measured: dict = field(default_factory=dict)
+
+    def report(self) -> dict:
+        """JSON-ready summary: phases, frame counts, and key times measured on the output."""
+        def rounded(values):
+            return None if values is None else [round(float(v), 4) for v in values]
+        measured = self.measured or {}
+        return {"method": self.method, "labels": list(self.labels), "mirrored": self.mirrored,
+                "dropped_keytimes": list(self.dropped),
+                "input_phases": rounded(self.input_phases), "source_phases": rounded(self.source_phases),
+                "target_phases": rounded(self.target_phases),
+                "target_keytimes": rounded(self.target_times),
+                "output_phases": measured.get("phases"), "output_keytimes": measured.get("keytimes"),
+                "output_keytime_errors": measured.get("errors"),
+                "expected_keytimes": measured.get("expected_keytimes"),
+                "expected_keytime_errors": measured.get("errors_expected"),
+                "output_frames": self.motion.frame_count, "source_frames": self.source_frames,
+                "output_fps": round(self.motion.fps, 6)}
+
+
+def analyse(motion: Motion, foot: str | None = None, what: str = "clip") -> Analysis:
+    """Rig, body measures, key times and loop cycle of one clip (TransferError naming `what` on failure)."""
+    label = f"{what} {motion.name!r}" if motion.name else what
+    try:
+        rig = find_rig(motion.skeleton)
+        pose = global_pose(motion)
+        body = measure_body(motion, rig, pose)
+        keytimes = detect_keytimes(motion, rig, body, pose=pose)
+        cycle = build_cycle(motion, keytimes, rig, body, foot=foot, pose=pose)
+    except (RigError, CycleError, KeyError, ValueError) as error:
+        raise TransferError(f"{label}: {error}") from None
+    return Analysis(motion, rig, body, pose, keytimes, cycle)
+
+
+def _mirror(label: str) -> str:
+    kind, foot = label.split("_")
+    return f"{kind}_{'R' if foot == 'L' else 'L'}"
+
+
+def _common_order(a: Sequence[str], b: Sequence[str]) -> list[tuple[int, int]]:
+    """Index pairs of a heaviest common subsequence of two short label lists.
+
+    SS key times weigh most, then MS, then ES: when orders differ, the steps themselves are kept.
+    """
+    weight = {"SS": 100, "MS": 10, "ES": 1}
+    n, m = len(a), len(b)
+    table = np.zeros((n + 1, m + 1), dtype=int)
+    for i in range(n - 1, -1, -1):
+        for j in range(m - 1, -1, -1):
+            best = max(table[i + 1, j], table[i, j + 1])
+            if a[i] == b[j]:
+                best = max(best, table[i + 1, j + 1] + weight.get(a[i].split("_")[0], 1))
+            table[i, j] = best
+    pairs, i, j = [], 0, 0
+    while i < n and j < m:
+        if a[i] == b[j] and table[i, j] == table[i + 1, j + 1] + weight.get(a[i].split("_")[0], 1):
+            pairs.append((i, j))
+            i, j = i + 1, j + 1
+        elif table[i + 1, j] >= table[i, j + 1]:
+            i += 1
+        else:
+            j += 1
+    return pairs
+
+
+def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:
+    """Match the two cycles' key times by label, in order; feet mirrored when the cycles start on different feet.
+
+    Key times whose order differs between the cycles (say ES_R before MS_L in one, after it
+    in the other) cannot both be kept by a monotonic time warp: the longest common ordered
+    subsequence is kept and the rest reported as dropped.
+    """
+    a = [k.label for k in input_cycle.keytimes]
+    b_raw = [k.label for k in source_cycle.keytimes]
+    if not a or not b_raw:
+        raise TransferError("a cycle has no key times")
+    mirrored = input_cycle.foot != source_cycle.foot
+    b = [_mirror(x) for x in b_raw] if mirrored else b_raw
+    if a[0].split("_")[0] != b[0].split("_")[0] or a[0] != b[0]:
+        raise TransferError(f"key times cannot be matched: the input cycle starts at {a[0]}, the source cycle at "
+                            f"{b_raw[0]}{' (mirrored: ' + b[0] + ')' if mirrored else ''}; both must start at "
+                            "the same key kind")
+    pairs = _common_order(a, b)
+    kept = {a[i] for i, _ in pairs}
+    other_ss = f"SS_{'R' if a[0].endswith('L') else 'L'}"
+    if other_ss in a and other_ss in b and other_ss not in kept or len(pairs) < 2:
+        raise TransferError(f"key times cannot be matched: input order {' '.join(a)} vs source order "
+                            f"{' '.join(b)}{' (feet mirrored)' if mirrored else ''} share too few key times in the "
+                            "same order")
+    input_frames = np.array([input_cycle.keytimes[i].frame for i, _ in pairs], dtype=float)
+    source_frames = np.array([source_cycle.keytimes[j].frame for _, j in pairs], dtype=float)
+    dropped_a = tuple(x for x in a if x not in kept)
+    dropped_b = tuple(b_raw[j] for j in range(len(b)) if b[j] not in kept)
+    return Correspondence(tuple(a[i] for i, _ in pairs), input_frames, source_frames, mirrored, dropped_a, dropped_b)
+
+
+def phase_lengths(key_frames: np.ndarray, cycle_frames: int) -> np.ndarray:
+    """(K,) frames between consecutive key times, the last wrapping to the cycle end."""
+    return np.diff(np.append(np.asarray(key_frames, dtype=float), float(cycle_frames)))
+
+
+def _extended_track(cycle: Cycle) -> tuple[np.ndarray, np.ndarray]:
+    """Local rotations (N + 1, J, 4) and translations (N + 1, J, 3): the cycle plus its wrap frame."""
+    motion = cycle.motion
+    rotations = np.array(motion.rotations)
+    translations = np.array(motion.translations)
+    wrap_rot, wrap_trans = move_root(rotations[:1], translations[:1], cycle.root_joint,
+                                     parent_transform(motion, cycle.root_joint), cycle.transform)
+    rotations = continuous(np.concatenate([rotations, wrap_rot]), axis=0)
+    return rotations, np.concatenate([translations, wrap_trans])
+
+
+def cumulative_arc(cycle: Cycle, rig: Rig, body: BodyMeasures, pose: Pose | None = None) -> np.ndarray:
+    """(N + 1,) pelvis ground-plane arc length from the cycle start, in leg lengths (last entry: the wrap)."""
+    pose = global_pose(cycle.motion) if pose is None else pose
+    pelvis = pose.positions[:, rig["pelvis"]]
+    pelvis = np.vstack([pelvis, cycle.transform.apply(pelvis[:1])])
+    steps = np.linalg.norm(np.diff(body.horizontal(pelvis), axis=0), axis=1) / body.leg_length
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def arc_between(arc: np.ndarray, key_frames: np.ndarray) -> np.ndarray:
+    """(K,) arc length of each phase from a cumulative arc (N + 1,) and key frames (K,)."""
+    knots = np.append(np.asarray(key_frames, dtype=float), arc.size - 1.0)
+    return np.diff(np.interp(knots, np.arange(arc.size), arc))
+
+
+def ratio_phases(input_frames: np.ndarray, input_arc: np.ndarray, input_fps: float,
+                 source_frames: np.ndarray, source_arc: np.ndarray, source_fps: float,
+                 source_cycle_frames: int, output_fps: float) -> np.ndarray:
+    """Eq. (1): target phase lengths ê (K,) in output frames.
+
+    input_frames/source_frames: matched key frames (K,); *_arc: cumulative pelvis arc
+    (N + 1,) in leg lengths; the output lasts the source cycle's duration.
+    """
+    e = phase_lengths(input_frames, input_arc.size - 1)
+    o = arc_between(input_arc, input_frames)
+    e_src = phase_lengths(source_frames, source_cycle_frames) / source_fps * output_fps
+    o_src = arc_between(source_arc, source_frames)
+    seconds_src = np.maximum(e_src / output_fps, 1e-9)
+    seconds_in = np.maximum(e / input_fps, 1e-9)
+    in_place = (o_src / seconds_src < IN_PLACE_SPEED) | (o / seconds_in < IN_PLACE_SPEED)
+    e_hat = np.where(in_place, e_src, o * e_src / np.where(in_place, 1.0, o_src))
+    total_frames = source_cycle_frames / source_fps * output_fps
+    return total_frames * e_hat / max(float(e_hat.sum()), 1e-12)
+
+
+def parse_stretch(stretch: dict[str, float] | None, labels: Sequence[str]) -> np.ndarray:
+    """(K,) factors for the phases between consecutive labels from {"MS-ES": 1.5, "MS_L-ES_R": 2, ...}.
+
+    "A-B" spans from key time A to the next key time B (cyclically), over as many phases as lie
+    between; a kind without a foot ("MS-ES") means the same foot at both ends, for each foot.
+    """
+    factors = np.ones(len(labels))
+    if not stretch:
+        return factors
+    count = len(labels)
+    for spec, factor in stretch.items():
+        parts = [part.strip().upper() for part in str(spec).split("-")]
+        if len(parts) != 2 or not all(parts):
+            raise TransferError(f"phase edit {spec!r}: expected START-END such as 'MS-ES' or 'MS_L-ES_R'")
+        try:
+            factor = float(factor)
+        except (TypeError, ValueError):
+            factor = float("nan")
+        if not (np.isfinite(factor) and factor > 0):
+            raise TransferError(f"phase edit {spec!r}: factor must be a positive number, got {factor!r}")
+        start, end = parts
+        if "_" in start and "_" in end:
+            ends = [(start, end)]
+        elif "_" not in start and "_" not in end:
+            ends = [(f"{start}_{f}", f"{end}_{f}") for f in ("L", "R")]
+        else:
+            raise TransferError(f"phase edit {spec!r}: give a foot at both ends ('MS_L-ES_R') or at neither ('MS-ES')")
+        mask = np.zeros(count, dtype=bool)
+        for a, b in ends:
+            if a not in labels or b not in labels:
+                continue
+            i = labels.index(a)
+            for step in range(count):
+                mask[(i + step) % count] = True
+                if labels[(i + step + 1) % count] == b:
+                    break
+        if not mask.any():
+            raise TransferError(f"phase edit {spec!r}: no such span in this cycle; its key times are "
+                                f"{' '.join(labels)}")
+        factors[mask] *= factor
+    return factors
+
+
+def sample_track(rotations: np.ndarray, translations: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Local pose at fractional frames (T,) of an (M, J, ·) track: translations lerped, rotations slerped."""
+    last = rotations.shape[0] - 1
+    low = np.clip(np.floor(times).astype(int), 0, last)
+    high = np.minimum(low + 1, last)
+    weight = np.clip(times - low, 0.0, 1.0)
+    rot = slerp(rotations[low], rotations[high], np.broadcast_to(weight[:, None], rotations[low].shape[:2]))
+    trans = translations[low] + (translations[high] - translations[low]) * weight[:, None, None]
+    return rot, trans
+
+
+def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
+           sources: Sequence[tuple[Cycle, Rig, BodyMeasures, float]] = (), *, method: str = "ratio",
+           stretch: dict[str, float] | None = None, fps: float | None = None) -> TimingResult:
+    """Re-time the input loop cycle with the (weighted) timing of source cycles, then apply phase edits.
+
+    With no source the input's own phase lengths are the target (phase edits only).
+    """
+    if method not in METHODS:
+        raise TransferError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
+    input_fps = input_cycle.motion.fps
+    output_fps = float(fps) if fps else input_fps
+    if not output_fps > 0:
+        raise TransferError(f"output fps must be positive, got {fps!r}")
+    weights = np.array([float(w) for *_, w in sources])
+    if len(sources) and (not np.all(np.isfinite(weights)) or np.any(weights < 0) or weights.sum() <= 0):
+        raise TransferError(f"timing weights must be non-negative with a positive sum, got {weights.tolist()}")
+    n_in = input_cycle.frames
+    input_arc = cumulative_arc(input_cycle, input_rig, input_body)
+    correspondences = [match_keytimes(input_cycle, cycle) for cycle, *_ in sources]
+    labels = [k.label for k in input_cycle.keytimes]
+    for c in correspondences:
+        labels = [x for x in labels if x in c.labels]
+    dropped = tuple(k.label for k in input_cycle.keytimes if k.label not in labels)
+    input_frames = np.array([k.frame for k in input_cycle.keytimes if k.label in labels], dtype=float)
+    input_phases = phase_lengths(input_frames, n_in)
+
+    source_phases = None
+    source_frames_total = None
+    if sources:
+        targets, totals, source_phase_list = [], [], []
+        for (cycle, rig, body, _), c in zip(sources, correspondences):
+            frames = np.array([f for x, f in zip(c.labels, c.source_frames) if x in labels])
+            source_phase_list.append(phase_lengths(frames, cycle.frames))
+            totals.append(cycle.frames / cycle.motion.fps * output_fps)
+            if method == "ratio":
+                arc = cumulative_arc(cycle, rig, body)
+                targets.append(ratio_phases(input_frames, input_arc, input_fps, frames, arc, cycle.motion.fps,
+                                            cycle.frames, output_fps))
+            else:
+                targets.append(None)
+        w = weights / weights.sum()
+        total = float(np.dot(w, totals))
+        if len(sources) == 1:
+            source_phases = source_phase_list[0]
+            source_frames_total = sources[0][0].frames
+        else:
+            source_phases = np.sum([wk * p / s[0].motion.fps * output_fps
+                                    for wk, p, s in zip(w, source_phase_list, sources)], axis=0)
+            source_frames_total = int(round(total))
+    else:
+        total = n_in / input_fps * output_fps
+        targets = [input_phases / input_fps * output_fps]
+        w = np.ones(1)
+
+    factors = parse_stretch(stretch, labels)
+    n_out = max(int(round(total)), 2)
+    out_times = np.arange(n_out + 1, dtype=float)
+    input_knots = np.append(input_frames, float(n_in))
+    if method == "ratio" or not sources:
+        target = np.sum([wk * t for wk, t in zip(w, targets)], axis=0) * factors
+        n_out = max(int(round(target.sum())), 2)
+        target = target * n_out / target.sum()
+        out_times = np.arange(n_out + 1, dtype=float)
+        target_knots = np.concatenate([[0.0], np.cumsum(target)])
+        warp = np.interp(out_times, target_knots, input_knots)
+    else:
+        warp = _arclength_warp(input_arc, sources, w, n_out)
+        if not np.allclose(factors, 1.0):
+            # Phase edits on top of the baseline: stretch the phases it produced.
+            produced = np.diff(np.interp(input_knots, warp, out_times))
+            target = produced * factors
+            n_out = max(int(round(target.sum())), 2)
+            target = target * n_out / target.sum()
+            out_times = np.arange(n_out + 1, dtype=float)
+            warp = np.interp(out_times, np.concatenate([[0.0], np.cumsum(target)]), input_knots)
+        target_knots = np.interp(input_knots, warp, np.arange(warp.size, dtype=float))
+        target = np.diff(target_knots)
+
+    rotations, translations = _extended_track(input_cycle)
+    rot, trans = sample_track(rotations, translations, warp[:-1])
+    name = f"{input_cycle.motion.name}_retimed" if input_cycle.motion.name else "retimed"
+    motion = Motion.from_pose(input_cycle.motion.skeleton, 1.0 / output_fps, rot, trans, name=name)
+    target_times = target_knots[:-1]
+    keys = {k.label: k for k in input_cycle.keytimes}
+    out_keys = [KeyTime(keys[x].kind, keys[x].foot, int(round(t)) % n_out) for x, t in zip(labels, target_times)]
+    out_cycle = Cycle(motion, input_cycle.foot, 0, n_out, out_keys, input_cycle.transform, input_cycle.root_joint, 0)
+    mirrored = any(c.mirrored for c in correspondences)
+    return TimingResult(motion, out_cycle, tuple(labels), out_keys, target_times, input_phases, source_phases,
+                        target, warp, method, source_frames_total, mirrored, dropped)
+
+
+def _arclength_warp(input_arc: np.ndarray, sources, weights: np.ndarray, n_out: int) -> np.ndarray:
+    """Fig. 3/7 baseline: output frame with normalised source arc s samples the input where its arc is s."""
+    out = np.arange(n_out + 1, dtype=float) / n_out
+    s = np.zeros(n_out + 1)
+    for (cycle, rig, body, _), wk in zip(sources, weights):
+        arc = cumulative_arc(cycle, rig, body)
+        s += wk * np.interp(out * (arc.size - 1), np.arange(arc.size), _normalised(arc))
+    frames = np.arange(input_arc.size, dtype=float)
+    return np.interp(s, _normalised(input_arc), frames)
+
+
+def _normalised(arc: np.ndarray) -> np.ndarray:
+    """Arc length scaled to [0, 1], strictly increasing (uniform time where the root stands still)."""
+    uniform = np.linspace(0.0, 1.0, arc.size)
+    if arc[-1] < 1e-6:
+        return uniform
+    return 0.99 * arc / arc[-1] + 0.01 * uniform
+
+
+def _detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
+    """Key times detected on three copies of a loop cycle, label -> frames relative to the middle copy."""
+    tripled = repeat(cycle, 3)
+    keytimes = detect_keytimes(tripled, rig, body)
+    events: dict[str, list[int]] = {}
+    for s in keytimes.stances:
+        for kind, frame in (("SS", s.ss), ("MS", s.ms), ("ES", s.es)):
+            events.setdefault(f"{kind}_{s.foot[0].upper()}", []).append(frame - cycle.frames)
+    return {label: np.array(frames, dtype=float) for label, frames in events.items()}
+
+
+def _nearest(events: dict[str, np.ndarray], labels: Sequence[str], targets: Sequence[float],
+             frames: int) -> list[float | None]:
+    found = []
+    for label, target in zip(labels, targets):
+        candidates = events.get(label, np.zeros(0))
+        if candidates.size == 0:
+            found.append(None)
+            continue
+        best = float(candidates[np.argmin(np.abs(candidates - target))])
+        found.append(best if abs(best - target) <= 0.25 * frames else None)
+    return found
+
+
+def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
+    """Key times detected on the looped output, against Eq. (1)'s targets and against the key times
+    detected the same way on the looped input cycle carried through the time warp (`expected`):
+    the latter cancels what the detector itself moves when a cycle is looped."""
+    n = result.motion.frame_count
+    found = _nearest(_detected_events(result.cycle, rig, body), result.labels, result.target_times, n)
+    input_keys = {k.label: k.frame for k in input_cycle.keytimes}
+    input_found = _nearest(_detected_events(input_cycle, rig, body), result.labels,
+                           [input_keys[x] for x in result.labels], input_cycle.frames)
+    out_frames = np.arange(result.warp.size, dtype=float)
+    expected = [None if f is None else float(np.interp(f % input_cycle.frames, result.warp, out_frames))
+                for f in input_found]
+    phases = None
+    if all(f is not None for f in found):
+        phases = [round(float(v), 4) for v in phase_lengths(np.array(found), n)]
+    return {"keytimes": found, "phases": phases,
+            "expected_keytimes": [None if e is None else round(e, 4) for e in expected],
+            "errors": [None if f is None else round(f - t, 4) for f, t in zip(found, result.target_times)],
+            "errors_expected": [None if f is None or e is None else round(f - e, 4) for f, e in zip(found, expected)]}
+
+
+def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "ratio",
+             shift: bool = True, scale: bool = True, cycles: int = 1, stretch: dict[str, float] | None = None,
+             fps: float | None = None, progress: Callable[[float, str], None] | None = None,
+             measure: bool = True) -> tuple[Motion, dict]:
+    """Re-time `input_motion` with the weighted timing of `sources`: global then upper-body transfer, repeated."""
+    from .succession import transfer_upper_body
+
+    def tell(fraction: float, message: str) -> None:
+        if progress is not None:
+            progress(fraction, message)
+
+    if cycles < 1:
+        raise TransferError(f"cycles must be at least 1, got {cycles}")
+    tell(0.0, "analysing the input")
+    target = analyse(input_motion, what="input")
+    analysed = []
+    for k, (motion, weight) in enumerate(sources):
+        tell(0.1 + 0.4 * k / max(len(sources), 1), f"analysing timing source {k + 1}")
+        what = f"timing source {k + 1}"
+        try:
+            analysis = analyse(motion, foot=target.cycle.foot, what=what)
+        except TransferError:
+            analysis = analyse(motion, what=what)   # other foot only: matched with mirrored feet
+        analysed.append((analysis, weight))
+    tell(0.5, "global timing transfer")
+    result = retime(target.cycle, target.rig, target.body,
+                    [(a.cycle, a.rig, a.body, w) for a, w in analysed], method=method, stretch=stretch, fps=fps)
+    tell(0.7, "upper-body timing transfer")
+    upper = transfer_upper_body(result, target, [(a, w) for a, w in analysed], shift=shift, scale=scale)
+    cycle = upper.cycle
+    if measure:
+        tell(0.85, "measuring the output")
+        try:
+            measured = measure_output(result, target.cycle, target.rig, target.body)
+        except (ValueError, IndexError) as error:
+            measured = {"keytimes": None, "phases": None, "error": str(error)}
+        object.__setattr__(result, "measured", measured)
+    output = repeat(cycle, cycles) if cycles > 1 else cycle.motion
+    report = result.report()
+    report["upper_body"] = upper.report
+    report["cycles"] = cycles
+    report["input_cycle"] = target.cycle.to_dict()
+    report["source_cycles"] = [a.cycle.to_dict() for a, _ in analysed]
+    report["weights"] = [float(w) for _, w in analysed]
+    tell(1.0, "done")
+    return output, report

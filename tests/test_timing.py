@@ -1,0 +1,267 @@
+"""Global timing transfer: Eq. (1) by hand, key-time matching, phase edits, blends, and the whole transfer
+on synthetic walks (known timing) and on the shared real walks."""
+from __future__ import annotations
+
+from itertools import permutations
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from locomotion.bvh import read_bvh, write_bvh
+from locomotion.cycle import KeyTime, repeat
+from locomotion.kinematics import global_pose
+from locomotion.metrics import distance_to_track, foot_skate, root_relative
+from locomotion.synth import synth_walk
+from locomotion.timing import (TransferError, analyse, cumulative_arc, match_keytimes, parse_stretch,
+                               ratio_phases, retime, transfer)
+
+LABELS = ["SS_L", "MS_L", "ES_L", "SS_R", "MS_R", "ES_R"]
+
+
+def _arc(phase_frames, phase_arcs):
+    """Cumulative arc (N + 1,) moving at constant speed inside each phase."""
+    steps = np.concatenate([np.full(n, a / n) for n, a in zip(phase_frames, phase_arcs)])
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def _fake_cycle(labels, frames, foot):
+    keys = [KeyTime(label.split("_")[0], "left" if label.endswith("L") else "right", f)
+            for label, f in zip(labels, frames)]
+    return SimpleNamespace(keytimes=keys, foot=foot)
+
+
+# ------------------------------------------------------------------ Eq. (1) by hand
+
+def test_ratio_phases_match_hand_computed_values():
+    # Input: phases 10, 10, 20 frames covering 1, 1, 2 leg lengths. Source: 5, 10, 15 frames covering 0.5, 2, 1.5.
+    input_arc = _arc([10, 10, 20], [1.0, 1.0, 2.0])
+    source_arc = _arc([5, 10, 15], [0.5, 2.0, 1.5])
+    got = ratio_phases(np.array([0, 10, 20.0]), input_arc, 30.0, np.array([0, 5, 15.0]), source_arc, 30.0, 30, 30.0)
+    # è = o ë / ö = 1*5/0.5, 1*10/2, 2*15/1.5 = 10, 5, 20; ê = 30 è / 35
+    np.testing.assert_allclose(got, [30 * 10 / 35, 30 * 5 / 35, 30 * 20 / 35])
+
+
+def test_ratio_phases_convert_fps_and_keep_source_duration_in_seconds():
+    input_arc = _arc([20, 20, 40], [1.0, 1.0, 2.0])            # the same input at 60 fps
+    source_arc = _arc([5, 10, 15], [0.5, 2.0, 1.5])            # source at 30 fps, 1 s
+    got = ratio_phases(np.array([0, 20, 40.0]), input_arc, 60.0, np.array([0, 5, 15.0]), source_arc, 30.0, 30, 120.0)
+    np.testing.assert_allclose(got, np.array([10, 5, 20]) * 120 / 35)
+    assert got.sum() == pytest.approx(120.0)
+
+
+def test_ratio_phases_fall_back_to_source_lengths_where_the_source_stands_still():
+    input_arc = _arc([10, 10, 20], [1.0, 1.0, 2.0])
+    source_arc = _arc([5, 10, 15], [0.5, 0.0, 1.5])            # no travel in phase 2
+    got = ratio_phases(np.array([0, 10, 20.0]), input_arc, 30.0, np.array([0, 5, 15.0]), source_arc, 30.0, 30, 30.0)
+    np.testing.assert_allclose(got, 30 * np.array([10, 10, 20]) / 40)
+
+
+# ------------------------------------------------------------------ correspondence and phase edits
+
+def test_match_keytimes_same_order():
+    c = match_keytimes(_fake_cycle(LABELS, [0, 4, 15, 16, 21, 31], "left"),
+                       _fake_cycle(LABELS, [0, 6, 20, 22, 28, 40], "left"))
+    assert c.labels == tuple(LABELS) and not c.mirrored and not c.dropped_input
+    np.testing.assert_array_equal(c.source_frames, [0, 6, 20, 22, 28, 40])
+
+
+def test_match_keytimes_mirrors_feet_and_drops_key_times_out_of_order():
+    source = ["SS_R", "ES_L", "MS_R", "SS_L", "ES_R", "MS_L"]   # double support: ES of the other foot first
+    c = match_keytimes(_fake_cycle(LABELS, [0, 4, 15, 16, 21, 31], "left"),
+                       _fake_cycle(source, [0, 3, 6, 20, 23, 26], "right"))
+    assert c.mirrored
+    assert c.labels == ("SS_L", "MS_L", "SS_R", "MS_R")
+    np.testing.assert_array_equal(c.source_frames, [0, 6, 20, 26])
+    assert set(c.dropped_input) == {"ES_L", "ES_R"}
+
+
+def test_match_keytimes_names_the_mismatch():
+    with pytest.raises(TransferError, match="source cycle at MS_L"):
+        match_keytimes(_fake_cycle(LABELS, [0, 4, 15, 16, 21, 31], "left"),
+                       _fake_cycle(["MS_L", "SS_L"], [0, 5], "left"))
+
+
+def test_parse_stretch_by_kind_and_by_foot():
+    np.testing.assert_array_equal(parse_stretch({"MS-ES": 1.5}, LABELS), [1, 1.5, 1, 1, 1.5, 1])
+    np.testing.assert_array_equal(parse_stretch({"MS_L-ES_L": 2, "ES_L-SS_L": 3}, LABELS), [1, 2, 3, 3, 3, 3])
+    walking = ["SS_R", "ES_L", "MS_R", "SS_L", "ES_R", "MS_L"]    # a span may cover several phases
+    np.testing.assert_array_equal(parse_stretch({"MS-ES": 2}, walking), [2, 1, 2, 2, 1, 2])
+    np.testing.assert_array_equal(parse_stretch({"MS_R-ES_L": 2}, walking), [2, 1, 2, 2, 2, 2])
+    with pytest.raises(TransferError, match="key times are SS_L MS_L"):
+        parse_stretch({"HS-ES": 2}, LABELS)
+    with pytest.raises(TransferError, match="positive"):
+        parse_stretch({"MS-ES": -1}, LABELS)
+    with pytest.raises(TransferError, match="both ends"):
+        parse_stretch({"MS_L-ES": 2}, LABELS)
+
+
+# ------------------------------------------------------------------ synthetic walks
+
+@pytest.fixture(scope="module")
+def walks():
+    out = {name: synth_walk(name, cycles=3, fps=30) for name in ("basic", "female", "tired", "jogging", "sneaky")}
+    # Another skeleton, unit and up axis: only timing may cross over.
+    out["female_cmu"] = synth_walk("female", cycles=3, fps=30, units="m", naming="cmu", up="z")
+    return out
+
+
+@pytest.fixture(scope="module")
+def analyses(walks):
+    return {name: analyse(w.motion) for name, w in walks.items()}
+
+
+def test_constant_speed_walks_keep_their_own_phase_proportions(walks, analyses):
+    # Both synthetic pelvises travel at a constant speed, so Eq. (1) reduces to e_i * N_T / N_I.
+    a, b = analyses["basic"], analyses["female_cmu"]
+    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
+    expected = result.input_phases * b.cycle.frames / a.cycle.frames
+    np.testing.assert_allclose(result.target_phases, expected, atol=0.05 * expected.max())
+    assert result.motion.frame_count == b.cycle.frames
+
+
+@pytest.mark.parametrize("pair", [("female", "basic"), ("tired", "female_cmu"), ("jogging", "basic"),
+                                  ("basic", "jogging"), ("female", "tired")])
+def test_output_key_times_where_eq1_puts_them(walks, pair):
+    output, report = transfer(walks[pair[0]].motion, [(walks[pair[1]].motion, 1.0)], shift=False, scale=False)
+    assert abs(report["output_frames"] - report["source_frames"]) <= 1
+    errors = np.array(report["output_keytime_errors"], dtype=float)
+    assert not np.isnan(errors).any(), report["output_keytimes"]
+    assert np.abs(errors).max() <= 1.0 + 1e-6, dict(zip(report["labels"], errors))
+
+
+def test_output_duration_is_the_source_cycle_duration_at_any_fps(walks):
+    source = walks["tired"].motion
+    output, report = transfer(walks["basic"].motion, [(source, 1.0)], fps=60, measure=False)
+    source_seconds = report["source_frames"] / source.fps
+    assert output.fps == pytest.approx(60.0)
+    assert abs(output.frame_count - source_seconds * 60) <= 1
+
+
+@pytest.mark.parametrize("method", ["ratio", "arclength"])
+def test_global_transfer_never_invents_poses(walks, analyses, method):
+    a, b = analyses["basic"], analyses["sneaky"]
+    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)], method=method)
+    pelvis = a.rig["pelvis"]
+    track = root_relative(global_pose(repeat(a.cycle, 2)), pelvis)[:a.cycle.frames + 1]
+    points = root_relative(global_pose(result.motion), pelvis)
+    distance = distance_to_track(points.reshape(len(points), -1), track.reshape(len(track), -1), 16)
+    # The flattened distance bounds every single joint's distance.
+    assert distance.max() < 0.01 * a.body.leg_length
+
+
+def test_arclength_baseline_follows_the_source_arc(analyses):
+    a, b = analyses["basic"], analyses["female"]
+    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)], method="arclength")
+    warp = result.warp
+    assert np.all(np.diff(warp) > 0) and warp[0] == 0 and warp[-1] == pytest.approx(a.cycle.frames)
+    assert result.motion.frame_count == b.cycle.frames
+
+
+def test_output_loops_onto_the_moved_input_cycle(analyses):
+    a, b = analyses["female"], analyses["basic"]
+    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
+    pose = global_pose(repeat(result.cycle, 2))
+    relative = root_relative(pose, a.rig["pelvis"])
+    jumps = np.linalg.norm(np.diff(relative, axis=0), axis=-1).max(axis=1)
+    n = result.motion.frame_count
+    assert jumps[n - 1] < 2.0 * np.median(jumps)
+
+
+def test_foot_skate_no_worse_than_the_input_cycle(walks, analyses):
+    for source in ("tired", "jogging"):
+        a = analyses["basic"]
+        output, _ = transfer(walks["basic"].motion, [(walks[source].motion, 1.0)], cycles=3, measure=False)
+        reference = foot_skate(repeat(a.cycle, 3), a.rig, a.body)
+        assert foot_skate(output, a.rig, a.body) <= 1.1 * reference + 0.01, source
+
+
+def test_phase_edit_without_source(walks, analyses):
+    a = analyses["basic"]
+    plain = retime(a.cycle, a.rig, a.body)
+    edited = retime(a.cycle, a.rig, a.body, stretch={"MS-ES": 2.0})
+    factors = parse_stretch({"MS-ES": 2.0}, plain.labels)
+    expected = plain.input_phases * factors
+    np.testing.assert_allclose(edited.target_phases, expected * edited.motion.frame_count / expected.sum())
+    assert abs(edited.motion.frame_count - expected.sum()) <= 0.5
+
+
+def test_phase_edit_on_top_of_a_source(analyses):
+    a, b = analyses["basic"], analyses["tired"]
+    plain = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
+    edited = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)], stretch={"ES_L-SS_L": 2})
+    ratio = edited.target_phases / plain.target_phases
+    stretched = parse_stretch({"ES_L-SS_L": 2}, plain.labels) > 1
+    assert stretched.any() and not stretched.all()
+    np.testing.assert_allclose(ratio[stretched] / ratio[~stretched].mean(), 2.0, rtol=1e-6)
+
+
+def test_timing_blend_mixes_target_phase_lengths(analyses):
+    a, b, c = analyses["basic"], analyses["tired"], analyses["female"]
+    only_b = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
+    only_c = retime(a.cycle, a.rig, a.body, [(c.cycle, c.rig, c.body, 1.0)])
+    zero_c = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0), (c.cycle, c.rig, c.body, 0.0)])
+    mixed = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 0.7), (c.cycle, c.rig, c.body, 0.3)])
+    assert only_b.labels == only_c.labels == mixed.labels
+    np.testing.assert_allclose(zero_c.target_phases, only_b.target_phases)
+    blend = 0.7 * only_b.target_phases + 0.3 * only_c.target_phases
+    np.testing.assert_allclose(mixed.target_phases, blend * mixed.motion.frame_count / blend.sum())
+    assert abs(mixed.motion.frame_count - blend.sum()) <= 0.5
+
+
+def test_bad_requests_fail_with_clear_errors(walks):
+    basic = walks["basic"].motion
+    with pytest.raises(TransferError, match="unknown method"):
+        transfer(basic, [(basic, 1.0)], method="magic")
+    with pytest.raises(TransferError, match="weights"):
+        transfer(basic, [(basic, -1.0)])
+    with pytest.raises(TransferError, match="cycles"):
+        transfer(basic, [(basic, 1.0)], cycles=0)
+    standing = basic.with_channels(np.repeat(basic.channels[:1], 60, axis=0))
+    with pytest.raises(TransferError, match="timing source 1"):
+        transfer(basic, [(standing, 1.0)])
+
+
+def test_output_keeps_skeleton_and_writes(walks):
+    output, report = transfer(walks["basic"].motion, [(walks["female_cmu"].motion, 1.0)], cycles=2)
+    assert output.skeleton.same_layout(walks["basic"].motion.skeleton)
+    again = read_bvh(write_bvh(output))
+    assert again.frame_count == 2 * report["output_frames"]
+    for key in ("input_phases", "source_phases", "target_phases", "output_phases", "output_frames",
+                "source_frames", "upper_body"):
+        assert key in report
+
+
+# ------------------------------------------------------------------ real clips
+
+SUBSET = ["walk_normal_001.bvh", "walk_tired_001.bvh", "walk_musical_001.bvh", "walk_childish_001.bvh",
+          "walk_angry_001.bvh"]
+
+
+@pytest.fixture(scope="module")
+def real_walks(shared_data):
+    return {name: read_bvh(shared_data / "bandai" / name) for name in SUBSET}
+
+
+def test_real_walk_pairs_transfer(real_walks):
+    for a, b in permutations(SUBSET, 2):
+        output, report = transfer(real_walks[a], [(real_walks[b], 1.0)], measure=False)
+        assert abs(report["output_frames"] - report["source_frames"]) <= 1, (a, b)
+        assert output.skeleton.same_layout(real_walks[a].skeleton)
+        assert {"SS_L", "SS_R"} <= set(report["labels"]), (a, b, report["labels"])
+
+
+def test_real_walk_foot_skate_and_key_times(real_walks):
+    a = analyse(real_walks["walk_normal_001.bvh"])
+    for name in ("walk_tired_001.bvh", "walk_childish_001.bvh"):
+        output, report = transfer(real_walks["walk_normal_001.bvh"], [(real_walks[name], 1.0)], cycles=3)
+        reference = foot_skate(repeat(a.cycle, 3), a.rig, a.body)
+        assert foot_skate(output, a.rig, a.body) <= 1.1 * reference + 0.01, name
+        errors = np.array(report["output_keytime_errors"], dtype=float)
+        assert np.nanmax(np.abs(errors)) <= 1.5, (name, report["labels"], errors)
+
+
+def test_real_non_walk_source_names_the_problem(real_walks, shared_data):
+    bow = read_bvh(shared_data / "bandai" / "bow_normal_001.bvh")
+    with pytest.raises(TransferError, match="timing source 1"):
+        transfer(real_walks["walk_normal_001.bvh"], [(bow, 1.0)])
