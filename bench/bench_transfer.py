@@ -1,0 +1,131 @@
+"""Temporal transfer benchmark and all-pairs run over the shared walks.
+
+    .venv/bin/python bench/bench_transfer.py [--repeats 5] [--skip-pairs]
+
+1. Speed (target < 200 ms on one core): both analyses (rig, body, key times, loop cycle), global
+   and upper-body transfer and writing BVH text, for two 10-second 120 fps clips: a synthetic pair
+   and a pair of shared clips resampled to 120 fps (cut or looped to 10 s). Best and median of
+   several runs, without and with measuring the output's key times (the report's output_phases).
+2. All ordered pairs of shared walks: failures (with their messages), time per pair, key-time
+   errors on the output (frames at 30 fps, against Eq. (1)'s targets), foot skate of the output
+   over the input cycle's, and how many key times had to be dropped because the two cycles order
+   them differently.
+"""
+from __future__ import annotations
+
+import os
+
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")   # one core, as the target says
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from itertools import permutations  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from locomotion.bvh import read_bvh, write_bvh  # noqa: E402
+from locomotion.cycle import repeat  # noqa: E402
+from locomotion.metrics import foot_skate  # noqa: E402
+from locomotion.ops import resample, sample  # noqa: E402
+from locomotion.synth import synth_walk  # noqa: E402
+from locomotion.timing import TransferError, analyse, transfer  # noqa: E402
+
+DATA = ROOT.parent / "shared" / "data" / "bandai"
+
+
+def ten_seconds(motion, fps=120.0):
+    """The clip at `fps`, cut to (or looped up to) 10 s."""
+    motion = resample(motion, fps)
+    frames = int(round(10 * fps))
+    if motion.frame_count >= frames:
+        return motion.with_channels(motion.channels[:frames])
+    # Ping-pong would reverse the walk; repeat the clip instead (a seam is fine for timing).
+    index = np.arange(frames) % motion.frame_count
+    return sample(motion, index.astype(float))
+
+
+def time_pair(a, b, repeats: int, measure: bool) -> list[float]:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        output, _ = transfer(a, [(b, 1.0)], measure=measure)
+        write_bvh(output)
+        times.append(time.perf_counter() - start)
+    return times
+
+
+def speed(repeats: int) -> None:
+    pairs = {"synthetic basic <- tired (120 fps, 10 s)": (
+        synth_walk("basic", cycles=10 / 1.15, fps=120).motion, synth_walk("tired", cycles=10 / 1.45, fps=120).motion)}
+    if DATA.is_dir():
+        pairs["shared not-confident <- sad (resampled to 120 fps, 10 s)"] = (
+            ten_seconds(read_bvh(DATA / "walk_not-confident_001.bvh")), ten_seconds(read_bvh(DATA / "walk_sad_001.bvh")))
+    for label, (a, b) in pairs.items():
+        a = a.with_channels(a.channels[:1200])
+        b = b.with_channels(b.channels[:1200])
+        for measure in (False, True):
+            times = np.array(time_pair(a, b, repeats, measure)) * 1000
+            print(f"{label}: {a.frame_count} + {b.frame_count} frames, measure={measure}: "
+                  f"best {times.min():.0f} ms, median {np.median(times):.0f} ms "
+                  f"({'meets' if times.min() < 200 else 'misses'} the 200 ms target)")
+
+
+def all_pairs() -> None:
+    if not DATA.is_dir():
+        print(f"no shared clips at {DATA}: skipping the all-pairs run")
+        return
+    walks = {p.name[:-8]: read_bvh(p) for p in sorted(DATA.glob("walk*.bvh"))}
+    inputs = {}
+    for name, motion in walks.items():
+        try:
+            inputs[name] = analyse(motion, what=name)
+        except TransferError as error:
+            print(f"cannot analyse {name}: {error}")
+    failures, times, errors, skate_ratios, dropped = [], [], [], [], 0
+    for a, b in permutations(walks, 2):
+        start = time.perf_counter()
+        try:
+            output, report = transfer(walks[a], [(walks[b], 1.0)], cycles=3)
+        except TransferError as error:
+            failures.append((a, b, str(error)))
+            continue
+        times.append(time.perf_counter() - start)
+        errors.extend(e for e in report["output_keytime_errors"] if e is not None)
+        dropped += len(report["dropped_keytimes"]) > 0
+        analysis = inputs[a]
+        reference = foot_skate(repeat(analysis.cycle, 3), analysis.rig, analysis.body)
+        skate_ratios.append(foot_skate(output, analysis.rig, analysis.body) / max(reference, 1e-9))
+    pairs = len(times) + len(failures)
+    errors = np.abs(np.array(errors))
+    skate = np.array(skate_ratios)
+    print(f"all pairs of {len(walks)} shared walks: {pairs} pairs, {len(failures)} failed, "
+          f"mean {np.mean(times) * 1000:.0f} ms per pair (with measuring, 3 cycles)")
+    for a, b, message in failures[:6]:
+        print(f"  failed {a} <- {b}: {message}")
+    if len(failures) > 6:
+        print(f"  ... {len(failures) - 6} more failures")
+    print(f"  output key times vs Eq. (1): {len(errors)} key times, within 1 frame {np.mean(errors <= 1.0001):.1%}, "
+          f"within 2 frames {np.mean(errors <= 2.0001):.1%}, max {errors.max():.1f}")
+    print(f"  foot skate output / input cycle: median {np.median(skate):.3f}, max {skate.max():.3f}, "
+          f"pairs above 1.10: {int(np.sum(skate > 1.10))}")
+    print(f"  pairs that dropped key times (orders differ between cycles): {dropped}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--skip-pairs", action="store_true")
+    args = parser.parse_args()
+    speed(args.repeats)
+    if not args.skip_pairs:
+        all_pairs()
+
+
+if __name__ == "__main__":
+    main()
