@@ -55,6 +55,8 @@ class JobRunner:
         """Create the pool and settle what a previous process left: running -> failed, queued -> run."""
         with self._lock:
             self._pool = self._new_pool()
+            for _ in range(self.settings.workers):  # start the workers now, in the background
+                self._pool.submit(worker.warm_up)
         for row in self.store.jobs_with_status(("running",)):
             self.store.finish_job(row["id"], "failed", RESTART_REASON, from_statuses=("running",))
         for row in self.store.jobs_with_status(("queued",)):

@@ -52,6 +52,11 @@ def init_worker(parent_pid: int, nice: int) -> None:
     threading.Thread(target=watch_parent, name="parent-watch", daemon=True).start()
 
 
+def warm_up() -> None:
+    """Import the pipeline in a fresh worker, so the first job does not pay for it."""
+    pipeline()
+
+
 class Progress:
     """The `progress(fraction, message="")` callable handed to pipeline functions.
 

@@ -1,0 +1,144 @@
+"""End-to-end: jobs (progress, results, reports, cancel, limits) and restarts, against a real server."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from locomotion.bvh import read_bvh, write_bvh
+from locomotion.skeleton import Motion
+from service_support import assert_problem, new_session, upload, wait_job
+
+LONG_CYCLE = 1000  # repeats: a cycle job that runs for a few seconds (about 40 MB of output)
+
+
+def start_job(client, session_id: str, **body) -> str:
+    answer = client.post(f"/v1/sessions/{session_id}/jobs", json=body)
+    assert answer.status_code == 202, answer.text
+    job_id = answer.json()["id"]
+    assert answer.json()["status"] == "queued"
+    assert answer.headers["location"] == f"/v1/sessions/{session_id}/jobs/{job_id}"
+    return job_id
+
+
+def test_cycle_job_gives_result_report_and_a_new_clip(server, shared_data):
+    session_id, client = new_session(server)
+    clip = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+    job_id = start_job(client, session_id, kind="cycle", input=clip["id"], repeat=3)
+    job = wait_job(client, session_id, job_id)
+    assert job["status"] == "succeeded", job
+    assert job["progress"] == 1.0 and job["error"] is None and job["kind"] == "cycle"
+    assert job["params"] == {"kind": "cycle", "input": clip["id"], "repeat": 3}
+    assert job["started_at"] and job["finished_at"] >= job["started_at"]
+    result = client.get(job["result"])
+    assert result.status_code == 200
+    assert 'filename="walk_normal_001_cycle.bvh"' in result.headers["content-disposition"]
+    motion = read_bvh(result.content)
+    report = client.get(job["report"]).json()
+    cycle = clip["analysis"]["cycle"]
+    assert report["repeat"] == 3
+    assert (report["cycle"]["start"], report["cycle"]["end"]) == (cycle["start"], cycle["end"])
+    assert motion.frame_count == report["output_frames"] == 3 * report["cycle"]["frames"]
+    assert motion.skeleton.names == read_bvh(shared_data / "bandai" / "walk_normal_001.bvh").skeleton.names
+    answer = client.post(f"/v1/sessions/{session_id}/clips", json={"from_job": job_id})
+    assert answer.status_code == 201, answer.text
+    made = answer.json()
+    assert made["origin"] == "job" and made["source_job"] == job_id and made["name"] == "walk_normal_001_cycle"
+    assert made["frames"] == motion.frame_count
+    assert [j["id"] for j in client.get(f"/v1/sessions/{session_id}/jobs").json()["items"]] == [job_id]
+
+
+def test_a_job_that_cannot_be_done_fails_with_the_reason(server, shared_data):
+    session_id, client = new_session(server)
+    walk = read_bvh(shared_data / "bandai" / "walk_normal_001.bvh")
+    standing = Motion(walk.skeleton, walk.frame_time, np.repeat(walk.channels[:1], 60, axis=0))
+    answer = client.post(f"/v1/sessions/{session_id}/clips", params={"name": "standing"},
+                         content=write_bvh(standing).encode())
+    assert answer.status_code == 201, answer.text
+    clip = answer.json()
+    assert clip["analysis"]["cycle"] is None and clip["analysis"]["cycle_error"]
+    job = wait_job(client, session_id, start_job(client, session_id, kind="cycle", input=clip["id"]))
+    assert job["status"] == "failed"
+    assert job["error"] and "Traceback" not in job["error"] and job["result"] is None
+    body = assert_problem(client.get(f"/v1/sessions/{session_id}/jobs/{job['id']}/result"), 409)
+    assert "failed" in body["detail"]
+    assert_problem(client.get(f"/v1/sessions/{session_id}/jobs/{job['id']}/report"), 409)
+    assert_problem(client.post(f"/v1/sessions/{session_id}/clips", json={"from_job": job["id"]}), 409)
+
+
+def test_job_requests_are_validated(server, shared_data):
+    session_id, client = new_session(server)
+    clip = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+    url = f"/v1/sessions/{session_id}/jobs"
+    for bad in ({"kind": "dance", "input": clip["id"]}, {"kind": "cycle"}, {"kind": "cycle", "input": clip["id"],
+                "repeat": 0}, {"kind": "cycle", "input": clip["id"], "colour": "red"},
+                {"kind": "transfer", "input": clip["id"]}, {"kind": "transfer", "input": clip["id"],
+                "timing": clip["id"], "method": "magic"}):
+        assert_problem(client.post(url, json=bad), 422)
+    assert_problem(client.post(url, content=b"{not json", headers={"Content-Type": "application/json"}), 422)
+    body = assert_problem(client.post(url, json={"kind": "transfer", "input": clip["id"], "timing": "c_missing"}), 404)
+    assert "c_missing" in body["detail"]
+    assert client.get(url).json() == {"items": []}
+    assert_problem(client.get(f"{url}/j_missing"), 404)
+    other_id, other = new_session(server)
+    assert_problem(other.post(f"/v1/sessions/{other_id}/jobs", json={"kind": "cycle", "input": clip["id"]}), 404)
+
+
+def test_cancel_and_in_flight_limit(start_server, shared_data):
+    single = start_server(workers=1, max_jobs_in_flight=2)
+    session_id, client = new_session(single)
+    clip = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+    long_id = start_job(client, session_id, kind="cycle", input=clip["id"], repeat=LONG_CYCLE)
+    queued_id = start_job(client, session_id, kind="cycle", input=clip["id"])
+    body = assert_problem(client.post(f"/v1/sessions/{session_id}/jobs", json={"kind": "cycle", "input": clip["id"]}),
+                          429)
+    assert body["type"] == "/problems/too-many-jobs"
+    assert int(client.post(f"/v1/sessions/{session_id}/jobs",
+                           json={"kind": "cycle", "input": clip["id"]}).headers["retry-after"]) > 0
+    # The second job waits behind the first (one worker): cancel it while queued.
+    cancelled = client.delete(f"/v1/sessions/{session_id}/jobs/{queued_id}")
+    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+    assert client.delete(f"/v1/sessions/{session_id}/jobs/{queued_id}").json()["status"] == "cancelled"
+    running = wait_job(client, session_id, long_id, until=("running", "succeeded"))
+    assert running["status"] == "running", "the long job finished before it could be cancelled"
+    body = assert_problem(client.get(f"/v1/sessions/{session_id}/jobs/{long_id}/result"), 409)
+    assert "running" in body["detail"]
+    assert client.delete(f"/v1/sessions/{session_id}/jobs/{long_id}").json()["status"] == "cancelled"
+    # Room again; the worker drops the cancelled job and runs the next one.
+    after_id = start_job(client, session_id, kind="cycle", input=clip["id"], repeat=2)
+    after = wait_job(client, session_id, after_id)
+    assert after["status"] == "succeeded"
+    for job_id in (long_id, queued_id):
+        job = client.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()
+        assert job["status"] == "cancelled" and job["result"] is None
+        assert_problem(client.get(f"/v1/sessions/{session_id}/jobs/{job_id}/result"), 409)
+        assert not (single.data_dir / "sessions" / session_id / "results" / f"{job_id}.bvh").exists()
+    body = assert_problem(client.delete(f"/v1/sessions/{session_id}/jobs/{after_id}"), 409)
+    assert body["type"] == "/problems/job-finished"
+
+
+@pytest.mark.parametrize("stop", ["kill -9", "SIGTERM"])
+def test_restart_keeps_sessions_clips_and_finished_jobs(start_server, shared_data, tmp_path, stop):
+    server = start_server(data_dir=tmp_path / "data", workers=1)
+    session_id, client = new_session(server)
+    clip = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+    done_id = start_job(client, session_id, kind="cycle", input=clip["id"], repeat=2)
+    assert wait_job(client, session_id, done_id)["status"] == "succeeded"
+    result_before = client.get(f"/v1/sessions/{session_id}/jobs/{done_id}/result").content
+    long_id = start_job(client, session_id, kind="cycle", input=clip["id"], repeat=LONG_CYCLE)
+    queued_id = start_job(client, session_id, kind="cycle", input=clip["id"], repeat=1)
+    assert wait_job(client, session_id, long_id, until=("running", "succeeded"))["status"] == "running"
+    if stop == "kill -9":
+        server.kill9()
+    else:
+        server.stop()
+    server.start()
+    client = server.client(client.headers["authorization"].split(" ", 1)[1])
+    assert client.get(f"/v1/sessions/{session_id}").json()["clips"] == 1
+    assert client.get(f"/v1/sessions/{session_id}/clips/{clip['id']}").json() == clip
+    assert client.get(f"/v1/sessions/{session_id}/jobs/{done_id}").json()["status"] == "succeeded"
+    assert client.get(f"/v1/sessions/{session_id}/jobs/{done_id}/result").content == result_before
+    interrupted = client.get(f"/v1/sessions/{session_id}/jobs/{long_id}").json()
+    assert interrupted["status"] == "failed" and "server stopped" in interrupted["error"]
+    # A job that had not started yet is run after the restart.
+    assert wait_job(client, session_id, queued_id)["status"] == "succeeded"
+    assert client.get(f"/healthz").json()["jobs_running"] == 0
