@@ -1,12 +1,12 @@
 """Reading and writing BVH in every common dialect.
 
 The hierarchy is parsed iteratively (no recursion limit); the MOTION block is parsed
-in one vectorised pass and checked line by line only with array operations.
+in chunks of whole lines by numpy and checked line by line only with array operations,
+so memory stays near the size of the file plus the frame matrix.
 """
 from __future__ import annotations
 
 import os
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,12 +60,15 @@ def _load_bytes(source: str | bytes | os.PathLike, limits: BvhLimits) -> tuple[b
         raise BvhError(f"file is {len(data)} bytes, over the limit of {limits.max_bytes}", source=label)
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
+    if b"\n" not in data and b"\r" in data:
+        data = data.replace(b"\r", b"\n")  # classic Mac line ends
     return data, label
 
 
 def _tokens_with_lines(text: str):
     """Yield (token, line) over the header, with braces split off as their own tokens."""
-    for number, line in enumerate(text.splitlines(), start=1):
+    # Split on "\n" only, so line numbers agree with the byte offsets used for the MOTION block.
+    for number, line in enumerate(text.split("\n"), start=1):
         for token in line.replace("{", " { ").replace("}", " } ").split():
             yield token, number
 
@@ -81,6 +84,7 @@ def _number(token: str, line: int, what: str, label: str) -> float:
 
 
 def _parse_hierarchy(text: str, label: str, limits: BvhLimits) -> Skeleton:
+    motion_line = text.count("\n") + 1
     tokens = list(_tokens_with_lines(text))
     if not tokens or tokens[0][0].upper() != "HIERARCHY":
         raise BvhError("missing HIERARCHY at the start of the file", tokens[0][1] if tokens else 1, label)
@@ -89,8 +93,9 @@ def _parse_hierarchy(text: str, label: str, limits: BvhLimits) -> Skeleton:
     offsets: list[list[float]] = []
     channels: list[tuple[str, ...]] = []
     end_sites: list[tuple[int, np.ndarray]] = []
-    # Stack entries: joint index, or -2 for an End Site block.
+    # Stack entries: joint index, or -2 for an End Site block; opened_on: the line of each '{'.
     stack: list[int] = []
+    opened_on: list[int] = []
     pending: tuple[str, int, int] | None = None  # (kind, joint index, line) awaiting '{'
     seen: set[str] = set()
     i, n = 1, len(tokens)
@@ -143,6 +148,7 @@ def _parse_hierarchy(text: str, label: str, limits: BvhLimits) -> Skeleton:
             if pending is None:
                 raise BvhError("'{' without a joint before it", line, label)
             stack.append(pending[1])
+            opened_on.append(pending[2])
             if len(stack) > limits.max_depth:
                 raise BvhError(f"hierarchy nested deeper than {limits.max_depth} (limit)", line, label)
             pending = None
@@ -152,6 +158,7 @@ def _parse_hierarchy(text: str, label: str, limits: BvhLimits) -> Skeleton:
             if not stack:
                 raise BvhError("unbalanced braces: '}' with no open block", line, label)
             stack.pop()
+            opened_on.pop()
         elif keyword == "OFFSET":
             if not stack:
                 raise BvhError("OFFSET outside a joint", line, label)
@@ -185,24 +192,26 @@ def _parse_hierarchy(text: str, label: str, limits: BvhLimits) -> Skeleton:
     if pending is not None:
         raise BvhError(f"file ends before the '{{' of {pending[0]}", pending[2], label)
     if stack:
-        raise BvhError(f"unbalanced braces: {len(stack)} block(s) not closed before MOTION",
-                       tokens[-1][1], label)
+        innermost = "End Site" if stack[-1] == -2 else f"joint {names[stack[-1]]!r}"
+        raise BvhError(f"unbalanced braces: {len(stack)} block(s) not closed before MOTION; the block of "
+                       f"{innermost} (line {opened_on[-1]}) has no closing '}}'",
+                       motion_line, label)
     if roots == 0:
         raise BvhError("the hierarchy has no ROOT joint", tokens[0][1], label)
     return Skeleton(tuple(names), np.array(parents), np.array(offsets), tuple(channels), tuple(end_sites))
 
 
 def _find_motion(data: bytes, label: str) -> int:
-    """Byte offset of the MOTION keyword at the start of a line."""
+    """Byte offset of the MOTION keyword, the first word on its line."""
     position = 0
     while True:
         position = data.find(b"MOTION", position)
         if position < 0:
-            lines = data.count(b"\n") + 1
-            raise BvhError("missing MOTION section", lines, label)
-        before = data[position - 1:position] if position else b"\n"
+            lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
+            raise BvhError("missing MOTION section after the hierarchy", max(lines, 1), label)
+        line_start = data.rfind(b"\n", 0, position) + 1
         after = data[position + 6:position + 7]
-        if before in (b"\n", b"\r", b" ", b"\t") and after in (b"", b"\n", b"\r", b" ", b"\t"):
+        if not data[line_start:position].strip() and after in (b"", b"\n", b"\r", b" ", b"\t"):
             return position
         position += 6
 
@@ -220,70 +229,103 @@ def _header_field(data: bytes, start: int, key: bytes, label: str) -> tuple[str,
     line_text = data[start:end].decode("utf-8", "replace").strip()
     line_number = _line_of(data, start)
     head, sep, value = line_text.partition(":")
-    if not sep or " ".join(head.split()).lower() != key.decode().lower():
+    if not sep or "".join(head.split()).lower() != key.decode().replace(" ", "").lower():
         raise BvhError(f"expected '{key.decode()}:' line, got {line_text[:60]!r}", line_number, label)
     return value.strip(), end + 1 if end < len(data) else end, line_number
 
 
-def _tokens_per_line(block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For a uint8 text block: number of tokens on each line and each line's start offset."""
-    space = (block == 32) | (block == 9) | (block == 13) | (block == 10)
-    newline = np.flatnonzero(block == 10)
-    starts_token = ~space
-    starts_token[1:] &= space[:-1]
-    line_of_token = np.searchsorted(newline, np.flatnonzero(starts_token), side="left")
-    counts = np.bincount(line_of_token, minlength=len(newline) + 1)
-    line_starts = np.concatenate([[0], newline + 1])
-    return counts, line_starts
+_CHUNK_BYTES = 1 << 18
+
+
+def _count_tokens(raw: np.ndarray) -> np.ndarray:
+    """Tokens on each line of a uint8 block that starts at a line start (whitespace: any byte <= 32)."""
+    space = raw <= 32
+    starts = np.empty(raw.size, dtype=bool)
+    starts[0] = not space[0]
+    np.greater(space[:-1], space[1:], out=starts[1:])
+    token_starts = np.flatnonzero(starts)
+    del space, starts
+    bounds = np.flatnonzero(raw == 10)
+    bounds += 1
+    bounds = np.concatenate([[0], bounds] if bounds.size and bounds[-1] == raw.size else [[0], bounds, [raw.size]])
+    return np.diff(np.searchsorted(token_starts, bounds))
+
+
+def _first_bad_token(chunk: bytes) -> tuple[int, str]:
+    """Line index (within the chunk) and text of the first token numpy cannot read as a number."""
+    for index, line in enumerate(chunk.split(b"\n")):
+        for token in line.split():
+            try:
+                parsed = np.fromstring(token, dtype=np.float64, sep=" ")
+            except ValueError:
+                parsed = None
+            if parsed is None or parsed.size != 1 or min(token) < 32:
+                return index, token.decode("utf-8", "replace")[:40]
+    return 0, chunk.split(b"\n", 1)[0].decode("utf-8", "replace")[:40]
 
 
 def _parse_frames(data: bytes, start: int, expected_frames: int, width: int, label: str,
                   first_line: int) -> np.ndarray:
-    block = data[start:]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        values = np.fromstring(block, dtype=np.float64, sep=" ") if block.strip() else np.zeros(0)
-    raw = np.frombuffer(block, dtype=np.uint8)
-    counts, line_starts = _tokens_per_line(raw)
-    nonblank = np.flatnonzero(counts)
-    total_tokens = int(counts.sum())
-    if values.size != total_tokens:
-        # fromstring stopped at a token that is not a number: find it for the message.
-        bad_index = values.size
-        cumulative = np.cumsum(counts)
-        line_index = int(np.searchsorted(cumulative, bad_index, side="right"))
-        line_start = int(line_starts[line_index])
-        line_end = block.find(b"\n", line_start)
-        text = block[line_start:line_end if line_end >= 0 else len(block)].decode("utf-8", "replace")
-        frame = int(np.searchsorted(nonblank, line_index)) + 1
-        bad_token = next((t for t in text.split() if not _is_float(t)), text.strip()[:20])
-        raise BvhError(f"frame {frame}: {bad_token!r} is not a number", first_line + line_index, label)
+    """Parse the frame lines in chunks of whole lines: numpy reads the numbers, array
+    operations check each line's value count, and memory stays near the output size."""
+    # More values than bytes/2 cannot fit in the text: then 'Frames:' is wrong and we only count.
+    plausible = expected_frames * width <= (len(data) - start) // 2 + 1
+    out = np.empty(expected_frames * width if plausible else 0)
+    frames_seen = 0
+    lines_before = 0
+    position = start
+    last_frame_line = 0
+    first_extra_line = None  # the line of frame expected_frames + 1, if the data has one
+    while position < len(data):
+        limit = position + _CHUNK_BYTES
+        if limit >= len(data):
+            end = len(data)
+        else:
+            end = data.rfind(b"\n", position, limit)
+            if end < 0:
+                end = data.find(b"\n", limit)
+            end = len(data) if end < 0 else end + 1
+        chunk = data[position:end]
+        counts = _count_tokens(np.frombuffer(chunk, dtype=np.uint8))
+        frame_lines = np.flatnonzero(counts)
+        wrong = frame_lines[counts[frame_lines] != width]
+        if wrong.size:
+            line_index = int(wrong[0])
+            frame = frames_seen + int(np.searchsorted(frame_lines, line_index)) + 1
+            raise BvhError(f"frame {frame} has {int(counts[line_index])} values, expected {width} "
+                           f"(one per channel)", first_line + lines_before + line_index, label)
+        if plausible and frames_seen + frame_lines.size <= expected_frames and frame_lines.size and width:
+            try:
+                values = np.fromstring(chunk, dtype=np.float64, sep=" ")
+            except ValueError:
+                values = None
+            if values is None or values.size != frame_lines.size * width:
+                line_index, token = _first_bad_token(chunk)
+                frame = frames_seen + int(np.searchsorted(frame_lines, line_index)) + 1
+                raise BvhError(f"frame {frame}: {token!r} is not a number",
+                               first_line + lines_before + line_index, label)
+            finite = np.isfinite(values)
+            if not finite.all():
+                bad = int(np.argmin(finite))
+                frame_in_chunk, column = divmod(bad, width)
+                raise BvhError(f"frame {frames_seen + frame_in_chunk + 1}, channel {column + 1}: "
+                               f"value {values[bad]} is not finite",
+                               first_line + lines_before + int(frame_lines[frame_in_chunk]), label)
+            out[frames_seen * width:(frames_seen + frame_lines.size) * width] = values
+        if frame_lines.size:
+            last_frame_line = lines_before + int(frame_lines[-1])
+            if first_extra_line is None and frames_seen + frame_lines.size > expected_frames:
+                first_extra_line = lines_before + int(frame_lines[expected_frames - frames_seen])
+        frames_seen += int(frame_lines.size)
+        lines_before += int(counts.size)
+        position = end
     if width == 0:
         return np.zeros((expected_frames, 0))
-    wrong = nonblank[counts[nonblank] != width]
-    if wrong.size:
-        line_index = int(wrong[0])
-        frame = int(np.searchsorted(nonblank, line_index)) + 1
-        raise BvhError(f"frame {frame} has {int(counts[line_index])} values, expected {width} "
-                       f"(one per channel)", first_line + line_index, label)
-    if nonblank.size != expected_frames:
-        raise BvhError(f"'Frames: {expected_frames}' but the file has {nonblank.size} frame lines",
-                       first_line + (int(nonblank[-1]) if nonblank.size else 0), label)
-    frames = values.reshape(expected_frames, width)
-    finite = np.isfinite(frames)
-    if not finite.all():
-        frame_index, column = np.argwhere(~finite)[0]
-        raise BvhError(f"frame {frame_index + 1}, channel {column + 1}: value is not finite",
-                       first_line + int(nonblank[frame_index]), label)
-    return frames
-
-
-def _is_float(token: str) -> bool:
-    try:
-        float(token)
-    except ValueError:
-        return False
-    return True
+    if frames_seen != expected_frames:
+        where = first_extra_line if frames_seen > expected_frames else last_frame_line
+        raise BvhError(f"'Frames: {expected_frames}' but the file has {frames_seen} frame lines",
+                       first_line + where, label)
+    return out.reshape(expected_frames, width)
 
 
 def read_bvh(source: str | bytes | os.PathLike, limits: BvhLimits = DEFAULT_LIMITS) -> Motion:
@@ -343,6 +385,9 @@ def write_bvh(motion: Motion, path: str | os.PathLike | None = None, precision: 
 
     for j, name in enumerate(sk.names):
         parent = int(sk.parents[j])
+        if parent >= 0 and parent not in open_blocks:
+            raise ValueError(f"joint {name!r} comes after its parent {sk.names[parent]!r}'s block was closed: "
+                             f"BVH needs the joints in depth-first order")
         close_until(parent)
         indent = "  " * len(open_blocks)
         lines.append(f"{indent}{'ROOT' if parent < 0 else 'JOINT'} {name}")

@@ -19,25 +19,66 @@ class Pose:
 
 def quat_to_matrix(quaternions: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (x, y, z, w) to (..., 3, 3) rotation matrices."""
-    shape = quaternions.shape[:-1]
-    return Rotation.from_quat(quaternions.reshape(-1, 4)).as_matrix().reshape(*shape, 3, 3)
+    components = np.moveaxis(np.asarray(quaternions, dtype=np.float64), -1, 0)
+    return np.moveaxis(_component_matrices(np.ascontiguousarray(components)), (0, 1), (-2, -1))
+
+
+def _component_matrices(q: np.ndarray) -> np.ndarray:
+    """(4, ...) quaternion components (x, y, z, w) to (3, 3, ...) matrices; need not be unit length."""
+    x, y, z, w = q
+    scale = 2.0 / np.maximum(x * x + y * y + z * z + w * w, 1e-300)
+    sx, sy, sz = x * scale, y * scale, z * scale
+    xx, yy, zz = x * sx, y * sy, z * sz
+    xy, xz, yz = x * sy, x * sz, y * sz
+    wx, wy, wz = w * sx, w * sy, w * sz
+    out = np.empty((3, 3) + x.shape)
+    out[0, 0] = 1.0 - (yy + zz)
+    out[0, 1] = xy - wz
+    out[0, 2] = xz + wy
+    out[1, 0] = xy + wz
+    out[1, 1] = 1.0 - (xx + zz)
+    out[1, 2] = yz - wx
+    out[2, 0] = xz - wy
+    out[2, 1] = yz + wx
+    out[2, 2] = 1.0 - (xx + yy)
+    return out
+
+
+_BLOCK_FRAMES = 1024
 
 
 def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> Pose:
     """Global positions and rotations from local quaternions (F, J, 4) and translations (F, J, 3)."""
-    local = quat_to_matrix(rotations)
+    rotations = np.asarray(rotations, dtype=np.float64)
+    translations = np.asarray(translations, dtype=np.float64)
     frames, joints = rotations.shape[:2]
-    global_rot = np.empty((frames, joints, 3, 3))
-    global_pos = np.empty((frames, joints, 3))
-    for j, parent in enumerate(skeleton.parents):
-        if parent < 0:
-            global_rot[:, j] = local[:, j]
-            global_pos[:, j] = translations[:, j]
-        else:
-            parent_rot = global_rot[:, parent]
-            global_rot[:, j] = parent_rot @ local[:, j]
-            global_pos[:, j] = global_pos[:, parent] + np.einsum("fij,fj->fi", parent_rot, translations[:, j])
-    return Pose(global_pos, global_rot)
+    if (rotations.shape != (frames, skeleton.joint_count, 4)
+            or translations.shape != (frames, skeleton.joint_count, 3)):
+        raise ValueError(f"rotations {rotations.shape} and translations {translations.shape} must be "
+                         f"(frames, {skeleton.joint_count}, 4) and (frames, {skeleton.joint_count}, 3)")
+    positions = np.empty((frames, joints, 3))
+    matrices = np.empty((frames, joints, 3, 3))
+    parents = [int(p) for p in skeleton.parents]
+    # Work in blocks of frames laid out component-major, (3, 3, J, block): every operation runs
+    # over contiguous frames and the working set stays in cache, several times faster than
+    # stacks of 3x3 matrices over the whole clip.
+    for start in range(0, frames, _BLOCK_FRAMES):
+        stop = min(start + _BLOCK_FRAMES, frames)
+        local = _component_matrices(np.ascontiguousarray(rotations[start:stop].transpose(2, 1, 0)))
+        offsets = np.ascontiguousarray(translations[start:stop].transpose(2, 1, 0))
+        global_rot = np.empty_like(local)
+        global_pos = np.empty_like(offsets)
+        for j, parent in enumerate(parents):
+            if parent < 0:
+                global_rot[:, :, j] = local[:, :, j]
+                global_pos[:, j] = offsets[:, j]
+                continue
+            parent_rot = global_rot[:, :, parent]
+            np.einsum("ilf,lkf->ikf", parent_rot, local[:, :, j], out=global_rot[:, :, j])
+            global_pos[:, j] = global_pos[:, parent] + np.einsum("ilf,lf->if", parent_rot, offsets[:, j])
+        matrices[start:stop] = global_rot.transpose(3, 2, 0, 1)
+        positions[start:stop] = global_pos.transpose(2, 1, 0)
+    return Pose(positions, matrices)
 
 
 def global_pose(motion: Motion) -> Pose:

@@ -1,6 +1,7 @@
 """Skeleton and Motion: the plain data every other module works on."""
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -10,6 +11,64 @@ from scipy.spatial.transform import Rotation
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 ALL_CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
+
+
+def euler_to_quat(order: str, degrees: np.ndarray) -> np.ndarray:
+    """Intrinsic Euler angles (F, len(order)) in degrees to quaternions (F, 4) (x, y, z, w).
+
+    Same result as scipy's Rotation.from_euler(order, degrees, degrees=True) (up to sign)
+    but composes the elemental half-angle quaternions directly, many times faster.
+    """
+    half = np.deg2rad(np.asarray(degrees, dtype=np.float64)) * 0.5
+    frames = half.shape[0]
+    if not order:
+        return np.tile([0.0, 0.0, 0.0, 1.0], (frames, 1))
+    # The first elemental rotation is the starting quaternion; the others multiply onto it.
+    zero = np.zeros(frames)
+    first = "XYZ".index(order[0].upper())
+    x, y, z = (np.sin(half[:, 0]) if first == axis else zero for axis in range(3))
+    w = np.cos(half[:, 0])
+    for k, axis in enumerate(order.upper()[1:], start=1):
+        s, c = np.sin(half[:, k]), np.cos(half[:, k])
+        # q = q * (axis rotation): the Hamilton product with a quaternion that has one vector component.
+        if axis == "X":
+            x, y, z, w = w * s + x * c, y * c + z * s, z * c - y * s, w * c - x * s
+        elif axis == "Y":
+            x, y, z, w = x * c - z * s, w * s + y * c, z * c + x * s, w * c - y * s
+        else:
+            x, y, z, w = x * c + y * s, y * c - x * s, w * s + z * c, w * c - z * s
+    return np.stack([x, y, z, w], axis=-1)
+
+
+def _wrap(degrees: np.ndarray) -> np.ndarray:
+    return (degrees + 180.0) % 360.0 - 180.0
+
+
+def quat_to_euler(order: str, quaternions: np.ndarray) -> np.ndarray:
+    """Quaternions (F, 4) to intrinsic Euler angles (F, len(order)) in degrees, continuous over frames.
+
+    Every rotation has two Tait-Bryan solutions, (a, b, c) and (a + 180, 180 - b, c + 180);
+    each frame takes the one nearer the previous frame's (a parity flip per frame, so it is
+    a cumulative sum, no frame loop), then each curve is unwrapped: no 360-degree jumps.
+    With fewer than three rotation channels the solution whose dropped angles are nearest
+    zero is kept instead.
+    """
+    order = order.upper()
+    full = order + "".join(a for a in "XYZ" if a not in order)
+    quaternions = np.asarray(quaternions, dtype=np.float64).reshape(-1, 4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # gimbal lock: scipy picks one of the equivalent solutions
+        first = Rotation.from_quat(quaternions).as_euler(full, degrees=True)
+    second = _wrap(first * np.array([1.0, -1.0, 1.0]) + np.array([180.0, 180.0, 180.0]))
+    if len(order) == 3:
+        step_same = np.abs(_wrap(np.diff(first, axis=0))).sum(axis=1)
+        step_cross = np.abs(_wrap(second[1:] - first[:-1])).sum(axis=1)
+        use_second = np.concatenate([[0], np.cumsum(step_cross < step_same)]) % 2 == 1
+    else:
+        dropped = slice(len(order), 3)
+        use_second = np.abs(second[:, dropped]).sum(axis=1) < np.abs(_wrap(first[:, dropped])).sum(axis=1)
+    chosen = np.where(use_second[:, None], second, first)[:, :len(order)]
+    return np.unwrap(chosen, period=360.0, axis=0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,11 +175,15 @@ class Motion:
         """Local translations, (F, J, 3): the OFFSET, with position channels replacing it."""
         sk = self.skeleton
         out = np.broadcast_to(sk.offsets, (self.frame_count, sk.joint_count, 3)).copy()
+        joints, axes, columns = [], [], []
         for j in range(sk.joint_count):
-            for axis, channel in enumerate(POSITION_CHANNELS):
-                column = self._joint_columns(j).get(channel)
-                if column is not None:
-                    out[:, j, axis] = self.channels[:, column]
+            for channel, column in self._joint_columns(j).items():
+                if channel in POSITION_CHANNELS:
+                    joints.append(j)
+                    axes.append(POSITION_CHANNELS.index(channel))
+                    columns.append(column)
+        if columns:
+            out[:, joints, axes] = self.channels[:, columns]
         out.setflags(write=False)
         return out
 
@@ -136,7 +199,7 @@ class Motion:
                 continue
             columns = self._joint_columns(j)
             angles = self.channels[:, [columns[axis + "rotation"] for axis in order]]
-            out[:, j] = Rotation.from_euler(order, angles, degrees=True).as_quat()
+            out[:, j] = euler_to_quat(order, angles)
         out.setflags(write=False)
         return out
 
@@ -151,15 +214,17 @@ class Motion:
         rotations = np.asarray(rotations, dtype=np.float64)
         translations = np.asarray(translations, dtype=np.float64)
         frames = rotations.shape[0]
+        joints = skeleton.joint_count
+        if rotations.shape != (frames, joints, 4) or translations.shape != (frames, joints, 3):
+            raise ValueError(f"rotations {rotations.shape} and translations {translations.shape} must be "
+                             f"(frames, {joints}, 4) and (frames, {joints}, 3)")
         values = np.zeros((frames, skeleton.channel_count))
         for j in range(skeleton.joint_count):
             start = int(skeleton.channel_starts[j])
             names = skeleton.channels[j]
             order = skeleton.rotation_order(j)
             if order:
-                full = order + "".join(a for a in "XYZ" if a not in order)
-                angles = Rotation.from_quat(rotations[:, j]).as_euler(full, degrees=True)[:, :len(order)]
-                angles = np.rad2deg(np.unwrap(np.deg2rad(angles), axis=0))
+                angles = quat_to_euler(order, rotations[:, j])
                 for k, axis in enumerate(order):
                     values[:, start + names.index(axis + "rotation")] = angles[:, k]
             for axis, channel in enumerate(POSITION_CHANNELS):

@@ -1,0 +1,137 @@
+"""Operations on whole motions, vectorised over frames: slice, concatenate, sample, resample.
+
+Times given to `sample` and `sample_pose` are fractional frame indices (0 is the first
+frame, F - 1 the last). Translations are interpolated linearly and rotations by spherical
+linear interpolation between the two neighbouring frames, per joint.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .skeleton import Motion, Skeleton
+
+__all__ = ["concatenate", "resample", "sample", "sample_pose", "slerp", "slice_motion"]
+
+# Times this close outside [0, F - 1] are rounding noise and get clamped.
+_TIME_TOLERANCE = 1e-6
+
+
+def slice_motion(motion: Motion, start: int | None = None, stop: int | None = None) -> Motion:
+    """Frames start..stop-1 (Python slice rules, negative indices count from the end)."""
+    for label, value in (("start", start), ("stop", stop)):
+        if value is not None and not isinstance(value, (int, np.integer)):
+            raise TypeError(f"slice {label} must be a whole frame index, got {value!r}")
+    return motion.with_channels(motion.channels[start:stop].copy())
+
+
+def _layout_difference(first: Skeleton, other: Skeleton) -> str | None:
+    """What differs between two skeleton layouts (None when they match)."""
+    if first.joint_count != other.joint_count:
+        return f"{other.joint_count} joints instead of {first.joint_count}"
+    for j in range(first.joint_count):
+        if first.names[j] != other.names[j]:
+            return f"joint {j} is {other.names[j]!r} instead of {first.names[j]!r}"
+        if first.parents[j] != other.parents[j]:
+            return f"joint {first.names[j]!r} has a different parent"
+        if first.channels[j] != other.channels[j]:
+            return (f"joint {first.names[j]!r} has channels {' '.join(other.channels[j]) or 'none'} "
+                    f"instead of {' '.join(first.channels[j]) or 'none'}")
+    return None
+
+
+def concatenate(motions: list[Motion] | tuple[Motion, ...]) -> Motion:
+    """Frames of every motion one after the other; all need the same skeleton layout and frame time.
+
+    The result keeps the first motion's skeleton (offsets), name and meta.
+    """
+    motions = list(motions)
+    if not motions:
+        raise ValueError("concatenate needs at least one motion")
+    first = motions[0]
+    for index, other in enumerate(motions[1:], start=1):
+        label = f"motion {index}" + (f" ({other.name})" if other.name else "")
+        difference = _layout_difference(first.skeleton, other.skeleton)
+        if difference is not None:
+            raise ValueError(f"cannot concatenate: {label} has a different skeleton layout: {difference}")
+        if not np.isclose(other.frame_time, first.frame_time, rtol=1e-6, atol=0.0):
+            raise ValueError(f"cannot concatenate: {label} has frame time {other.frame_time:g} s, "
+                             f"motion 0 has {first.frame_time:g} s (resample it first)")
+    return first.with_channels(np.concatenate([m.channels for m in motions], axis=0))
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, fraction: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions (..., 4) with fractions broadcast to (...).
+
+    Takes the shorter arc: q1 is flipped into q0's hemisphere first, since q and -q are
+    the same rotation and interpolating towards the far one would spin the long way round.
+    """
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    fraction = np.asarray(fraction, dtype=np.float64)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0.0, -q1, q1)
+    dot = np.clip(np.abs(dot), 0.0, 1.0)
+    angle = np.arccos(dot)
+    sin_angle = np.sin(angle)
+    # Nearly equal quaternions: sin(angle) -> 0, the linear blend is exact to rounding.
+    close = sin_angle < 1e-9
+    safe = np.where(close, 1.0, sin_angle)
+    w0 = np.where(close, 1.0 - fraction, np.sin((1.0 - fraction) * angle) / safe)
+    w1 = np.where(close, fraction, np.sin(fraction * angle) / safe)
+    out = w0 * q0 + w1 * q1
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def _frame_pairs(motion: Motion, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For fractional frame indices: the frame before, the frame after and the fraction between."""
+    times = np.asarray(times, dtype=np.float64)
+    if times.ndim != 1:
+        raise ValueError(f"times must be a 1-D array of frame indices, got shape {times.shape}")
+    frames = motion.frame_count
+    if frames == 0:
+        raise ValueError("cannot sample a motion with no frames")
+    if times.size:
+        if not np.isfinite(times).all():
+            raise ValueError(f"times must be finite; entry {int(np.argmin(np.isfinite(times)))} is not")
+        low, high = float(times.min()), float(times.max())
+        if low < -_TIME_TOLERANCE or high > frames - 1 + _TIME_TOLERANCE:
+            raise ValueError(f"times run from {low:g} to {high:g} but the motion has frames 0 to {frames - 1}")
+    times = np.clip(times, 0.0, frames - 1)
+    before = np.minimum(np.floor(times).astype(np.int64), max(frames - 2, 0))
+    after = np.minimum(before + 1, frames - 1)
+    return before, after, times - before
+
+
+def sample_pose(motion: Motion, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Local rotations (N, J, 4) and translations (N, J, 3) at fractional frame indices (N,)."""
+    before, after, fraction = _frame_pairs(motion, times)
+    rotations = motion.rotations
+    translations = motion.translations
+    sampled_rotations = slerp(rotations[before], rotations[after], fraction[:, None])
+    weight = fraction[:, None, None]
+    sampled_translations = (1.0 - weight) * translations[before] + weight * translations[after]
+    return sampled_rotations, sampled_translations
+
+
+def sample(motion: Motion, times: np.ndarray) -> Motion:
+    """A motion whose frame k is `motion` at fractional frame index times[k] (same frame time)."""
+    rotations, translations = sample_pose(motion, times)
+    return Motion.from_pose(motion.skeleton, motion.frame_time, rotations, translations,
+                            name=motion.name, meta=motion.meta)
+
+
+def resample(motion: Motion, fps: float) -> Motion:
+    """The same motion at another frame rate, keeping the time from the first to the last frame.
+
+    The new frame count is round((F - 1) * fps / old_fps) + 1; poses between the old
+    frames are interpolated (translations linearly, rotations by slerp).
+    """
+    if not np.isfinite(fps) or fps <= 0:
+        raise ValueError(f"fps must be a positive number, got {fps}")
+    if motion.frame_count == 0:
+        return motion.with_channels(motion.channels, frame_time=1.0 / fps)
+    span = (motion.frame_count - 1) * motion.frame_time
+    count = int(round(span * fps)) + 1
+    times = np.arange(count) * (motion.fps / fps)
+    resampled = sample(motion, np.minimum(times, motion.frame_count - 1))
+    return resampled.with_channels(resampled.channels, frame_time=1.0 / fps)
