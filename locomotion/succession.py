@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .cycle import Cycle
-from .quat import continuous
+from .quat import continuous, multiply
 from .rig import SIDES, Rig
 from .skeleton import Motion
 
@@ -47,11 +47,24 @@ class UpperBodyResult:
     report: list[dict]
 
 
+def mean_rotation(quaternions: np.ndarray) -> np.ndarray:
+    """Chordal L2 mean (4,) of (N, 4) unit quaternions: the top eigenvector of sum q q^T (as scipy's mean)."""
+    _, vectors = np.linalg.eigh(quaternions.T @ quaternions)
+    mean = vectors[:, -1]
+    return mean if mean[3] >= 0 else -mean
+
+
 def deviation(quaternions: np.ndarray) -> tuple[np.ndarray, Rotation]:
     """Rotation vectors (N, 3) of (N, 4) rotations relative to their mean rotation, and that mean."""
-    rotations = Rotation.from_quat(quaternions)
-    mean = rotations.mean()
-    return (mean.inv() * rotations).as_rotvec(), mean
+    mean = mean_rotation(quaternions)
+    conjugate = mean * np.array([-1.0, -1.0, -1.0, 1.0])
+    relative = multiply(np.broadcast_to(conjugate, quaternions.shape), quaternions)
+    relative *= np.where(relative[:, 3:] < 0, -1.0, 1.0)
+    sine = np.linalg.norm(relative[:, :3], axis=1)
+    angle = 2.0 * np.arctan2(sine, relative[:, 3])
+    # angle / sin(angle / 2) -> 2 as the rotation vanishes
+    factor = np.where(sine > 1e-12, angle / np.maximum(sine, 1e-12), 2.0)
+    return relative[:, :3] * factor[:, None], Rotation.from_quat(mean)
 
 
 def cyclic_peak(curve: np.ndarray) -> float:

@@ -12,7 +12,7 @@ cycle piecewise linearly inside phases and sampled (root lerp, rotation slerp).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -392,6 +392,97 @@ def _normalised(arc: np.ndarray) -> np.ndarray:
     return 0.99 * arc / arc[-1] + 0.01 * uniform
 
 
+def _contact_corrections(ankle: np.ndarray, toe: np.ndarray, ankle_planted: np.ndarray, toe_planted: np.ndarray,
+                         ramp: int) -> np.ndarray:
+    """(F, 3) ground-plane shifts that hold each planted ankle where it first lies flat.
+
+    While only the toe is down (push-off, or a toe strike before the heel lands) the shift is
+    held, so the foot rolls as it did; a contact without a planted ankle holds its toe instead.
+    Shifts ease in and out over `ramp` frames of the neighbouring swing so nothing jumps.
+    """
+    frames = ankle.shape[0]
+    contact = ankle_planted | toe_planted
+    padded = np.concatenate([[False], contact, [False]]).astype(np.int8)
+    runs = np.flatnonzero(np.diff(padded)).reshape(-1, 2)
+    corrections = np.zeros((frames, 3))
+    fade = np.zeros(frames)
+    for start, stop in runs:
+        span = np.arange(start, stop)
+        planted = np.flatnonzero(ankle_planted[start:stop])
+        if planted.size:
+            both = np.flatnonzero(ankle_planted[start:stop] & toe_planted[start:stop])
+            reference = start + int(both[0] if both.size else planted[0])
+            held = ankle[reference] - ankle[span]
+            # Hold the shift of the nearest planted-ankle frame over toe-only frames.
+            nearest = planted[np.clip(np.searchsorted(planted, span - start), 0, planted.size - 1)]
+            earlier = planted[np.clip(np.searchsorted(planted, span - start, side="right") - 1, 0, planted.size - 1)]
+            nearest = np.where(span - start > planted[-1], earlier, nearest)
+            held = held[nearest]
+        else:
+            held = toe[start] - toe[span]
+        corrections[span] = held
+        fade[span] = 1.0
+        for edge, direction in ((start, -1), (stop - 1, 1)):
+            for k in range(1, ramp + 1):
+                frame = edge + direction * k
+                if not 0 <= frame < frames or contact[frame]:
+                    break
+                weight = 0.5 + 0.5 * np.cos(np.pi * k / (ramp + 1))
+                if weight > fade[frame]:
+                    fade[frame] = weight
+                    corrections[frame] = corrections[edge] * weight
+    return corrections
+
+
+def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]:
+    """Hold planted feet still on the re-timed loop with two-bone IK on the legs (leg joints only).
+
+    Re-timing keeps each stance's slide but changes its duration, and slowing a landing makes
+    the detector count frames as planted that still move: both raise foot skate per second.
+    Contacts are found on three copies of the loop so that a stance over the seam is one contact.
+    """
+    from .ik import solve_leg
+    from .keytimes import KeyTimeParams, foot_signals
+    from .rig import foot_positions
+
+    motion = cycle.motion
+    n = motion.frame_count
+    tripled = repeat(cycle, 3)
+    pose3 = global_pose(tripled)
+    pose = global_pose(motion)
+    params = KeyTimeParams()
+    ramp = max(2, int(round(0.12 * motion.fps)))
+    back = cycle.transform.rotation.inv()
+    rotations = np.array(motion.rotations)
+    translations = np.array(motion.translations)
+    largest = 0.0
+    locked_frames = 0
+    for side in SIDES:
+        ankle3, toe3 = foot_positions(tripled, pose3, rig, side)
+        signals = foot_signals((ankle3, toe3), body, motion.fps, params)
+        shifts = _contact_corrections(body.horizontal(ankle3), body.horizontal(toe3), signals.ankle_planted,
+                                      signals.toe_planted, ramp)[n:2 * n]
+        shifts = body.horizontal(back.apply(shifts))   # middle copy -> the cycle's own frame
+        size = np.linalg.norm(shifts, axis=1)
+        active = size > 1e-9 * body.leg_length
+        if not active.any():
+            continue
+        largest = max(largest, float(size.max()) / body.leg_length)
+        locked_frames += int(active.sum())
+        ankle = rig[f"{side}_ankle"]
+        rotations = solve_leg(motion.skeleton, rotations, translations, rig[f"{side}_hip"], rig[f"{side}_knee"],
+                              ankle, pose.positions[:, ankle] + shifts, active.astype(float))
+    legs = sorted({rig[f"{side}_{role}"] for side in SIDES for role in ("hip", "knee", "ankle")})
+    rebuilt = Motion.from_pose(motion.skeleton, motion.frame_time, rotations, translations)
+    channels = motion.channels.copy()
+    starts = motion.skeleton.channel_starts
+    for joint in legs:
+        columns = [starts[joint] + k for k, name in enumerate(motion.skeleton.channels[joint]) if name.endswith("rotation")]
+        channels[:, columns] = rebuilt.channels[:, columns]
+    locked = Motion(motion.skeleton, motion.frame_time, channels, name=motion.name, meta=dict(motion.meta))
+    return locked, {"largest_correction": round(largest, 6), "frames": locked_frames}
+
+
 def _detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
     """Key times detected on three copies of a loop cycle, label -> frames relative to the middle copy."""
     tripled = repeat(cycle, 3)
@@ -440,7 +531,7 @@ def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: Bod
 def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "ratio",
              shift: bool = True, scale: bool = True, cycles: int = 1, stretch: dict[str, float] | None = None,
              fps: float | None = None, progress: Callable[[float, str], None] | None = None,
-             measure: bool = True) -> tuple[Motion, dict]:
+             measure: bool = True, lock: bool = True) -> tuple[Motion, dict]:
     """Re-time `input_motion` with the weighted timing of `sources`: global then upper-body transfer, repeated."""
     from .succession import transfer_upper_body
 
@@ -464,6 +555,11 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     tell(0.5, "global timing transfer")
     result = retime(target.cycle, target.rig, target.body,
                     [(a.cycle, a.rig, a.body, w) for a, w in analysed], method=method, stretch=stretch, fps=fps)
+    foot_lock = None
+    if lock:
+        tell(0.6, "locking planted feet")
+        locked, foot_lock = lock_feet(result.cycle, target.rig, target.body)
+        result = replace(result, motion=locked, cycle=replace(result.cycle, motion=locked))
     tell(0.7, "upper-body timing transfer")
     upper = transfer_upper_body(result, target, [(a, w) for a, w in analysed], shift=shift, scale=scale)
     cycle = upper.cycle
@@ -478,6 +574,7 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     report = result.report()
     report["upper_body"] = upper.report
     report["cycles"] = cycles
+    report["foot_lock"] = foot_lock
     report["input_cycle"] = target.cycle.to_dict()
     report["source_cycles"] = [a.cycle.to_dict() for a, _ in analysed]
     report["weights"] = [float(w) for _, w in analysed]

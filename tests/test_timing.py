@@ -265,3 +265,24 @@ def test_real_non_walk_source_names_the_problem(real_walks, shared_data):
     bow = read_bvh(shared_data / "bandai" / "bow_normal_001.bvh")
     with pytest.raises(TransferError, match="timing source 1"):
         transfer(real_walks["walk_normal_001.bvh"], [(bow, 1.0)])
+
+
+def test_foot_lock_moves_only_the_legs_and_holds_planted_ankles(analyses):
+    from dataclasses import replace
+
+    from locomotion.metrics import planted_speeds
+    from locomotion.timing import lock_feet
+    a, b = analyses["basic"], analyses["sneaky"]
+    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
+    locked, info = lock_feet(result.cycle, a.rig, a.body)
+    skeleton = locked.skeleton
+    legs = {a.rig[f"{side}_{role}"] for side in ("left", "right") for role in ("hip", "knee", "ankle")}
+    starts = skeleton.channel_starts
+    others = np.concatenate([np.arange(starts[j], starts[j + 1]) for j in range(skeleton.joint_count) if j not in legs])
+    assert np.array_equal(locked.channels[:, others], result.motion.channels[:, others])
+    assert info["frames"] > 0 and info["largest_correction"] < 0.05
+
+    def ankle_skate(motion):
+        speeds, planted = planted_speeds(repeat(replace(result.cycle, motion=motion), 3), a.rig, a.body)
+        return float(speeds[:, [0, 2]][planted[:, [0, 2]]].mean())
+    assert ankle_skate(locked) < 0.5 * ankle_skate(result.motion)
