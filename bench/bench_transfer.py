@@ -87,7 +87,7 @@ def all_pairs() -> None:
             inputs[name] = analyse(motion, what=name)
         except TransferError as error:
             print(f"cannot analyse {name}: {error}")
-    failures, times, errors, skate_ratios, dropped = [], [], [], [], 0
+    failures, times, errors, skate_ratios, dropped, corrections = [], [], [], [], 0, []
     for a, b in permutations(walks, 2):
         start = time.perf_counter()
         try:
@@ -98,6 +98,7 @@ def all_pairs() -> None:
         times.append(time.perf_counter() - start)
         errors.extend(e for e in report["output_keytime_errors"] if e is not None)
         dropped += len(report["dropped_keytimes"]) > 0
+        corrections.append(report["foot_lock"]["largest_correction"])
         analysis = inputs[a]
         reference = foot_skate(repeat(analysis.cycle, 3), analysis.rig, analysis.body)
         skate_ratios.append(foot_skate(output, analysis.rig, analysis.body) / max(reference, 1e-9))
@@ -114,6 +115,8 @@ def all_pairs() -> None:
           f"within 2 frames {np.mean(errors <= 2.0001):.1%}, max {errors.max():.1f}")
     print(f"  foot skate output / input cycle: median {np.median(skate):.3f}, max {skate.max():.3f}, "
           f"pairs above 1.10: {int(np.sum(skate > 1.10))}")
+    print(f"  foot lock, largest ankle correction per pair (leg lengths): median {np.median(corrections):.3f}, "
+          f"max {np.max(corrections):.3f}")
     print(f"  pairs that dropped key times (orders differ between cycles): {dropped}")
 
 

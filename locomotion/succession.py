@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from .cycle import Cycle
 from .quat import continuous, multiply
 from .rig import SIDES, Rig
-from .skeleton import Motion
+from .skeleton import Motion, quat_to_euler
 
 if TYPE_CHECKING:
     from .timing import Analysis, TimingResult
@@ -214,12 +214,22 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
                        "shift_frames": shift_frames, "scale": round(applied_scale, 6),
                        "delta": round(delta, 6)})
 
-    channels = motion.channels.copy()
-    if changed:
-        rebuilt = Motion.from_pose(skeleton, motion.frame_time, rotations, np.array(motion.translations))
-        starts = skeleton.channel_starts
-        for joint in changed:
-            columns = [starts[joint] + k for k, name in enumerate(skeleton.channels[joint]) if name.endswith("rotation")]
-            channels[:, columns] = rebuilt.channels[:, columns]
-    out = Motion(skeleton, motion.frame_time, channels, name=motion.name, meta=dict(motion.meta))
+    out = with_rotations(motion, sorted(changed), rotations)
     return UpperBodyResult(out, replace(result.cycle, motion=out), report)
+
+
+def with_rotations(motion: Motion, joints: Sequence[int], rotations: np.ndarray) -> Motion:
+    """The motion with the rotation channels of `joints` taken from (F, J, 4) quaternions; every other
+    channel keeps its exact bits."""
+    skeleton = motion.skeleton
+    channels = motion.channels.copy()
+    starts = skeleton.channel_starts
+    for joint in joints:
+        order = skeleton.rotation_order(joint)
+        if not order:
+            continue
+        angles = quat_to_euler(order, rotations[:, joint])
+        names = skeleton.channels[joint]
+        for k, axis in enumerate(order):
+            channels[:, starts[joint] + names.index(axis + "rotation")] = angles[:, k]
+    return Motion(skeleton, motion.frame_time, channels, name=motion.name, meta=dict(motion.meta))

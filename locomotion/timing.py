@@ -445,20 +445,25 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
     from .keytimes import KeyTimeParams, foot_signals
     from .rig import foot_positions
 
+    from .succession import with_rotations
+
     motion = cycle.motion
     n = motion.frame_count
-    tripled = repeat(cycle, 3)
-    pose3 = global_pose(tripled)
     pose = global_pose(motion)
     params = KeyTimeParams()
     ramp = max(2, int(round(0.12 * motion.fps)))
-    back = cycle.transform.rotation.inv()
+    once = cycle.transform
+    twice = once.then(once)
+    back = once.rotation.inv()
     rotations = np.array(motion.rotations)
     translations = np.array(motion.translations)
     largest = 0.0
     locked_frames = 0
     for side in SIDES:
-        ankle3, toe3 = foot_positions(tripled, pose3, rig, side)
+        # Three copies laid end to end, from the ground transform alone (no second forward kinematics).
+        ankle, toe = foot_positions(motion, pose, rig, side)
+        ankle3 = np.concatenate([ankle, once.apply(ankle), twice.apply(ankle)])
+        toe3 = np.concatenate([toe, once.apply(toe), twice.apply(toe)])
         signals = foot_signals((ankle3, toe3), body, motion.fps, params)
         shifts = _contact_corrections(body.horizontal(ankle3), body.horizontal(toe3), signals.ankle_planted,
                                       signals.toe_planted, ramp)[n:2 * n]
@@ -469,17 +474,11 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
             continue
         largest = max(largest, float(size.max()) / body.leg_length)
         locked_frames += int(active.sum())
-        ankle = rig[f"{side}_ankle"]
+        ankle_joint = rig[f"{side}_ankle"]
         rotations = solve_leg(motion.skeleton, rotations, translations, rig[f"{side}_hip"], rig[f"{side}_knee"],
-                              ankle, pose.positions[:, ankle] + shifts, active.astype(float))
+                              ankle_joint, ankle + shifts, active.astype(float))
     legs = sorted({rig[f"{side}_{role}"] for side in SIDES for role in ("hip", "knee", "ankle")})
-    rebuilt = Motion.from_pose(motion.skeleton, motion.frame_time, rotations, translations)
-    channels = motion.channels.copy()
-    starts = motion.skeleton.channel_starts
-    for joint in legs:
-        columns = [starts[joint] + k for k, name in enumerate(motion.skeleton.channels[joint]) if name.endswith("rotation")]
-        channels[:, columns] = rebuilt.channels[:, columns]
-    locked = Motion(motion.skeleton, motion.frame_time, channels, name=motion.name, meta=dict(motion.meta))
+    locked = with_rotations(motion, legs, rotations) if locked_frames else motion
     return locked, {"largest_correction": round(largest, 6), "frames": locked_frames}
 
 
@@ -556,6 +555,7 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     result = retime(target.cycle, target.rig, target.body,
                     [(a.cycle, a.rig, a.body, w) for a, w in analysed], method=method, stretch=stretch, fps=fps)
     foot_lock = None
+    unlocked = result
     if lock:
         tell(0.6, "locking planted feet")
         locked, foot_lock = lock_feet(result.cycle, target.rig, target.body)
@@ -563,16 +563,22 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     tell(0.7, "upper-body timing transfer")
     upper = transfer_upper_body(result, target, [(a, w) for a, w in analysed], shift=shift, scale=scale)
     cycle = upper.cycle
+    global_errors = None
     if measure:
         tell(0.85, "measuring the output")
         try:
             measured = measure_output(result, target.cycle, target.rig, target.body)
+            # The foot lock holds ankles still, which can move where the detector sees a foot lift:
+            # the time warp itself is judged before it.
+            global_errors = (measure_output(unlocked, target.cycle, target.rig, target.body)["errors"]
+                             if lock else measured["errors"])
         except (ValueError, IndexError) as error:
             measured = {"keytimes": None, "phases": None, "error": str(error)}
-        object.__setattr__(result, "measured", measured)
+        result = replace(result, measured=measured)
     output = repeat(cycle, cycles) if cycles > 1 else cycle.motion
     report = result.report()
     report["upper_body"] = upper.report
+    report["global_keytime_errors"] = global_errors
     report["cycles"] = cycles
     report["foot_lock"] = foot_lock
     report["input_cycle"] = target.cycle.to_dict()

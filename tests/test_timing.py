@@ -257,8 +257,10 @@ def test_real_walk_foot_skate_and_key_times(real_walks):
         output, report = transfer(real_walks["walk_normal_001.bvh"], [(real_walks[name], 1.0)], cycles=3)
         reference = foot_skate(repeat(a.cycle, 3), a.rig, a.body)
         assert foot_skate(output, a.rig, a.body) <= 1.1 * reference + 0.01, name
-        errors = np.array(report["output_keytime_errors"], dtype=float)
+        errors = np.array(report["global_keytime_errors"], dtype=float)
         assert np.nanmax(np.abs(errors)) <= 1.5, (name, report["labels"], errors)
+        locked = np.array(report["output_keytime_errors"], dtype=float)
+        assert np.nanmax(np.abs(locked)) <= 3.0, (name, report["labels"], locked)
 
 
 def test_real_non_walk_source_names_the_problem(real_walks, shared_data):
