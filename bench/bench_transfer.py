@@ -87,7 +87,7 @@ def all_pairs() -> None:
             inputs[name] = analyse(motion, what=name)
         except TransferError as error:
             print(f"cannot analyse {name}: {error}")
-    failures, times, errors, skate_ratios, dropped, corrections = [], [], [], [], 0, []
+    failures, times, errors, skate_ratios, dropped, corrections, warp_errors = [], [], [], [], 0, [], []
     for a, b in permutations(walks, 2):
         start = time.perf_counter()
         try:
@@ -97,6 +97,7 @@ def all_pairs() -> None:
             continue
         times.append(time.perf_counter() - start)
         errors.extend(e for e in report["output_keytime_errors"] if e is not None)
+        warp_errors.extend(e for e in report["global_keytime_errors"] or [] if e is not None)
         dropped += len(report["dropped_keytimes"]) > 0
         corrections.append(report["foot_lock"]["largest_correction"])
         analysis = inputs[a]
@@ -111,8 +112,11 @@ def all_pairs() -> None:
         print(f"  failed {a} <- {b}: {message}")
     if len(failures) > 6:
         print(f"  ... {len(failures) - 6} more failures")
-    print(f"  output key times vs Eq. (1): {len(errors)} key times, within 1 frame {np.mean(errors <= 1.0001):.1%}, "
+    print(f"  output key times (final output) vs Eq. (1): {len(errors)} key times, within 1 frame {np.mean(errors <= 1.0001):.1%}, "
           f"within 2 frames {np.mean(errors <= 2.0001):.1%}, max {errors.max():.1f}")
+    warp_errors = np.abs(np.array(warp_errors))
+    print(f"  same before the foot lock (the time warp alone): within 1 frame {np.mean(warp_errors <= 1.0001):.1%}, "
+          f"within 2 frames {np.mean(warp_errors <= 2.0001):.1%}, max {warp_errors.max():.1f}")
     print(f"  foot skate output / input cycle: median {np.median(skate):.3f}, max {skate.max():.3f}, "
           f"pairs above 1.10: {int(np.sum(skate > 1.10))}")
     print(f"  foot lock, largest ankle correction per pair (leg lengths): median {np.median(corrections):.3f}, "
