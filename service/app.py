@@ -13,16 +13,16 @@ import re
 import sqlite3
 import time
 import unicodedata
+from urllib.parse import quote
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends, FastAPI, Query, Request, Response
-from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import TypeAdapter, ValidationError
 from starlette.concurrency import run_in_threadpool
@@ -31,7 +31,7 @@ from starlette.datastructures import UploadFile
 from . import __version__
 from .analysis import describe, parse_bvh, pipeline, user_errors
 from .config import Settings
-from .examples import ExampleClip, ensure_examples
+from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
 from .limits import BodyLimitMiddleware
 from .models import (Clip, ClipFromJob, ClipList, ClipSummary, Health, Job, JobAccepted, JobList, JobReport,
@@ -149,17 +149,49 @@ def _loads(text: str | None) -> Any:
     return json.loads(text) if text else None
 
 
+def iso(seconds: float | None) -> str | None:
+    """UTC timestamp as pydantic writes it (2024-05-01T12:00:00.123456Z)."""
+    return None if seconds is None else timestamp(seconds).isoformat().replace("+00:00", "Z")
+
+
 def clip_summary(row: sqlite3.Row) -> dict:
     info = json.loads(row["info"])
-    return {"id": row["id"], "name": row["name"], "origin": row["origin"], "created_at": timestamp(row["created_at"]),
+    return {"id": row["id"], "name": row["name"], "origin": row["origin"], "created_at": iso(row["created_at"]),
             "size": row["size"], "frames": info.get("frames", 0), "fps": info.get("fps", 0.0),
             "duration": info.get("duration", 0.0), "joints": info.get("joints", 0), "source_job": row["source_job"],
             "keytimes_overridden": bool(row["overridden"] if "overridden" in row.keys() else row["stances"])}
 
 
-def clip_document(row: sqlite3.Row) -> dict:
-    return {**clip_summary(row), "roles": _loads(row["roles"]), "info": json.loads(row["info"]),
-            "analysis": json.loads(row["analysis"])}
+def clip_json(row: sqlite3.Row) -> bytes:
+    """The Clip document; the stored info and analysis JSON go in verbatim (reads are the hot path)."""
+    head = json.dumps({**clip_summary(row), "roles": _loads(row["roles"])}, separators=(",", ":"))
+    return f'{head[:-1]},"info":{row["info"]},"analysis":{row["analysis"]}}}'.encode()
+
+
+SMALL_FILE = 1 << 20  # read smaller files at once; stream bigger ones from a thread
+
+
+def content_disposition(filename: str) -> str:
+    quoted = quote(filename)
+    return f'attachment; filename="{filename}"' if quoted == filename else f"attachment; filename*=utf-8''{quoted}"
+
+
+def bvh_file(path: Path, filename: str) -> Response:
+    """A BVH download with a file name (Content-Disposition: attachment)."""
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise ApiError("not-found", f"the BVH file of {filename} is missing from the data directory") from None
+    if size > SMALL_FILE:
+        return FileResponse(path, media_type=BVH_MEDIA_TYPE, filename=filename)
+    return Response(path.read_bytes(), media_type=BVH_MEDIA_TYPE,
+                    headers={"Content-Disposition": content_disposition(filename)})
+
+
+def json_response(body: bytes | dict, status: int = 200, headers: dict | None = None) -> Response:
+    if isinstance(body, dict):
+        body = json.dumps(body, separators=(",", ":")).encode()
+    return Response(body, status_code=status, headers=headers, media_type="application/json")
 
 
 @dataclass
@@ -191,7 +223,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         store.initialise()
         await run_in_threadpool(pipeline)  # import the library now, not in the first upload
         if settings.examples:
-            ctx.examples = await run_in_threadpool(ensure_examples, settings.example_root, limits)
+            examples = await run_in_threadpool(ensure_examples, settings.example_root, limits)
+            ctx.examples = await run_in_threadpool(adopt_examples, examples, settings.data_dir / "library")
         ctx.runner.start()
         await run_in_threadpool(cleanup)
         task = asyncio.create_task(cleanup_loop())
@@ -237,8 +270,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.context = ctx
     bearer = HTTPBearer(auto_error=False, description="the `token` from POST /v1/sessions")
 
-    def current_session(sid: str, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
-                        ) -> sqlite3.Row:
+    async def current_session(sid: str,
+                              credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+                              ) -> sqlite3.Row:
+        # On the event loop: one indexed SQLite read is cheaper than a hop to the thread pool.
         if credentials is None or not credentials.credentials:
             raise ApiError("unauthorized", "send the session token as 'Authorization: Bearer <token>'",
                            headers={"WWW-Authenticate": "Bearer"})
@@ -269,8 +304,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         succeeded = row["status"] == "succeeded"
         return {"id": row["id"], "kind": row["kind"], "status": row["status"],
                 "progress": min(max(float(row["progress"]), 0.0), 1.0), "message": row["message"] or "",
-                "error": row["error"], "created_at": timestamp(row["created_at"]),
-                "started_at": timestamp(row["started_at"]), "finished_at": timestamp(row["finished_at"]),
+                "error": row["error"], "created_at": iso(row["created_at"]),
+                "started_at": iso(row["started_at"]), "finished_at": iso(row["finished_at"]),
                 "params": json.loads(row["params"])["request"],
                 "result": f"{base}/result" if succeeded else None, "report": f"{base}/report" if succeeded else None}
 
@@ -282,7 +317,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                            f"{settings.max_clips_per_session}: delete some first")
 
     def store_clip(session_id: str, data: bytes, name: str, roles: dict | None, origin: str,
-                   source_job: str | None = None) -> dict:
+                   source_job: str | None = None) -> tuple[str, bytes]:
         """Parse, analyse and keep a clip (runs in the thread pool: analysis is CPU work)."""
         check_clip_room(session_id)
         motion = parse_bvh(data, name, limits)
@@ -300,9 +335,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         except BaseException:
             path.unlink(missing_ok=True)
             raise
-        return clip_document(store.get_clip(session_id, clip_id))
+        return clip_id, clip_json(store.get_clip(session_id, clip_id))
 
-    def clip_from_job(session_id: str, request: ClipFromJob) -> dict:
+    def clip_from_job(session_id: str, request: ClipFromJob) -> tuple[str, bytes]:
         job = store.get_job(session_id, request.from_job)
         if job is None:
             raise ApiError("not-found", f"no job {request.from_job} in this session")
@@ -374,7 +409,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 payload = ClipFromJob.model_validate_json(await request.body())
             except ValidationError as error:
                 raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in error.errors()]) from None
-            document = await run_in_threadpool(clip_from_job, session["id"], payload)
+            clip_id, document = await run_in_threadpool(clip_from_job, session["id"], payload)
         else:
             if media_type == "multipart/form-data":
                 form = await request.form(max_files=2, max_fields=16)
@@ -389,32 +424,31 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 if not name:
                     raise _invalid(["query", "name"], "a raw BVH body needs the clip name as ?name=")
                 name = clean_name(name)
-            document = await run_in_threadpool(store_clip, session["id"], data, name, parse_roles(roles), "upload")
-        return JSONResponse(jsonable_encoder(Clip.model_validate(document)), status_code=201,
-                            headers={"Location": f"/v1/sessions/{session['id']}/clips/{document['id']}"})
+            clip_id, document = await run_in_threadpool(store_clip, session["id"], data, name, parse_roles(roles),
+                                                        "upload")
+        return json_response(document, 201, headers={"Location": f"/v1/sessions/{session['id']}/clips/{clip_id}"})
 
     @api.get("/sessions/{sid}/clips", tags=["clips"], summary="List the clips", response_model=ClipList,
              responses={**ok(ClipList), **problems(401, 404, 422)})
-    def list_clips(session: SessionRow) -> dict:
-        return {"items": [clip_summary(row) for row in store.list_clips(session["id"])]}
+    async def list_clips(session: SessionRow) -> Response:
+        return json_response({"items": [clip_summary(row) for row in store.list_clips(session["id"])]})
 
     @api.get("/sessions/{sid}/clips/{cid}", tags=["clips"], summary="Get a clip with its analysis",
              response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422)})
-    def get_clip(session: SessionRow, cid: str) -> dict:
-        return clip_document(clip_row(session["id"], cid))
+    async def get_clip(session: SessionRow, cid: str) -> Response:
+        return json_response(clip_json(clip_row(session["id"], cid)))
 
     @api.get("/sessions/{sid}/clips/{cid}/bvh", tags=["clips"], summary="Download a clip's BVH",
              response_class=FileResponse, responses={**bvh_response("The BVH file"), **problems(401, 404, 422)})
-    def get_clip_bvh(session: SessionRow, cid: str) -> FileResponse:
+    async def get_clip_bvh(session: SessionRow, cid: str) -> Response:
         row = clip_row(session["id"], cid)
-        return FileResponse(store.clip_path(session["id"], cid), media_type=BVH_MEDIA_TYPE,
-                            filename=f"{row['name']}.bvh")
+        return bvh_file(store.clip_path(session["id"], cid), f"{row['name']}.bvh")
 
     @api.patch("/sessions/{sid}/clips/{cid}/keytimes", tags=["clips"], summary="Override a clip's key times",
                description="Replace the detected stances (SS, MS, ES per foot, in frames); the phases and the "
                            "loop cycle are recomputed from them. `{\"stances\": null}` goes back to detection.",
                response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422)})
-    def patch_keytimes(session: SessionRow, cid: str, patch: Annotated[KeytimesPatch, Body()]) -> dict:
+    def patch_keytimes(session: SessionRow, cid: str, patch: Annotated[KeytimesPatch, Body()]) -> Response:
         row = clip_row(session["id"], cid)
         stances = None if patch.stances is None else [s.model_dump(exclude_none=True) for s in patch.stances]
         frames = json.loads(row["info"]).get("frames", 0)
@@ -426,7 +460,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         motion = parse_bvh(data, row["name"], limits)
         _, analysis = describe(motion, _loads(row["roles"]), stances)
         store.update_clip_analysis(session["id"], cid, analysis, stances)
-        return clip_document(clip_row(session["id"], cid))
+        return json_response(clip_json(clip_row(session["id"], cid)))
 
     @api.delete("/sessions/{sid}/clips/{cid}", tags=["clips"], status_code=204, summary="Delete a clip",
                 response_class=Response, responses={204: {"description": "Deleted"}, **problems(401, 404, 422)})
@@ -482,8 +516,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @api.get("/sessions/{sid}/jobs/{jid}", tags=["jobs"], summary="Get a job's status and progress",
              response_model=Job, responses={**ok(Job), **problems(401, 404, 422)})
-    def get_job(session: SessionRow, jid: str) -> dict:
-        return job_document(job_row(session["id"], jid))
+    async def get_job(session: SessionRow, jid: str) -> Response:
+        return json_response(job_document(job_row(session["id"], jid)))
 
     def finished_job(session_id: str, job_id: str) -> sqlite3.Row:
         row = job_row(session_id, job_id)
@@ -499,7 +533,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         path = store.result_path(session["id"], jid)
         if not path.is_file():
             raise ApiError("not-found", f"the result file of job {jid} is missing")
-        return FileResponse(path, media_type=BVH_MEDIA_TYPE, filename=f"{row['result_name'] or jid}.bvh")
+        return bvh_file(path, f"{row['result_name'] or jid}.bvh")
 
     @api.get("/sessions/{sid}/jobs/{jid}/report", tags=["jobs"], summary="Get a job's report",
              response_model=JobReport, responses={**ok(JobReport), **problems(401, 404, 409, 422)})

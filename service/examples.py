@@ -102,3 +102,23 @@ def ensure_examples(root: Path, limits: BvhLimits) -> list[ExampleClip]:
             shutil.rmtree(old, ignore_errors=True)
     log.info("example library generated: %d clips in %s", len(entries), folder)
     return _read_manifest(folder)
+
+
+def adopt_examples(examples: list[ExampleClip], folder: Path) -> list[ExampleClip]:
+    """Hard-link the examples into this server's own `folder`, so another server sharing the
+    examples cache can replace its version without pulling files from under this one."""
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    adopted = []
+    for example in examples:
+        target = folder / example.path.name
+        try:
+            try:
+                os.link(example.path, target)
+            except OSError:
+                shutil.copyfile(example.path, target)
+        except OSError as error:
+            log.warning("example %s left out: %s", example.name, error)
+            continue
+        adopted.append(ExampleClip(example.name, target, example.size, example.info, example.analysis))
+    return adopted

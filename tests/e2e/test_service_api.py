@@ -271,6 +271,7 @@ def test_new_sessions_get_the_example_library(server):
     examples = httpx.get(f"{server.url}/healthz").json()["examples"]
     assert examples > 0
     answer = httpx.post(f"{server.url}/v1/sessions")
+    assert answer.status_code == 201, answer.text
     assert answer.json()["clips"] == examples
     session_id, token = answer.json()["id"], answer.json()["token"]
     client = server.client(token)
