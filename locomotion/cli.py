@@ -18,7 +18,7 @@ class CliError(Exception):
 
 
 class ProgressBar:
-    """A one-line progress bar on stderr (silent when stderr is not a terminal unless forced)."""
+    """A progress bar on stderr: redrawn in place on a terminal, one line per step otherwise."""
 
     def __init__(self, label: str, stream=None, width: int = 30):
         self.label = label
@@ -34,8 +34,12 @@ class ProgressBar:
             return
         self.last = percent
         bar = "#" * filled + "-" * (self.width - filled)
-        end = "\n" if fraction >= 1.0 else ""
-        self.stream.write(f"\r{self.label} [{bar}] {percent:3d}% {message[:40]:<40}{end}")
+        line = f"{self.label} [{bar}] {percent:3d}% {message[:40]}"
+        if self.stream.isatty():
+            # Redraw in place; the last update ends the line so later output starts clean.
+            self.stream.write(f"\r{line:<80}" + ("\n" if fraction >= 1.0 else ""))
+        else:
+            self.stream.write(line + "\n")  # logs and pipes get one line per step
         self.stream.flush()
 
 

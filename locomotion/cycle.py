@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from .ik import solve_leg
 from .keytimes import KeyTimeParams, KeyTimes, Stance, foot_signals
 from .kinematics import Pose, global_pose
-from .metrics import planted_speeds
+from .metrics import foot_skate, planted_speeds
 from .quat import continuous, multiply, slerp
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
 from .skeleton import Motion
@@ -192,17 +192,17 @@ def dtw_path(cost: np.ndarray) -> tuple[np.ndarray, float]:
         j = diagonal - i
         best = np.minimum(np.minimum(total[i - 1, j - 1], total[i - 1, j]), total[i, j - 1])
         total[i, j] = cost[i - 1, j - 1] + best
+    table = total.tolist()  # the walk back is scalar work: plain floats are several times faster
     i, j = rows, cols
     matched: list[list[int]] = [[] for _ in range(rows)]
     steps = 0
     while i > 0 and j > 0:
         matched[i - 1].append(j - 1)
         steps += 1
-        moves = (total[i - 1, j - 1], total[i - 1, j], total[i, j - 1])
-        best_move = int(np.argmin(moves))
-        if best_move == 0:
+        diagonal, up, left = table[i - 1][j - 1], table[i - 1][j], table[i][j - 1]
+        if diagonal <= up and diagonal <= left:
             i, j = i - 1, j - 1
-        elif best_move == 1:
+        elif up <= left:
             i -= 1
         else:
             j -= 1
@@ -251,8 +251,10 @@ def candidate_cycles(keytimes: KeyTimes) -> list[tuple[int, Stance, Stance]]:
 
 
 def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures, start_stance: int | None = None,
-                foot: str | None = None, pose: Pose | None = None, params: KeyTimeParams = KeyTimeParams()) -> Cycle:
-    """The loop cycle starting at stance `start_stance` (index into keytimes.stances), or the most regular one."""
+                foot: str | None = None, pose: Pose | None = None, params: KeyTimeParams = KeyTimeParams(),
+                shortlist: int = 3) -> Cycle:
+    """The loop cycle starting at stance `start_stance` (index into keytimes.stances), or else the best of the
+    `shortlist` most regular ones (lowest DTW cost, typical period, complete key times, least loop skate)."""
     pose = global_pose(motion) if pose is None else pose
     candidates = candidate_cycles(keytimes)
     if foot is not None:
@@ -284,20 +286,37 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
         mapping, path_cost = dtw_path(cost)
         events = _events(keytimes.stances, first.ss, second.ss)
         missing = 6 - len(events)
-        inside = planted[first.ss:second.ss]
-        skate = float(speeds[first.ss:second.ss][inside].mean()) if inside.any() else clip_skate
-        # Regular (DTW cost, typical period), complete key times, and no more foot skate than the clip.
-        score = (path_cost / body.leg_length + abs(period - typical) / typical + 0.5 * max(missing, 0)
-                 + 2.0 * max(skate / clip_skate - 0.9, 0.0))
+        score = path_cost / body.leg_length + abs(period - typical) / typical + 0.5 * max(missing, 0)
         scored.append((score, index, first, second, window, mapping, path_cost, events))
-    score, index, first, second, window, mapping, path_cost, events = min(scored, key=lambda s: s[0])
-
-    start, end = first.ss, second.ss
+    scored.sort(key=lambda entry: entry[0])
     root = root_motion_joint(motion, rig)
     parent = parent_transform(motion, root)
-    transform = ground_transform(motion, pose, rig, body, first, second)
     rotations = continuous(np.array(motion.rotations), axis=0)
     translations = np.array(motion.translations)
+    signals = keytimes.signals or {side: foot_signals(foot_positions(motion, pose, rig, side), body, motion.fps,
+                                                      params) for side in SIDES}
+    best, best_total = None, np.inf
+    # The most regular candidates are built for real; the loop's own foot skate decides between them,
+    # since a blend of two irregular stances can skate more than either.
+    for score, index, first, second, window, mapping, path_cost, events in scored[:max(1, shortlist)]:
+        cycle = _make_cycle(motion, pose, rig, body, keytimes, signals, params, rotations, translations, root,
+                            parent, index, first, second, window, mapping, path_cost, events)
+        total = score
+        if len(scored) > 1 and shortlist > 1:
+            loop_skate = foot_skate(repeat(cycle, 2), rig, body, params=params) / clip_skate
+            total += 2.0 * max(loop_skate - 0.9, 0.0)
+        if total < best_total:
+            best, best_total = cycle, total
+    return best
+
+
+def _make_cycle(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, keytimes: KeyTimes, signals: dict,
+                params: KeyTimeParams, rotations: np.ndarray, translations: np.ndarray, root: int, parent,
+                index: int, first: Stance, second: Stance, window: int, mapping: np.ndarray, path_cost: float,
+                events: list[KeyTime]) -> Cycle:
+    """Cut SS_i..SS_i+1 and replace its first `window` frames by the blend from stance i+1 to stance i."""
+    start, end = first.ss, second.ss
+    transform = ground_transform(motion, pose, rig, body, first, second)
     cycle_rot = rotations[start:end].copy()
     cycle_trans = translations[start:end].copy()
     if window >= 2:
@@ -307,8 +326,6 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
         weight = ramp * ramp * (3 - 2 * ramp)
         cycle_rot[:window] = slerp(later_rot, cycle_rot[:window], np.broadcast_to(weight[:, None], (window, rotations.shape[1])))
         cycle_trans[:window] = later_trans + (cycle_trans[:window] - later_trans) * weight[:, None, None]
-        signals = keytimes.signals or {side: foot_signals(foot_positions(motion, pose, rig, side), body, motion.fps,
-                                                          params) for side in SIDES}
         cycle_rot = _lock_blended_feet(motion, pose, rig, signals, cycle_rot, cycle_trans, start, window, params)
     cycle_motion = Motion.from_pose(motion.skeleton, motion.frame_time, cycle_rot, cycle_trans,
                                     name=f"{motion.name}_cycle" if motion.name else "cycle")

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
-from scipy.ndimage import binary_closing, binary_opening, gaussian_laplace
+from scipy.ndimage import binary_closing, binary_opening, gaussian_filter1d, gaussian_laplace
 from scipy.signal import savgol_filter
 
 from .kinematics import Pose, global_pose
@@ -23,23 +23,37 @@ from .skeleton import Motion
 
 @dataclass(frozen=True)
 class KeyTimeParams:
-    """Detection thresholds, relative to leg length (L) and time (s)."""
+    """Detection thresholds, relative to leg length (L) and time (s).
+
+    A foot is in contact where one of its joints is slow and low (coarse test); inside
+    each contact a joint is planted where it is within `planted_height` of its lowest
+    point in that contact and slower than `planted_speed` (fine test).
+    """
 
     smoothing_window: float = 0.083    # Savitzky-Golay window, seconds (10 frames at 120 fps)
     smoothing_degree: int = 4          # lowered automatically when the window is short
-    speed: float = 0.5                 # planted below this speed, L/s ...
+    velocity_degree: int = 2           # degree of the differentiating Savitzky-Golay filter
+    speed: float = 0.5                 # coarse contact below this speed, L/s ...
     relative_speed: float = 0.1        # ... or below this fraction of the joint's 95th-percentile speed
+    height: float = 0.12               # coarse contact only this close to the joint's own ground level, L
+    planted_speed: float = 0.3         # fine: planted below this speed, L/s, ...
+    relative_planted_speed: float = 0.05  # ... or this fraction of the joint's 95th-percentile speed
+    planted_height: float = 0.015      # fine: planted within this height of the contact's lowest point, L
+    spot_distance: float = 0.005       # a planted joint is this close to its planted spot, L, ...
+    spot_noise: float = 2.0            # ... or this many times its median distance while planted (noise)
+    spot_smoothing: float = 0.015      # Gaussian sigma on that distance, seconds (ignored below half a frame)
     acceleration: float = 0.0          # if > 0, planted also needs |LoG acceleration| below this, L/s^2
     log_sigma: float = 0.02            # Laplacian-of-Gaussian sigma, seconds
-    height: float = 0.12               # planted only this close to the joint's own ground level, L
     min_run: float = 0.04              # planted/moving runs shorter than this are noise, seconds
-    min_stance: float = 0.08           # a contact shorter than this is not a stance, seconds
+    min_stance: float = 0.05           # a contact shorter than this is not a stance, seconds (dash: ~0.07)
     min_swing_travel: float = 0.15     # a foot must travel this far between stances, L
 
 
 @dataclass(frozen=True)
 class Stance:
-    """One foot stance; frames are 0-based in the clip, `es` is the first frame with both joints moving."""
+    """One foot stance, in 0-based clip frames, all inclusive: `ss` first frame planted, `ff` first frame
+    with both joints planted, `ms` mid-stance, `ho` last frame with both planted (heel off follows), `es`
+    last frame in contact (the foot leaves the ground after it)."""
 
     foot: str
     ss: int
@@ -56,7 +70,9 @@ class Stance:
 
 @dataclass(frozen=True)
 class FootSignals:
-    """Per-foot signals, each (F,): heights above the joint's ground level (L), speeds (L/s), planted flags."""
+    """Per-foot signals, each (F,): heights above the joint's ground level (L), speeds (L/s), planted flags
+    (low and slow: foot flat and heel off come from these), coarse contact of the foot, and at-spot flags
+    (the raw joint sits where it is planted: stance start and end come from these)."""
 
     ankle_height: np.ndarray
     toe_height: np.ndarray
@@ -64,6 +80,9 @@ class FootSignals:
     toe_speed: np.ndarray
     ankle_planted: np.ndarray
     toe_planted: np.ndarray
+    contact: np.ndarray
+    ankle_at_spot: np.ndarray
+    toe_at_spot: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -135,72 +154,112 @@ def _clean(flags: np.ndarray, frames: int) -> np.ndarray:
     return padded[frames:-frames]
 
 
+def _velocity_and_smooth(track: np.ndarray, fps: float, params: KeyTimeParams) -> tuple[np.ndarray, np.ndarray]:
+    window, degree = smoothing(fps, params)
+    if track.shape[0] <= window:
+        velocity = np.gradient(track, axis=0) * fps if track.shape[0] > 1 else np.zeros_like(track)
+        return velocity, track
+    velocity_degree = min(params.velocity_degree, window - 2)
+    velocity = savgol_filter(track, window, velocity_degree, deriv=1, axis=0, mode="interp") * fps
+    return velocity, savgol_filter(track, window, degree, axis=0, mode="interp")
+
+
 def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, fps: float,
                  params: KeyTimeParams) -> FootSignals:
-    """Smoothed heights, speeds and planted flags of an (ankle, toe) pair of (F, 3) tracks."""
-    window, degree = smoothing(fps, params)
+    """Smoothed heights, speeds, coarse contact and fine planted flags of an (ankle, toe) pair of (F, 3) tracks."""
     min_run = max(1, int(round(params.min_run * fps)))
-    out = {}
-    for joint, track in zip(("ankle", "toe"), positions):
-        frames = track.shape[0]
-        if frames > window:
-            velocity = savgol_filter(track, window, degree, deriv=1, axis=0, mode="interp") * fps
-            smooth = savgol_filter(track, window, degree, axis=0, mode="interp")
-        else:
-            velocity = np.gradient(track, axis=0) * fps if frames > 1 else np.zeros_like(track)
-            smooth = track
+    heights, speeds, coarse = [], [], []
+    for track in positions:
+        velocity, smooth = _velocity_and_smooth(track, fps, params)
         speed = np.linalg.norm(velocity, axis=1) / body.leg_length
         height = body.height(smooth)
         height = (height - np.percentile(height, 5)) / body.leg_length
         threshold = max(params.speed, params.relative_speed * float(np.percentile(speed, 95)))
-        planted = (speed < threshold) & (height < params.height)
+        low_and_slow = (speed < threshold) & (height < params.height)
         if params.acceleration > 0:
             sigma = max(params.log_sigma * fps, 0.5)
             accel = np.stack([gaussian_laplace(track[:, a], sigma) for a in range(3)], axis=1)
-            accel = np.linalg.norm(accel, axis=1) * fps * fps / body.leg_length
-            planted &= accel < params.acceleration
-        out[joint] = (height, speed, _clean(planted, min_run))
-    return FootSignals(out["ankle"][0], out["toe"][0], out["ankle"][1], out["toe"][1],
-                       out["ankle"][2], out["toe"][2])
+            low_and_slow &= np.linalg.norm(accel, axis=1) * fps * fps / body.leg_length < params.acceleration
+        heights.append(height)
+        speeds.append(speed)
+        coarse.append(low_and_slow)
+    contact = _clean(coarse[0] | coarse[1], min_run)
+    fine_speed = [max(params.planted_speed, params.relative_planted_speed * float(np.percentile(v, 95)))
+                  for v in speeds]
+    planted = [np.zeros_like(contact), np.zeros_like(contact)]
+    for start, stop in _runs(contact):
+        for k in range(2):
+            local = heights[k][start:stop]
+            fine = (local - local.min() < params.planted_height) & (speeds[k][start:stop] < fine_speed[k])
+            planted[k][start:stop] = fine
+    planted = [_clean(p, min_run) & contact for p in planted]
+    reach = smoothing(fps, params)[0]
+    sigma = params.spot_smoothing * fps
+    at_spot = [_at_planted_spot(positions[k], planted[k], reach, sigma, body.leg_length, params) for k in range(2)]
+    return FootSignals(heights[0], heights[1], speeds[0], speeds[1], planted[0], planted[1], contact,
+                       at_spot[0], at_spot[1])
 
 
-def _first(flags: np.ndarray, start: int, stop: int, default: int) -> int:
-    hits = np.flatnonzero(flags[start:stop])
-    return start + int(hits[0]) if hits.size else default
+def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, sigma: float, leg_length: float,
+                     params: KeyTimeParams) -> np.ndarray:
+    """Sharpen each planted run to the frames where the raw joint sits at its planted spot.
+
+    Smoothed speeds lag at contact and lift by half a filter window; the raw distance to the
+    spot (median position of the run) does not, so each run is extended while the joint is
+    still (or already) at its spot. The tolerance is the larger of a fixed fraction of the
+    leg and a multiple of the noise measured on the run itself.
+    """
+    out = np.zeros_like(planted)
+    for start, stop in _runs(planted):
+        spot = np.median(track[start:stop], axis=0)
+        distance = np.linalg.norm(track - spot, axis=1) / leg_length
+        if sigma >= 0.5:
+            distance = gaussian_filter1d(distance, sigma, mode="nearest")
+        tolerance = max(params.spot_distance, params.spot_noise * float(np.median(distance[start:stop])))
+        near = distance < tolerance
+        first, last = start, stop - 1
+        while first > max(start - reach, 0) and near[first - 1]:
+            first -= 1
+        while last < min(stop - 1 + reach, near.size - 1) and near[last + 1]:
+            last += 1
+        out[first:last + 1] = True
+    return out
 
 
 def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.ndarray,
                      fps: float, params: KeyTimeParams) -> list[Stance]:
-    contact = signals.ankle_planted | signals.toe_planted
+    either = signals.ankle_at_spot | signals.toe_at_spot
     both = signals.ankle_planted & signals.toe_planted
-    frames = contact.size
+    frames = either.size
+    edge = smoothing(fps, params)[0] // 2
+    spot_runs = _runs(either)
     stances = []
-    for ss, es in _runs(contact):
-        if ss == 0 or es >= frames:
-            continue  # cut by the clip: its SS or ES is not in the data
-        if es - ss < params.min_stance * fps:
+    for start, stop in _runs(signals.contact):
+        # The at-spot runs reach a little outside the (smoothed) contact: take those that overlap it.
+        overlapping = spot_runs[(spot_runs[:, 0] < stop) & (spot_runs[:, 1] > start)]
+        if overlapping.size == 0:
             continue
-        ankle_first = bool(signals.ankle_planted[ss])
-        toe_first = bool(signals.toe_planted[ss])
+        ss, es = int(overlapping[:, 0].min()), int(overlapping[:, 1].max()) - 1
+        if ss <= edge or es >= frames - 1 - edge:
+            continue  # cut by the clip (or inside its filter edge): its SS or ES is not in the data
+        if es - ss + 1 < params.min_stance * fps:
+            continue
+        ankle_first = bool(signals.ankle_at_spot[ss])
+        toe_first = bool(signals.toe_at_spot[ss])
         if ankle_first and toe_first:
             strike = "heel" if signals.ankle_height[ss] <= signals.toe_height[ss] + 0.05 else "toe"
         else:
             strike = "heel" if ankle_first else "toe"
-        flat = np.flatnonzero(both[ss:es])
+        flat = np.flatnonzero(both[ss:es + 1])
         if flat.size:
-            ff = ss + int(flat[0])
-            last_flat = ss + int(flat[-1])
-            window = slice(ff, last_flat + 1)
+            ff, ho = ss + int(flat[0]), ss + int(flat[-1])
         else:
-            # No moment with both joints down (running on the toes): MS within the whole contact.
-            ff = last_flat = None
-            window = slice(ss, es)
+            ff = ho = None  # never flat (running on the toes): MS within the whole contact
+        window = slice(ss if ff is None else ff, (es if ho is None else ho) + 1)
         ms = window.start + int(np.argmax(swing_ankle_height[window]))
-        if ff is None:
-            ff, ho = ms, ms
-        else:
-            ho = last_flat + 1
-        stances.append(Stance(foot, int(ss), int(ff), int(ms), int(min(ho, es)), int(es), strike))
+        ff = ms if ff is None else ff
+        ho = ms if ho is None else ho
+        stances.append(Stance(foot, int(ss), int(ff), int(ms), int(ho), int(es), strike))
     return stances
 
 
@@ -211,7 +270,7 @@ def _reject_shuffles(stances: list[Stance], ankle: np.ndarray, leg_length: float
     for stance in stances:
         if kept:
             previous = kept[-1]
-            travel = np.linalg.norm(ankle[stance.ss] - ankle[previous.es - 1]) / leg_length
+            travel = np.linalg.norm(ankle[stance.ss] - ankle[previous.es]) / leg_length
             if travel < params.min_swing_travel:
                 kept[-1] = replace(previous, es=stance.es, ho=stance.ho)
                 continue
@@ -239,8 +298,7 @@ def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures |
     stances.sort(key=lambda s: s.ss)
     reason = ""
     if not stances:
-        contact = {side: (signals[side].ankle_planted | signals[side].toe_planted) for side in SIDES}
-        if all(c.all() for c in contact.values()):
+        if all(signals[side].contact.all() for side in SIDES):
             reason = "both feet stay on the ground for the whole clip: this is not locomotion"
         elif motion.frame_count < 2 * fps * params.min_stance:
             reason = "the clip is too short to hold a complete stance"

@@ -317,14 +317,6 @@ def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method
     return source
 
 
-def default_cycles(input_motion: Motion, timing_clips: dict[str, Motion]) -> CycleSource:
-    """The input re-timed per segment when locomotion.timing is available, else the clips' plain cycles."""
-    try:
-        return retimed_cycles(input_motion, timing_clips)
-    except ImportError:
-        return plain_cycles(timing_clips)
-
-
 # ---------------------------------------------------------------------------------- in-place cycles
 
 @dataclass(frozen=True)
@@ -365,8 +357,8 @@ def _lock_curve(stances: list[Stance], foot: str, frames: int, fps: float) -> np
         for shift in (-frames, 0, frames):
             x = t - shift
             rise = _smoothstep((x - s.ss + 1) / max(s.ff - s.ss + 1, ramp))
-            fall = 1.0 - _smoothstep((x - s.ho) / max(s.es - 1 - s.ho, 1.0))
-            inside = (x >= s.ss) & (x < s.es - 1)
+            fall = 1.0 - _smoothstep((x - s.ho) / max(s.es - s.ho, 1.0))
+            inside = (x >= s.ss) & (x < s.es)
             out = np.maximum(out, np.where(inside, np.minimum(rise, fall), 0.0))
     return out
 
@@ -491,7 +483,7 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     for name, clip in timing_clips.items():
         if not clip.skeleton.same_layout(input_motion.skeleton):
             raise ValueError(f"timing clip {name!r} has a different skeleton layout from the input")
-    source = cycle_source or default_cycles(input_motion, timing_clips)
+    source = cycle_source or retimed_cycles(input_motion, timing_clips)
 
     tell(0.05, "loop cycles")
     mixes = [source(seg) for seg in segments]

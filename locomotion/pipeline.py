@@ -128,3 +128,66 @@ def run_cycle(motion: Motion, params: dict | None = None, progress: Progress = _
     report = {"cycle": analysis.cycle.to_dict(), "repeat": repeats, "output_frames": out.frame_count,
               "input_frames": motion.frame_count}
     return out, report
+
+
+def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], params: dict | None = None,
+                 progress: Progress = _no_progress) -> tuple[Motion, dict]:
+    """Re-time `input_motion` with the weighted timing of the sources (global + upper-body transfer).
+
+    params: method ("ratio"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps.
+    With no timing source, `stretch` alone edits the input's own phase lengths.
+    """
+    from .timing import TransferError, transfer
+    params = dict(params or {})
+    known = {"method", "shift", "scale", "cycles", "stretch", "fps"}
+    unknown = set(params) - known
+    if unknown:
+        raise PipelineError(f"unknown transfer parameter(s) {sorted(unknown)}; known: {sorted(known)}")
+    if not timing and not params.get("stretch"):
+        raise PipelineError("give at least one timing source, or a stretch to edit the input's own timing")
+    cycles = int(params.get("cycles") or 1)
+    if cycles < 1:
+        raise PipelineError(f"cycles must be at least 1, got {cycles}")
+    try:
+        return transfer(input_motion, list(timing), method=params.get("method") or "ratio",
+                        shift=bool(params.get("shift", True)), scale=bool(params.get("scale", True)),
+                        cycles=cycles, stretch=params.get("stretch"), fps=params.get("fps"), progress=progress)
+    except (TransferError, RigError, CycleError) as error:
+        raise PipelineError(str(error)) from None
+
+
+def schedule_clip_keys(schedule) -> list[str]:
+    """The clip names a schedule refers to, in order of first use (for loading them)."""
+    segments = schedule.get("segments", schedule) if isinstance(schedule, dict) else schedule
+    keys: list[str] = []
+    for row in segments if isinstance(segments, list) else []:
+        timing = row.get("timing") if isinstance(row, dict) else None
+        names = [timing] if isinstance(timing, str) else [t.get("clip") for t in timing or [] if isinstance(t, dict)]
+        keys.extend(n for n in names if isinstance(n, str) and n not in keys)
+    return keys
+
+
+def run_synthesize(input_motion: Motion, path: dict, schedule: list[dict], timing_clips: dict[str, Motion],
+                   params: dict | None = None, progress: Progress = _no_progress) -> tuple[Motion, dict]:
+    """Walk the input along `path`, re-timed segment by segment as `schedule` says.
+
+    params: foot_lock (default true), end ("finish"|"trim"), handover (seconds, default 0.25).
+    """
+    from .path import PathError, ScheduleError, synthesize
+    from .timing import TransferError
+    params = dict(params or {})
+    known = {"foot_lock", "end", "handover"}
+    unknown = set(params) - known
+    if unknown:
+        raise PipelineError(f"unknown synthesis parameter(s) {sorted(unknown)}; known: {sorted(known)}")
+    end = params.get("end") or "finish"
+    if end not in ("finish", "trim"):
+        raise PipelineError(f"end must be 'finish' or 'trim', got {end!r}")
+    handover = float(params.get("handover", 0.25))
+    if not handover >= 0:
+        raise PipelineError(f"handover must be a non-negative number of seconds, got {handover}")
+    try:
+        return synthesize(input_motion, path, schedule, timing_clips, foot_lock=bool(params.get("foot_lock", True)),
+                          end=end, handover=handover, progress=progress)
+    except (PathError, ScheduleError, TransferError, RigError, CycleError) as error:
+        raise PipelineError(str(error)) from None

@@ -6,7 +6,7 @@ import pytest
 
 from locomotion import read_bvh
 from locomotion.cycle import CycleError, build_cycle, repeat
-from locomotion.keytimes import detect_keytimes
+from locomotion.keytimes import _runs, detect_keytimes
 from locomotion.kinematics import global_pose
 from locomotion.metrics import foot_skate, frame_jumps, seam_ratio
 from locomotion.rig import SIDES, find_rig, foot_positions, measure_body
@@ -21,12 +21,12 @@ def _analyse(path):
 
 
 def _reference_contacts(motion, pose, rig, body, side):
-    """Independent contact reference: toe within 4% of a leg above its lowest level and slower than 0.6 L/s."""
+    """Independent contact reference: toe within 2% of a leg above its lowest level and slower than 0.5 L/s."""
     _, toe = foot_positions(motion, pose, rig, side)
     height = body.height(toe)
     height = (height - height.min()) / body.leg_length
     speed = np.linalg.norm(np.gradient(body.horizontal(toe), axis=0), axis=1) * motion.fps / body.leg_length
-    return (height < 0.04) & (speed < 0.6)
+    return (height < 0.02) & (speed < 0.5)
 
 
 @pytest.fixture(scope="module")
@@ -44,18 +44,22 @@ def test_every_walk_has_alternating_stances(walks):
 
 
 def test_stances_agree_with_an_independent_contact_reference(walks):
-    # Tolerance: 0.1 s (3 frames at 30 fps) on SS and ES; the reference has no smoothing and its own thresholds.
+    # Tolerances: SS within 0.1 s of where the reference contact starts; ES from 0.25 s before to 0.1 s
+    # after where it ends (the reference still counts a toe that is already rolling off and sliding,
+    # within 2% of a leg of the ground, as down; the detector ends the stance when the toe leaves its spot).
+    starts, ends = [], []
     for name, (motion, rig, pose, body, keytimes) in walks.items():
-        tolerance = int(round(0.1 * motion.fps))
         for side in SIDES:
-            contact = _reference_contacts(motion, pose, rig, body, side)
+            runs = _runs(_reference_contacts(motion, pose, rig, body, side))
             for stance in keytimes.of_foot(side):
-                inside = contact[stance.ss:stance.es]
-                assert inside.mean() > 0.6, f"{name} {stance}: reference says the toe is mostly off the ground"
-                before = contact[max(stance.ss - tolerance - 1, 0):stance.ss - tolerance]
-                after = contact[stance.es + tolerance:stance.es + tolerance + 1]
-                assert not before.all() or stance.ss - tolerance - 1 < 0, f"{name} {stance}: contact starts earlier"
-                assert not after.any(), f"{name} {stance}: reference contact lasts past ES + {tolerance}"
+                overlapping = runs[(runs[:, 0] <= stance.es) & (runs[:, 1] > stance.ss)]
+                assert overlapping.size, f"{name} {stance}: the reference sees no contact at all"
+                starts.append((stance.ss - overlapping[:, 0].min()) / motion.fps)
+                ends.append((stance.es - (overlapping[:, 1].max() - 1)) / motion.fps)
+    starts, ends = np.array(starts), np.array(ends)
+    assert np.abs(starts).max() <= 0.1 + 1e-6, starts
+    assert ends.min() >= -0.25 - 1e-6 and ends.max() <= 0.1 + 1e-6, ends
+    assert np.median(np.abs(ends)) <= 0.05, ends
 
 
 def test_heel_strike_is_the_norm_in_walks(walks):
@@ -107,11 +111,7 @@ def test_loop_cycle_foot_skate_stays_near_the_source(walks):
         cycle = build_cycle(motion, keytimes, rig, body, pose=pose)
         looped = repeat(cycle, 3)
         ratios[name] = foot_skate(looped, rig, body) / foot_skate(motion, rig, body, pose)
-    # Target: within 10% of the source on every clip. Met on 12 of 15; angry, old and not-confident reach
-    # 1.13-1.18 because every one of their candidate cycles skates more than the clip average (issue note).
-    within_target = sum(r <= 1.10 for r in ratios.values())
-    assert within_target >= len(ratios) - 3, ratios
-    assert max(ratios.values()) <= 1.2, ratios
+    assert max(ratios.values()) <= 1.10, ratios
 
 
 def test_cycle_keytimes_are_complete_and_ordered(walks):
