@@ -3,8 +3,8 @@
     .venv/bin/python bench/bench_service.py [--clients 16] [--seconds 10] [--uploads 20] [--load transfer]
 
 1. Reads under load: `--clients` concurrent clients read clips (metadata with analysis, and the
-   BVH) for `--seconds` while two jobs run all the time (transfer jobs by default; `--load cycle`
-   uses long cycle jobs instead). Each client sends `--rate` requests per second on a fixed
+   BVH) for `--seconds` while two jobs run all the time (transfer jobs by default, kept topped up
+   with two more queued; `--load cycle` uses long cycle jobs instead). Each client sends `--rate` requests per second on a fixed
    schedule, and latency counts from the scheduled send time (so a server that falls behind
    is charged for the wait: no coordinated omission). Target: p99 latency < 50 ms.
    `--rate 0` makes the clients send back to back instead (saturation: latency is then
@@ -37,6 +37,7 @@ from locomotion.synth import synth_walk  # noqa: E402
 from service_support import Server, new_session, upload  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "bandai"
+IN_FLIGHT = 4  # two running (one per worker) and two queued, so no worker waits for the next poll
 READ_CLIPS = ["walk_normal_001.bvh", "walk_tired_001.bvh", "walk_happy_001.bvh", "walk_proud_001.bvh"]
 
 
@@ -76,7 +77,7 @@ async def reads_under_load(server: Server, session_id: str, token: str, clips: l
                     finished_jobs.append(job["status"] if job["status"] != "failed" else f"failed: {job['error']}")
                 else:
                     states.append(job["status"])
-            while len(jobs) < 2:
+            while len(jobs) < IN_FLIGHT:
                 answer = await client.post(f"/v1/sessions/{session_id}/jobs", json=load_job(kind, clips))
                 answer.raise_for_status()
                 jobs.append(answer.json()["id"])
@@ -94,7 +95,7 @@ async def reads_under_load(server: Server, session_id: str, token: str, clips: l
         async def keep_two_jobs() -> None:
             while kind != "none" and time.perf_counter() < stop_at:
                 await top_up()
-                await asyncio.sleep(0.25)
+                await asyncio.sleep(0.1)
 
         async def reader(offset: int) -> None:
             k = offset

@@ -486,9 +486,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         elif job.kind == "synthesize":
             run["path"] = job.path
             run["schedule"] = job.schedule
+            from locomotion.path import ScheduleError, parse_schedule
             try:
-                run["timing_clips"] = sorted({str(key) for key in pipeline().schedule_clip_keys(job.schedule)})
-            except user_errors() as error:
+                parse_schedule(job.schedule)  # a malformed schedule is a 422 now, not a failed job later
+                run["timing_clips"] = [str(key) for key in pipeline().schedule_clip_keys(job.schedule)]
+            except (ScheduleError, *user_errors()) as error:
                 raise _invalid(["body", "schedule"], str(error)) from None
         run["options"] = {k: v for k, v in job.options().items() if v is not None}
         named = [job.input] + [s["clip"] for s in sources] + run.get("timing_clips", [])

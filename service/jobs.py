@@ -123,10 +123,11 @@ class JobRunner:
             self.store.finish_job(job_id, "failed", RESTART_REASON, from_statuses=("running",))
         if pool is None:
             return
-        processes = list(getattr(pool, "_processes", {}).values())
+        processes = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
         for process in processes:  # a running job would otherwise hold the shutdown up
             if process.is_alive():
                 process.terminate()
         for process in processes:
-            process.join(timeout=2)
+            process.join(timeout=5)
+        pool.shutdown(wait=True)  # joins the pool's manager thread, which frees its queues

@@ -257,7 +257,9 @@ class TransferJob(BaseModel):
 
     kind: Literal["transfer"]
     input: ClipId
-    timing: ClipId | list[TimingSource] = Field(description="timing source clip id, or a weighted blend of several")
+    timing: ClipId | Annotated[list[TimingSource], Field(max_length=16)] = Field(
+        default_factory=list, description="timing source clip id, or a weighted blend of several (none: `stretch` "
+                                          "alone edits the input's own timing)")
     method: Literal["ratio", "arclength"] = Field("ratio", description="global timing transfer (phase "
                                                   "ratios, paper Eq. 1) or the arc-length baseline")
     shift: bool = Field(True, description="transfer the upper-body peak shifts")
@@ -266,6 +268,12 @@ class TransferJob(BaseModel):
     stretch: dict[str, Annotated[float, Field(gt=0, le=100)]] | None = Field(
         None, description="phase edits: phase -> duration factor, e.g. {\"MS-ES\": 1.5}")
     fps: float | None = Field(None, gt=0, le=1000, description="output frame rate (default: the input's)")
+
+    @model_validator(mode="after")
+    def _something_to_do(self) -> "TransferJob":
+        if not self.timing and not self.stretch:
+            raise ValueError("give a timing source (clip id or blend), or a stretch to edit the input's own timing")
+        return self
 
     def sources(self) -> list[dict]:
         if isinstance(self.timing, str):
@@ -296,9 +304,11 @@ class SynthesizeJob(BaseModel):
                                                                          "which part of the path")
     foot_lock: bool = Field(True, description="lock planted feet with leg IK")
     end: Literal["finish", "trim"] = Field("finish", description="finish the last cycle, or trim at the path end")
+    handover: float | None = Field(None, ge=0, le=10, description="blend window between timing sources, seconds "
+                                                                 "(default 0.25)")
 
     def options(self) -> dict:
-        return {"foot_lock": self.foot_lock, "end": self.end}
+        return {"foot_lock": self.foot_lock, "end": self.end, "handover": self.handover}
 
 
 JobRequest = Annotated[Union[CycleJob, TransferJob, SynthesizeJob], Field(discriminator="kind")]

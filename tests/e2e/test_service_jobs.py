@@ -142,3 +142,71 @@ def test_restart_keeps_sessions_clips_and_finished_jobs(start_server, shared_dat
     # A job that had not started yet is run after the restart.
     assert wait_job(client, session_id, queued_id)["status"] == "succeeded"
     assert client.get(f"/healthz").json()["jobs_running"] == 0
+
+
+def test_transfer_job_retimes_the_input_with_the_source(server, shared_data):
+    session_id, client = new_session(server)
+    walk = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+    tired = upload(client, session_id, shared_data / "bandai" / "walk_tired_001.bvh")
+    happy = upload(client, session_id, shared_data / "bandai" / "walk_happy_001.bvh")
+    job_id = start_job(client, session_id, kind="transfer", input=walk["id"], timing=tired["id"], cycles=2)
+    blend_id = start_job(client, session_id, kind="transfer", input=walk["id"], method="arclength", shift=False,
+                         timing=[{"clip": tired["id"], "weight": 0.5}, {"clip": happy["id"], "weight": 0.5}])
+    job = wait_job(client, session_id, job_id)
+    assert job["status"] == "succeeded", job
+    assert job["params"]["timing"] == tired["id"] and job["params"]["cycles"] == 2
+    result = client.get(job["result"])
+    assert 'filename="walk_normal_001_transfer.bvh"' in result.headers["content-disposition"]
+    motion = read_bvh(result.content)
+    report = client.get(job["report"]).json()
+    assert report["method"] == "ratio"
+    # Each output cycle lasts as long as the source's cycle (N_T frames); the skeleton is the input's.
+    assert report["output_frames"] == report["source_frames"]
+    assert motion.frame_count == 2 * report["output_frames"]
+    assert motion.skeleton.names == read_bvh(shared_data / "bandai" / "walk_normal_001.bvh").skeleton.names
+    assert report["upper_body"], "shift and scale are on by default"
+    blend = wait_job(client, session_id, blend_id)
+    assert blend["status"] == "succeeded", blend
+    assert client.get(blend["report"]).json()["method"] == "arclength"
+
+
+def test_transfer_job_that_cannot_match_fails_with_the_reason(server, shared_data):
+    session_id, client = new_session(server)
+    walk = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+    source = read_bvh(shared_data / "bandai" / "walk_normal_001.bvh")
+    standing = Motion(source.skeleton, source.frame_time, np.repeat(source.channels[:1], 60, axis=0))
+    still = client.post(f"/v1/sessions/{session_id}/clips", params={"name": "standing"},
+                        content=write_bvh(standing).encode()).json()
+    job = wait_job(client, session_id, start_job(client, session_id, kind="transfer", input=walk["id"],
+                                                 timing=still["id"]))
+    assert job["status"] == "failed" and job["error"] and "Traceback" not in job["error"]
+    body = assert_problem(client.post(f"/v1/sessions/{session_id}/jobs",
+                                      json={"kind": "transfer", "input": walk["id"]}), 422)
+    assert "timing" in body["detail"]
+
+
+def test_synthesize_job_walks_the_path_with_the_schedule(server, shared_data):
+    session_id, client = new_session(server)
+    walk = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+    tired = upload(client, session_id, shared_data / "bandai" / "walk_tired_001.bvh")
+    path = {"points": [[0, 0], [8, 0], [12, 4]], "units": "leg"}
+    schedule = [{"timing": walk["id"], "until": 0.5}, {"timing": tired["id"]}]
+    job_id = start_job(client, session_id, kind="synthesize", input=walk["id"], path=path, schedule=schedule)
+    job = wait_job(client, session_id, job_id)
+    assert job["status"] == "succeeded", job
+    motion = read_bvh(client.get(job["result"]).content)
+    report = client.get(job["report"]).json()
+    assert motion.frame_count == report["frames"]
+    assert [segment["timing"] for segment in report["segments"]] == [walk["id"], tired["id"]]
+    assert report["path_error"]["mean_legs"] < 0.5
+    url = f"/v1/sessions/{session_id}/jobs"
+    for bad in ([{"timing": walk["id"], "until": 2}], [], [{"timing": walk["id"], "pace": 3}]):
+        body = assert_problem(client.post(url, json={"kind": "synthesize", "input": walk["id"], "path": path,
+                                                     "schedule": bad}), 422)
+        assert body["errors"][0]["loc"][:2] == ["body", "schedule"]
+    body = assert_problem(client.post(url, json={"kind": "synthesize", "input": walk["id"], "path": path,
+                                                 "schedule": [{"timing": "c_elsewhere"}]}), 404)
+    assert "c_elsewhere" in body["detail"]
+    bad_path = wait_job(client, session_id, start_job(client, session_id, kind="synthesize", input=walk["id"],
+                                                      path={"points": [[0, 0]]}, schedule=schedule))
+    assert bad_path["status"] == "failed" and "points" in bad_path["error"]
