@@ -10,6 +10,7 @@ import fcntl
 import json
 import logging
 import re
+import shutil
 import sqlite3
 import time
 import unicodedata
@@ -24,7 +25,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from pydantic import TypeAdapter, ValidationError
+from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
@@ -34,7 +35,7 @@ from .config import Settings
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
 from .limits import BodyLimitMiddleware
-from .models import (Clip, ClipFromJob, ClipList, ClipSummary, Health, Job, JobAccepted, JobList, JobReport,
+from .models import (Clip, ClipFromJob, ClipList, Health, Job, JobAccepted, JobList, JobReport,
                      JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
 from .problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
 from .store import IN_FLIGHT, Store, new_id
@@ -215,7 +216,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        ctx.lock_file = open(settings.data_dir / "server.lock", "w")
+        ctx.lock_file = open(settings.data_dir / "server.lock", "a")
         try:
             fcntl.flock(ctx.lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -244,7 +245,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 ctx.runner.cancel(job_id)
             log.info("session %s expired and was deleted", session_id)
         for folder in store.orphan_session_dirs():
-            import shutil
             shutil.rmtree(folder, ignore_errors=True)
 
     async def cleanup_loop() -> None:

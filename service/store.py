@@ -181,12 +181,25 @@ class Store:
         now = time.time() if now is None else now
         return [r["id"] for r in self.db.execute("SELECT id FROM sessions WHERE expires_at <= ?", (now,))]
 
-    def orphan_session_dirs(self) -> list[Path]:
-        """Session folders without a session row (left by a crash between the two deletes)."""
+    def orphan_session_dirs(self, min_age: float = 60.0) -> list[Path]:
+        """Session folders without a session row (left by a crash between the two deletes).
+
+        Folders are listed before the rows are read: a session's row is written before its
+        folder, so a session being created now is never taken for an orphan.
+        """
         if not self.sessions_dir.is_dir():
             return []
+        now = time.time()
+
+        def old_enough(folder: Path) -> bool:
+            try:
+                return folder.is_dir() and now - folder.stat().st_mtime >= min_age
+            except OSError:  # deleted meanwhile
+                return False
+
+        folders = [p for p in self.sessions_dir.iterdir() if old_enough(p)]
         known = {r["id"] for r in self.db.execute("SELECT id FROM sessions")}
-        return [p for p in self.sessions_dir.iterdir() if p.is_dir() and p.name not in known]
+        return [p for p in folders if p.name not in known]
 
     # --- clips ----------------------------------------------------------------------------
     def count_clips(self, session_id: str) -> int:

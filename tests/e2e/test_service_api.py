@@ -287,3 +287,13 @@ def test_new_sessions_get_the_example_library(server):
     assert len(other.get(f"/v1/sessions/{other_id}/clips").json()["items"]) == examples
     empty_id, empty = new_session(server, examples=False)
     assert empty.get(f"/v1/sessions/{empty_id}/clips").json() == {"items": []}
+
+
+def test_a_second_server_on_the_same_data_dir_refuses_to_start(server):
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, "-m", "service", "--port", "0", "--data-dir", str(server.data_dir)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1
+    assert "another server is using the data directory" in done.stderr and "Traceback" not in done.stderr
+    assert httpx.get(f"{server.url}/healthz").status_code == 200

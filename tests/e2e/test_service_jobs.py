@@ -141,7 +141,7 @@ def test_restart_keeps_sessions_clips_and_finished_jobs(start_server, shared_dat
     assert interrupted["status"] == "failed" and "server stopped" in interrupted["error"]
     # A job that had not started yet is run after the restart.
     assert wait_job(client, session_id, queued_id)["status"] == "succeeded"
-    assert client.get(f"/healthz").json()["jobs_running"] == 0
+    assert client.get("/healthz").json()["jobs_running"] == 0
 
 
 def test_transfer_job_retimes_the_input_with_the_source(server, shared_data):
