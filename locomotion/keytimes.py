@@ -40,12 +40,15 @@ class KeyTimeParams:
     relative_planted_speed: float = 0.05  # ... or this fraction of the joint's 95th-percentile speed
     planted_height: float = 0.015      # fine: planted within this height of the contact's lowest point, L
     spot_distance: float = 0.005       # a planted joint is this close to its planted spot, L, ...
-    spot_noise: float = 2.0            # ... or this many times its median distance while planted (noise)
+    spot_noise: float = 3.0            # ... or the resting distance plus this many robust deviations of it
     spot_smoothing: float = 0.015      # Gaussian sigma on that distance, seconds (ignored below half a frame)
+    spot_onset: bool = True            # place lift-off by the parabola the distance grows along ...
+    spot_onset_fit: float = 0.98       # ... where the parabola explains at least this share of its variance
     acceleration: float = 0.0          # if > 0, planted also needs |LoG acceleration| below this, L/s^2
     log_sigma: float = 0.02            # Laplacian-of-Gaussian sigma, seconds
     min_run: float = 0.04              # planted/moving runs shorter than this are noise, seconds
     min_stance: float = 0.05           # a contact shorter than this is not a stance, seconds (dash: ~0.07)
+    clip_margin: float = 0.1           # a stance must start and end this far inside the clip, seconds
     min_swing_travel: float = 0.15     # a foot must travel this far between stances, L
 
 
@@ -194,13 +197,12 @@ def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, f
             planted[k][start:stop] = fine
     planted = [_clean(p, min_run) & contact for p in planted]
     reach = smoothing(fps, params)[0]
-    sigma = params.spot_smoothing * fps
-    at_spot = [_at_planted_spot(positions[k], planted[k], reach, sigma, body.leg_length, params) for k in range(2)]
+    at_spot = [_at_planted_spot(positions[k], planted[k], reach, fps, body.leg_length, params) for k in range(2)]
     return FootSignals(heights[0], heights[1], speeds[0], speeds[1], planted[0], planted[1], contact,
                        at_spot[0], at_spot[1])
 
 
-def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, sigma: float, leg_length: float,
+def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, fps: float, leg_length: float,
                      params: KeyTimeParams) -> np.ndarray:
     """Sharpen each planted run to the frames where the raw joint sits at its planted spot.
 
@@ -213,17 +215,55 @@ def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, sigma: 
     for start, stop in _runs(planted):
         spot = np.median(track[start:stop], axis=0)
         distance = np.linalg.norm(track - spot, axis=1) / leg_length
-        if sigma >= 0.5:
-            distance = gaussian_filter1d(distance, sigma, mode="nearest")
-        tolerance = max(params.spot_distance, params.spot_noise * float(np.median(distance[start:stop])))
+        if params.spot_smoothing * fps >= 0.5:
+            distance = gaussian_filter1d(distance, params.spot_smoothing * fps, mode="nearest")
+        resting = distance[start:stop]
+        floor = float(np.median(resting))
+        spread = 1.4826 * float(np.median(np.abs(resting - floor)))
+        tolerance = max(params.spot_distance, floor + params.spot_noise * spread)
         near = distance < tolerance
         first, last = start, stop - 1
         while first > max(start - reach, 0) and near[first - 1]:
             first -= 1
         while last < min(stop - 1 + reach, near.size - 1) and near[last + 1]:
             last += 1
+        if params.spot_onset:
+            # Feet land with speed, so the tolerance test is sharp at SS; they lift off from rest, so
+            # the distance grows like a parabola and crosses the tolerance late: ES needs the fit.
+            last = max(_onset(distance, last, floor, tolerance, reach, arriving=False,
+                              min_fit=params.spot_onset_fit), first)
         out[first:last + 1] = True
     return out
+
+
+def _onset(distance: np.ndarray, edge: int, floor: float, tolerance: float, reach: int, arriving: bool,
+           min_fit: float = 0.95) -> int:
+    """Where a joint really leaves (or reaches) its spot. From rest its distance to the spot grows like a
+    parabola and crosses the tolerance a few frames after it starts moving; fit that parabola outside the
+    run and return the frame where it meets the noise floor. The edge only ever moves toward the run."""
+    step = -1 if arriving else 1
+    outside = []
+    frame = edge + step
+    while 0 <= frame < distance.size and len(outside) < reach and distance[frame] < 8 * tolerance:
+        outside.append(frame)
+        frame += step
+    if len(outside) < 2:
+        return edge
+    frames = np.array([edge - step * k for k in range(reach // 2, -1, -1)] + outside)
+    frames = frames[(frames >= 0) & (frames < distance.size)]
+    excess = np.maximum(distance[frames] - floor, 0.0)
+    candidates = np.linspace(edge - step * (reach // 2), edge + step, 4 * (reach // 2 + 1) + 1)
+    gap = np.maximum(step * (frames[None, :] - candidates[:, None]), 0.0) ** 2
+    scale = (gap @ excess) / np.maximum((gap * gap).sum(axis=1), 1e-12)
+    cost = ((excess[None, :] - scale[:, None] * gap) ** 2).sum(axis=1)
+    best = int(np.argmin(cost))
+    explained = 1.0 - cost[best] / max(float(((excess - excess.mean()) ** 2).sum()), 1e-12)
+    if explained < min_fit:
+        return edge  # not a clean lift from rest (a rolling toe): keep the tolerance crossing
+    root = float(candidates[best])
+    moved = int(np.ceil(root - 1e-9)) if arriving else int(np.floor(root + 1e-9))
+    # Only ever pull the edge in toward the run; the tolerance test already bounds it outward.
+    return max(moved, edge) if arriving else min(moved, edge)
 
 
 def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.ndarray,
@@ -231,7 +271,8 @@ def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.nda
     either = signals.ankle_at_spot | signals.toe_at_spot
     both = signals.ankle_planted & signals.toe_planted
     frames = either.size
-    edge = smoothing(fps, params)[0] // 2
+    # Contacts this close to the clip ends may be cut short by the clip or distorted by the filter edges.
+    edge = max(smoothing(fps, params)[0] // 2, int(round(params.clip_margin * fps)))
     spot_runs = _runs(either)
     stances = []
     for start, stop in _runs(signals.contact):

@@ -26,6 +26,7 @@ from .rig import SIDES, BodyMeasures, Rig, find_rig, measure_body
 from .skeleton import Motion
 
 CORNER_RADIUS = 2.0       # leg lengths: polyline corners are rounded at this radius where segments allow
+HEEL_OFF = 0.015           # leg lengths the ankle rises above its landing height before the foot turns on the toe
 SAMPLE_SPACING = 0.02     # leg lengths between dense path samples
 
 
@@ -347,7 +348,7 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
 
 
 def _lock_curve(stances: list[Stance], foot: str, frames: int, fps: float) -> np.ndarray:
-    """(frames,) periodic lock weight: up from SS to FF, 1 to HO, down to 0 just before ES."""
+    """(frames,) periodic lock weight: up from SS to FF, 1 through push off, down to 0 just before ES."""
     t = np.arange(frames, dtype=float)
     out = np.zeros(frames)
     ramp = max(2.0, 0.05 * fps)
@@ -357,7 +358,9 @@ def _lock_curve(stances: list[Stance], foot: str, frames: int, fps: float) -> np
         for shift in (-frames, 0, frames):
             x = t - shift
             rise = _smoothstep((x - s.ss + 1) / max(s.ff - s.ss + 1, ramp))
-            fall = 1.0 - _smoothstep((x - s.ho) / max(s.es - s.ho, 1.0))
+            # Held through push off (the foot turns on its toe then), released over `ramp` frames before ES.
+            release = max(min(ramp, s.es - s.ho), 1.0)
+            fall = 1.0 - _smoothstep((x - (s.es - release)) / release)
             inside = (x >= s.ss) & (x < s.es)
             out = np.maximum(out, np.where(inside, np.minimum(rise, fall), 0.0))
     return out
@@ -677,9 +680,38 @@ def _lock_feet(skeleton, rig: Rig, body: BodyMeasures, rotations: np.ndarray, tr
         target = body.horizontal(position[landing]) + (position - body.horizontal(position))
         unturn = Rotation.from_rotvec(np.outer(heading[landing] - heading, up)).as_matrix()
         target_rotation = unturn @ pose.rotations[:, ankle]
+        target = _pivot_on_toe(skeleton, rig, body, side, pose, translations, target, target_rotation, active,
+                               run_id, landing, frames)
         rotations = solve_leg(skeleton, rotations, translations, rig[f"{side}_hip"], rig[f"{side}_knee"], ankle,
                               target, np.where(active, weight, 0.0), target_rotation)
     return rotations
+
+
+def _pivot_on_toe(skeleton, rig: Rig, body: BodyMeasures, side: str, pose, translations: np.ndarray,
+                  target: np.ndarray, target_rotation: np.ndarray, active: np.ndarray, run_id: np.ndarray,
+                  landing: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Once the heel rises (push off), the foot turns about the toe, not the ankle: from then on place the
+    ankle so that the toe stays where it was when the heel left the ground."""
+    ankle, toe = rig[f"{side}_ankle"], rig[f"{side}_toe"]
+    if toe is not None and skeleton.parents[toe] == ankle:
+        toe_offset = translations[:, toe]
+    elif toe is None and skeleton.end_site_of(ankle) is not None:
+        toe_offset = np.broadcast_to(skeleton.end_site_of(ankle), translations[:, ankle].shape)
+    else:
+        return target  # toe not directly on the ankle: keep the ankle pivot
+    height = body.height(pose.positions[:, ankle])
+    heel_up = active & (frames >= landing) & (height - height[landing] > HEEL_OFF * body.leg_length)
+    if not heel_up.any():
+        return target
+    first_up = np.full(run_id.max() + 1, frames.size)
+    np.minimum.at(first_up, run_id[heel_up], frames[heel_up])
+    pivot = first_up[np.maximum(run_id, 0)]
+    toe_rel = np.einsum("fij,fj->fi", target_rotation, toe_offset)
+    on_toe = active & (frames >= pivot)
+    pivot_frame = np.minimum(pivot, frames.size - 1)
+    toe_spot = body.horizontal(target[pivot_frame] + toe_rel[pivot_frame])
+    moved = toe_spot - body.horizontal(toe_rel) + (target - body.horizontal(target))
+    return np.where(on_toe[:, None], moved, target)
 
 
 def _report(input_motion: Motion, motion: Motion, unlocked: Motion, foot_lock: bool, rig: Rig, body: BodyMeasures, path: GroundPath,
