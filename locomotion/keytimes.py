@@ -288,7 +288,9 @@ def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.nda
         ankle_first = bool(signals.ankle_at_spot[ss])
         toe_first = bool(signals.toe_at_spot[ss])
         if ankle_first and toe_first:
-            strike = "heel" if signals.ankle_height[ss] <= signals.toe_height[ss] + 0.05 else "toe"
+            # Both down within one frame: the joint that was nearer its ground level a frame earlier led.
+            before = max(ss - 1, 0)
+            strike = "heel" if signals.ankle_height[before] <= signals.toe_height[before] else "toe"
         else:
             strike = "heel" if ankle_first else "toe"
         flat = np.flatnonzero(both[ss:es + 1])

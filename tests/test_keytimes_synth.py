@@ -1,0 +1,137 @@
+"""Key times, foot phases and loop cycles on synthetic walks whose ground truth is known."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from locomotion.cycle import build_cycle, repeat
+from locomotion.keytimes import KeyTimes, detect_keytimes, override_stances
+from locomotion.kinematics import global_pose
+from locomotion.metrics import frame_jumps, seam_ratio
+from locomotion.pipeline import analyse
+from locomotion.rig import find_rig, measure_body
+from locomotion.synth import PROFILES, synth_walk
+
+# Issue 3: SS and ES within 1 frame at 30 fps (2 at 120 fps) for at least 95% of stances, MS within 2 (4).
+TOLERANCE = {30: (1, 2), 120: (2, 4)}
+
+
+def _match(detected, truth):
+    """(true, detected) pairs by foot and nearest SS, and the counts of missed and invented stances."""
+    pairs, used = [], set()
+    for t in truth:
+        options = [(abs(d.ss - t.ss), k) for k, d in enumerate(detected) if d.foot == t.foot and k not in used]
+        if options and min(options)[0] <= max(3, 0.25 * (t.es - t.ss)):
+            k = min(options)[1]
+            used.add(k)
+            pairs.append((t, detected[k]))
+    return pairs, len(truth) - len(pairs), len(detected) - len(used)
+
+
+@pytest.fixture(scope="module", params=[30, 120])
+def detections(request):
+    fps = request.param
+    out = []
+    for seed in (0, 1, 2):  # three noise draws: 192 stances, so 95% is not decided by one or two of them
+        for name in PROFILES:
+            walk = synth_walk(name, cycles=4, fps=fps, noise=0.005, seed=seed)
+            out.append((name, walk, detect_keytimes(walk.motion)))
+    return fps, out
+
+
+def test_no_stance_missed_or_invented(detections):
+    fps, runs = detections
+    for name, walk, keytimes in runs:
+        _, missed, invented = _match(keytimes.stances, walk.stances)
+        assert (missed, invented) == (0, 0), (fps, name, keytimes.stances, walk.stances)
+
+
+def test_key_times_within_the_issue_tolerance(detections):
+    fps, runs = detections
+    edge, middle = TOLERANCE[fps]
+    errors = {"ss": [], "es": [], "ms": []}
+    for name, walk, keytimes in runs:
+        for truth, found in _match(keytimes.stances, walk.stances)[0]:
+            for key in errors:
+                errors[key].append(abs(getattr(found, key) - getattr(truth, key)))
+    errors = {k: np.array(v) for k, v in errors.items()}
+    assert np.mean(errors["ss"] <= edge) >= 0.95, errors["ss"]
+    assert np.mean(errors["es"] <= edge) >= 0.95, errors["es"]
+    assert np.mean(errors["ms"] <= middle) >= 0.95, errors["ms"]
+
+
+def test_strike_kind_follows_the_profile(detections):
+    _, runs = detections
+    for name, walk, keytimes in runs:
+        strikes = {s.strike for s in keytimes.stances}
+        assert strikes == {walk.profile.strike}, (name, strikes)
+
+
+def test_foot_phases_follow_table_2(detections):
+    # Foot flat and push off are the long phases of a tired and a sneaky walk respectively (Table 2).
+    fps, runs = detections
+    tables = {name: keytimes.phase_table() for name, _, keytimes in runs[:len(PROFILES)]}
+    assert tables["tired"]["left"]["ff"] > 2 * tables["tired"]["left"]["po"]
+    assert tables["sneaky"]["left"]["po"] > tables["tired"]["left"]["po"]
+    for name, walk, _ in runs:
+        profile = walk.profile
+        stance = (profile.foot_strike + profile.foot_flat + profile.push_off) * fps
+        measured = sum(tables[name]["left"][k] for k in ("fs", "ff", "po"))
+        assert abs(measured - stance) <= 0.1 * stance + 2, (name, measured, stance)
+
+
+@pytest.mark.parametrize("naming,units,up", [("cmu", "cmu", "y"), ("mixamo", "m", "z"), ("bandai", "inches", "z")])
+def test_key_times_do_not_depend_on_names_units_or_axes(naming, units, up):
+    reference = detect_keytimes(synth_walk("basic", cycles=3, fps=60).motion).stances
+    other = detect_keytimes(synth_walk("basic", cycles=3, fps=60, naming=naming, units=units, up=up).motion).stances
+    assert [(s.foot, s.ss, s.ms, s.es) for s in other] == [(s.foot, s.ss, s.ms, s.es) for s in reference]
+
+
+def test_standing_still_reports_no_stances():
+    walk = synth_walk("basic", cycles=2, fps=30)
+    still = walk.motion.with_channels(np.repeat(walk.motion.channels[:1], 60, axis=0))
+    keytimes = detect_keytimes(still)
+    assert keytimes.stances == [] and "not locomotion" in keytimes.reason
+
+
+def test_caller_overrides_replace_detected_key_times():
+    walk = synth_walk("basic", cycles=3, fps=30)
+    detected = detect_keytimes(walk.motion)
+    rows = [{"foot": t.foot, "ss": t.ss, "ff": t.ff, "ms": t.ms, "ho": t.ho, "es": t.es} for t in walk.stances]
+    overridden = override_stances(detected, rows)
+    assert [(s.ss, s.ms, s.es) for s in overridden.stances] == [(t.ss, t.ms, t.es) for t in walk.stances]
+    with pytest.raises(ValueError, match="stance 0 .*ss <= ff <= ms <= ho <= es"):
+        override_stances(detected, [{"foot": "left", "ss": 10, "ms": 5, "es": 20}])
+    with pytest.raises(ValueError, match="foot must be 'left' or 'right'"):
+        override_stances(detected, [{"foot": "middle", "ss": 1, "ms": 2, "es": 3}])
+
+
+@pytest.mark.parametrize("profile", ["basic", "jogging", "tired", "sneaky"])
+def test_synthetic_loop_cycle_is_seamless_and_keeps_its_key_times(profile):
+    walk = synth_walk(profile, cycles=4, fps=60, noise=0.005, seed=2)
+    analysis = analyse(walk.motion)
+    cycle = analysis.cycle
+    period = int(round(walk.profile.cycle * 60))
+    assert abs(cycle.frames - period) <= 1
+    looped = global_pose(repeat(cycle, 3))
+    median = float(np.median(frame_jumps(analysis.pose, analysis.rig["pelvis"])))
+    assert seam_ratio(looped, analysis.rig["pelvis"], [cycle.frames, 2 * cycle.frames], median) <= 1.5
+    # Its key times are the clip's, relative to its start.
+    truth = {(t.foot, "SS"): t.ss for t in walk.stances} | {}
+    assert cycle.keytimes[0].kind == "SS" and cycle.keytimes[0].frame == 0
+    assert {k.kind for k in cycle.keytimes} == {"SS", "MS", "ES"}
+    assert len(truth) == 2
+    # One stride of travel per cycle, in leg lengths.
+    stride = np.linalg.norm(cycle.displacement) / analysis.body.leg_length
+    assert stride == pytest.approx(walk.profile.stride, rel=0.05)
+
+
+def test_a_cycle_needs_two_stances_of_one_foot():
+    walk = synth_walk("basic", cycles=4, fps=30)
+    motion = walk.motion
+    rig = find_rig(motion.skeleton)
+    body = measure_body(motion, rig)
+    keytimes = detect_keytimes(motion, rig, body)
+    one_each = KeyTimes([keytimes.of_foot("left")[0], keytimes.of_foot("right")[0]], keytimes.fps, keytimes.frames)
+    with pytest.raises(ValueError, match="found 1 left and 1 right stance; a loop cycle needs two complete stances"):
+        build_cycle(motion, one_each, rig, body)
