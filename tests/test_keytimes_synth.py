@@ -116,11 +116,15 @@ def test_synthetic_loop_cycle_is_seamless_and_keeps_its_key_times(profile):
     looped = global_pose(repeat(cycle, 3))
     median = float(np.median(frame_jumps(analysis.pose, analysis.rig["pelvis"])))
     assert seam_ratio(looped, analysis.rig["pelvis"], [cycle.frames, 2 * cycle.frames], median) <= 1.5
-    # Its key times are the clip's, relative to its start.
-    truth = {(t.foot, "SS"): t.ss for t in walk.stances} | {}
+    # Its key times are the clip's true ones, relative to its start (or one period later, where they wrap).
     assert cycle.keytimes[0].kind == "SS" and cycle.keytimes[0].frame == 0
-    assert {k.kind for k in cycle.keytimes} == {"SS", "MS", "ES"}
-    assert len(truth) == 2
+    assert len(cycle.keytimes) == 6
+    true_events = [(kind, t.foot, getattr(t, kind.lower())) for t in walk.stances for kind in ("SS", "MS", "ES")]
+    for key in cycle.keytimes:
+        frame = cycle.start + key.frame
+        gaps = [min(abs(frame - f), abs(frame + cycle.frames - f)) for kind, foot, f in true_events
+                if kind == key.kind and foot == key.foot]
+        assert min(gaps) <= (3 if key.kind == "MS" else 2), (profile, key, gaps)
     # One stride of travel per cycle, in leg lengths.
     stride = np.linalg.norm(cycle.displacement) / analysis.body.leg_length
     assert stride == pytest.approx(walk.profile.stride, rel=0.05)
