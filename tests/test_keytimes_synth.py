@@ -116,15 +116,17 @@ def test_synthetic_loop_cycle_is_seamless_and_keeps_its_key_times(profile):
     looped = global_pose(repeat(cycle, 3))
     median = float(np.median(frame_jumps(analysis.pose, analysis.rig["pelvis"])))
     assert seam_ratio(looped, analysis.rig["pelvis"], [cycle.frames, 2 * cycle.frames], median) <= 1.5
-    # Its key times are the clip's true ones, relative to its start (or one period later, where they wrap).
+    # Its key times are the clip's detected ones relative to its start (or one period away, where they wrap),
+    # and those lie near the ground truth (detector accuracy itself is tested above).
     assert cycle.keytimes[0].kind == "SS" and cycle.keytimes[0].frame == 0
     assert len(cycle.keytimes) == 6
+    detected = {(kind, s.foot, getattr(s, kind.lower())) for s in analysis.keytimes.stances for kind in ("SS", "MS", "ES")}
     true_events = [(kind, t.foot, getattr(t, kind.lower())) for t in walk.stances for kind in ("SS", "MS", "ES")]
     for key in cycle.keytimes:
-        frame = cycle.start + key.frame
-        gaps = [min(abs(frame - f), abs(frame + cycle.frames - f)) for kind, foot, f in true_events
-                if kind == key.kind and foot == key.foot]
-        assert min(gaps) <= (3 if key.kind == "MS" else 2), (profile, key, gaps)
+        frames = {cycle.start + key.frame + shift for shift in (-cycle.frames, 0, cycle.frames)}
+        assert any((key.kind, key.foot, f) in detected for f in frames), (profile, key)
+        gaps = [abs(f - t) for f in frames for kind, foot, t in true_events if (kind, foot) == (key.kind, key.foot)]
+        assert min(gaps) <= 0.1 * 60, (profile, key, gaps)
     # One stride of travel per cycle, in leg lengths.
     stride = np.linalg.norm(cycle.displacement) / analysis.body.leg_length
     assert stride == pytest.approx(walk.profile.stride, rel=0.05)
