@@ -4,9 +4,16 @@ Run: .venv/bin/python bench/bench_keytimes.py
 For every profile at 30, 60 and 120 fps with capture-like noise (0.5% of leg length), it
 matches detected stances to true ones and reports SS/ES/MS errors in frames, the share of
 stances within the issue's tolerance, missed and invented stances; then it times the
-analysis (key times + loop cycle) of a 10-second 120 fps clip.
+analysis (key times + loop cycle: `locomotion.pipeline.analyse`) of 10-second 120 fps clips with
+31 joints (the issue's target: under 100 ms on one core): a synthetic walk and a shared walk
+resampled to 120 fps and looped to 10 s, each with 9 zero-motion finger/jaw joints added.
 """
 from __future__ import annotations
+
+import os
+
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")   # one core, as the target says
 
 import sys
 import time
@@ -16,9 +23,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from locomotion.bvh import read_bvh  # noqa: E402
 from locomotion.keytimes import detect_keytimes  # noqa: E402
+from locomotion.ops import resample, sample  # noqa: E402
 from locomotion.pipeline import analyse  # noqa: E402
+from locomotion.skeleton import Motion, Skeleton  # noqa: E402
 from locomotion.synth import PROFILES, synth_walk  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "bandai"
+# Extra joints that carry no motion, as capture skeletons with fingers have: (name, parent name).
+EXTRA_JOINTS = ([(f"{finger}1_{side}", f"Hand_{side}") for side in "LR" for finger in ("Thumb", "Index", "Middle", "Ring")]
+                + [("Jaw", "Head")])
 
 TOLERANCE = {30: (1, 2), 60: (1, 3), 120: (2, 4)}  # (SS/ES, MS) frames
 
@@ -63,17 +78,76 @@ def accuracy(fps_list=(30, 60, 120), noise=0.005, seeds=(0, 1)) -> dict:
     return rows
 
 
-def analysis_speed(repeats: int = 7) -> float:
-    walk = synth_walk("basic", cycles=10 / PROFILES["basic"].cycle, fps=120, noise=0.005)
-    motion = walk.motion
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        analyse(motion)
-        times.append(time.perf_counter() - start)
-    print(f"analysis of {motion.frame_count} frames ({motion.duration:.1f} s at 120 fps, "
-          f"{motion.skeleton.joint_count} joints): median {np.median(times) * 1e3:.1f} ms")
-    return float(np.median(times))
+def with_extra_joints(motion: Motion, extra=EXTRA_JOINTS) -> Motion:
+    """The motion with zero-motion child joints (3 rotation channels each) inserted after their parents."""
+    sk = motion.skeleton
+    children: dict[int, list[str]] = {}
+    for name, parent in extra:
+        children.setdefault(sk.index(parent), []).append(name)
+    # Depth-first order: a new child goes right after its parent's whole subtree.
+    subtree_end = list(range(sk.joint_count))
+    for j in reversed(range(sk.joint_count)):
+        if sk.parents[j] >= 0:
+            subtree_end[sk.parents[j]] = max(subtree_end[sk.parents[j]], subtree_end[j])
+    names, parents, offsets, channels, columns = [], [], [], [], []
+    old_to_new: dict[int, int] = {}
+    pending: dict[int, list[tuple[str, int]]] = {}
+    for j in range(sk.joint_count):
+        old_to_new[j] = len(names)
+        names.append(sk.names[j])
+        parents.append(old_to_new[int(sk.parents[j])] if sk.parents[j] >= 0 else -1)
+        offsets.append(sk.offsets[j])
+        channels.append(sk.channels[j])
+        start, stop = sk.channel_starts[j], sk.channel_starts[j + 1]
+        columns.extend(range(start, stop))
+        if j in children:
+            pending.setdefault(subtree_end[j], []).extend((name, j) for name in children[j])
+        for name, parent in pending.pop(j, []):
+            names.append(name)
+            parents.append(old_to_new[parent])
+            offsets.append(np.array([1.0, 0.0, 0.0]))
+            channels.append(("Zrotation", "Xrotation", "Yrotation"))
+            columns.extend([-1, -1, -1])
+    end_sites = tuple((old_to_new[j], offset) for j, offset in sk.end_sites)
+    skeleton = Skeleton(tuple(names), np.array(parents), np.array(offsets), tuple(channels), end_sites)
+    source = np.asarray(columns)
+    values = np.where(source >= 0, motion.channels[:, np.maximum(source, 0)], 0.0)
+    return Motion(skeleton, motion.frame_time, values, name=motion.name, meta=dict(motion.meta))
+
+
+def ten_seconds(motion: Motion, fps: float = 120.0) -> Motion:
+    """The clip at `fps`, cut to (or looped up to) 10 s."""
+    motion = resample(motion, fps)
+    frames = int(round(10 * fps))
+    if motion.frame_count >= frames:
+        return motion.with_channels(motion.channels[:frames])
+    return sample(motion, (np.arange(frames) % motion.frame_count).astype(float))
+
+
+def speed_clips() -> dict[str, Motion]:
+    """10-second 120 fps clips with 31 joints: synthetic, and (when the data is there) a shared walk."""
+    walk = synth_walk("basic", cycles=10.5 / PROFILES["basic"].cycle, fps=120, noise=0.005).motion
+    clips = {"synthetic basic": with_extra_joints(walk.with_channels(walk.channels[:1200]))}
+    if DATA.is_dir():
+        clips["shared not-confident (looped)"] = with_extra_joints(
+            ten_seconds(read_bvh(DATA / "walk_not-confident_001.bvh")))
+    return clips
+
+
+def analysis_speed(repeats: int = 9) -> dict[str, float]:
+    medians = {}
+    for label, motion in speed_clips().items():
+        analyse(motion)   # warm-up: imports, caches
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            analyse(motion)
+            times.append(time.perf_counter() - start)
+        medians[label] = float(np.median(times))
+        print(f"analysis of {label}: {motion.frame_count} frames ({motion.duration:.1f} s at {motion.fps:.0f} fps, "
+              f"{motion.skeleton.joint_count} joints): median {medians[label] * 1e3:.1f} ms, best "
+              f"{min(times) * 1e3:.1f} ms of {repeats} ({'meets' if medians[label] < 0.1 else 'misses'} the 100 ms target)")
+    return medians
 
 
 if __name__ == "__main__":
