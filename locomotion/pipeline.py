@@ -6,11 +6,12 @@ that says what is wrong.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable
 
-from .cycle import Cycle, CycleError, build_cycle, repeat
-from .keytimes import KeyTimes, KeyTimeParams, detect_keytimes, override_stances
+from . import analysis
+from .analysis import Analysis
+from .cycle import CycleError, repeat
+from .keytimes import KeyTimeParams
 from .kinematics import Pose, global_pose
 from .rig import BodyMeasures, Rig, RigError, find_rig, measure_body
 from .skeleton import Motion
@@ -27,21 +28,9 @@ def _no_progress(fraction: float, message: str = "") -> None:
     return None
 
 
-@dataclass(frozen=True)
-class Analysis:
-    """Everything known about one clip: rig, body measures, pose, key times and (if any) its loop cycle."""
-
-    motion: Motion
-    rig: Rig
-    body: BodyMeasures
-    pose: Pose
-    keytimes: KeyTimes
-    cycle: Cycle | None
-    cycle_error: str | None
-
-
 def rig_of(motion: Motion, roles: dict | None = None) -> tuple[Rig, BodyMeasures, Pose]:
-    """Rig roles, body measures and global pose, with RigError turned into PipelineError."""
+    """Rig roles (the given ones, else the clip's `meta["roles"]`), body measures and global pose."""
+    roles = motion.meta.get("roles") if roles is None else roles
     try:
         rig = find_rig(motion.skeleton, roles)
         pose = global_pose(motion)
@@ -52,19 +41,11 @@ def rig_of(motion: Motion, roles: dict | None = None) -> tuple[Rig, BodyMeasures
 
 def analyse(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None,
             start_stance: int | None = None, params: KeyTimeParams = KeyTimeParams()) -> Analysis:
-    """Rig, key times (or the caller's `stances`) and the loop cycle of a clip."""
-    rig, body, pose = rig_of(motion, roles)
-    keytimes = detect_keytimes(motion, rig, body, params, pose)
-    if stances is not None:
-        try:
-            keytimes = override_stances(keytimes, stances)
-        except ValueError as error:
-            raise PipelineError(str(error)) from None
+    """Rig, key times (or the caller's `stances`) and the loop cycle of a clip; PipelineError when impossible."""
     try:
-        cycle, cycle_error = build_cycle(motion, keytimes, rig, body, start_stance, pose=pose, params=params), None
-    except CycleError as error:
-        cycle, cycle_error = None, str(error)
-    return Analysis(motion, rig, body, pose, keytimes, cycle, cycle_error)
+        return analysis.analyse(motion, roles, stances, start_stance, params=params)
+    except ValueError as error:  # RigError, or a malformed key-time override
+        raise PipelineError(str(error)) from None
 
 
 def clip_info(motion: Motion, roles: dict | None = None) -> dict:
@@ -87,23 +68,23 @@ def clip_info(motion: Motion, roles: dict | None = None) -> dict:
     }
 
 
-def analysis_dict(analysis: Analysis) -> dict:
+def analysis_dict(result: Analysis) -> dict:
     """The JSON form of an analysis (what `locomotion analyze --json` prints)."""
-    keytimes = analysis.keytimes.to_dict()
+    keytimes = result.keytimes.to_dict()
     return {
-        "name": analysis.motion.name,
-        "frames": analysis.motion.frame_count,
-        "fps": round(analysis.motion.fps, 6),
-        "leg_length": round(analysis.body.leg_length, 6),
-        "up_axis": AXES[analysis.body.up_axis],
-        "units": analysis.body.units,
-        "rig": analysis.rig.names(),
+        "name": result.motion.name,
+        "frames": result.motion.frame_count,
+        "fps": round(result.motion.fps, 6),
+        "leg_length": round(result.body.leg_length, 6),
+        "up_axis": AXES[result.body.up_axis],
+        "units": result.body.units,
+        "rig": result.rig.names(),
         "stances": keytimes["stances"],
         "phases": keytimes["phases"],
-        "phase_table": analysis.keytimes.phase_table(),
+        "phase_table": result.keytimes.phase_table(),
         "stance_reason": keytimes["reason"],
-        "cycle": None if analysis.cycle is None else analysis.cycle.to_dict(),
-        "cycle_error": analysis.cycle_error,
+        "cycle": None if result.cycle is None else result.cycle.to_dict(),
+        "cycle_error": result.cycle_error,
     }
 
 
@@ -119,13 +100,13 @@ def run_cycle(motion: Motion, params: dict | None = None, progress: Progress = _
     if repeats < 1:
         raise PipelineError(f"repeat must be at least 1, got {repeats}")
     progress(0.1, "analysing")
-    analysis = analyse(motion, params.get("roles"), params.get("stances"), params.get("start_stance"))
-    if analysis.cycle is None:
-        raise PipelineError(analysis.cycle_error or "no loop cycle")
+    result = analyse(motion, params.get("roles"), params.get("stances"), params.get("start_stance"))
+    if result.cycle is None:
+        raise PipelineError(result.cycle_error or "no loop cycle")
     progress(0.7, "repeating")
-    out = repeat(analysis.cycle, repeats)
+    out = repeat(result.cycle, repeats)
     progress(1.0, "done")
-    report = {"cycle": analysis.cycle.to_dict(), "repeat": repeats, "output_frames": out.frame_count,
+    report = {"cycle": result.cycle.to_dict(), "repeat": repeats, "output_frames": out.frame_count,
               "input_frames": motion.frame_count}
     return out, report
 
@@ -145,7 +126,8 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
         raise PipelineError(f"unknown transfer parameter(s) {sorted(unknown)}; known: {sorted(known)}")
     if not timing and not params.get("stretch"):
         raise PipelineError("give at least one timing source, or a stretch to edit the input's own timing")
-    cycles = int(params.get("cycles") or 1)
+    cycles = params.get("cycles")
+    cycles = 1 if cycles is None else int(cycles)
     if cycles < 1:
         raise PipelineError(f"cycles must be at least 1, got {cycles}")
     try:

@@ -17,11 +17,13 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .cycle import Cycle, CycleError, KeyTime, build_cycle, move_root, parent_transform, repeat
-from .keytimes import KeyTimes, detect_keytimes
+from . import analysis
+from .analysis import Analysis
+from .cycle import Cycle, KeyTime, move_root, parent_transform, repeat
+from .keytimes import detect_keytimes
 from .kinematics import Pose, global_pose
 from .quat import continuous, slerp
-from .rig import SIDES, BodyMeasures, Rig, RigError, find_rig, measure_body
+from .rig import SIDES, BodyMeasures, Rig, RigError
 from .skeleton import Motion
 
 IN_PLACE_SPEED = 0.15   # leg lengths per second: below this a phase counts as walking on the spot
@@ -30,22 +32,6 @@ METHODS = ("ratio", "arclength")
 
 class TransferError(ValueError):
     """A transfer cannot be done; the message names the clip and what is wrong."""
-
-
-@dataclass(frozen=True)
-class Analysis:
-    """Everything the transfer needs to know about one clip."""
-
-    motion: Motion
-    rig: Rig
-    body: BodyMeasures
-    pose: Pose
-    keytimes: KeyTimes
-    cycle: Cycle
-
-    @property
-    def fps(self) -> float:
-        return self.motion.fps
 
 
 @dataclass(frozen=True)
@@ -102,17 +88,15 @@ class TimingResult:
 
 
 def analyse(motion: Motion, foot: str | None = None, what: str = "clip") -> Analysis:
-    """Rig, body measures, key times and loop cycle of one clip (TransferError naming `what` on failure)."""
+    """The clip's analysis with a loop cycle (on `foot` if given), or TransferError naming `what`."""
     label = f"{what} {motion.name!r}" if motion.name else what
     try:
-        rig = find_rig(motion.skeleton)
-        pose = global_pose(motion)
-        body = measure_body(motion, rig, pose)
-        keytimes = detect_keytimes(motion, rig, body, pose=pose)
-        cycle = build_cycle(motion, keytimes, rig, body, foot=foot, pose=pose)
-    except (RigError, CycleError, KeyError, ValueError) as error:
+        result = analysis.analyse(motion, foot=foot)
+    except (RigError, KeyError, ValueError) as error:
         raise TransferError(f"{label}: {error}") from None
-    return Analysis(motion, rig, body, pose, keytimes, cycle)
+    if result.cycle is None:
+        raise TransferError(f"{label}: {result.cycle_error}")
+    return result
 
 
 def _mirror(label: str) -> str:

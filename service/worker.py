@@ -113,12 +113,9 @@ def _execute(store: Store, session_id: str, kind: str, params: dict, progress: P
     params = params["run"]
     options = dict(params.get("options") or {})
     source = clip(params["input"])
+    # Every clip (input and timing sources) carries its rig roles and hand-set key times in `meta`,
+    # which the library's analysis honours.
     if kind == "cycle":
-        # run_cycle takes the clip's rig roles and hand-set key times as parameters; every clip
-        # (timing sources too) also carries its own in `meta`.
-        for key in ("roles", "stances"):
-            if source.meta.get(key) is not None:
-                options.setdefault(key, source.meta[key])
         return module.run_cycle(source, options, progress)
     if kind == "transfer":
         timing = [(clip(entry["clip"]), float(entry["weight"])) for entry in params["timing"]]

@@ -114,7 +114,7 @@ def test_run_job_writes_result_report_and_progress(store, monkeypatch):
     assert row["status"] == "succeeded" and row["progress"] == 1.0 and row["error"] is None
     assert json.loads(row["report"]) == {"frames": 20}
     assert seen["progress"] == 0.5 and seen["name"] == "tiny"
-    assert seen["params"] == {"repeat": 2, "roles": {"pelvis": "Hips"}} and seen["meta"]["roles"] == {"pelvis": "Hips"}
+    assert seen["params"] == {"repeat": 2} and seen["meta"]["roles"] == {"pelvis": "Hips"}
     assert read_bvh(store.result_path(session_id, job_id)).frame_count == 20
 
 
