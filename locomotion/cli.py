@@ -105,8 +105,14 @@ def cmd_synth(args) -> None:
     from .synth import PROFILES, synth_walk
     if args.style not in PROFILES:
         raise CliError(f"unknown style {args.style!r}; styles: {', '.join(sorted(PROFILES))}")
-    walk = synth_walk(args.style, cycles=args.cycles, fps=args.fps, units=args.units, up=args.up,
-                      naming=args.naming, noise=args.noise, seed=args.seed)
+    if args.cycles <= 0 or args.fps <= 0:
+        raise CliError(f"--cycles and --fps must be positive, got {args.cycles} and {args.fps}")
+    try:
+        walk = synth_walk(args.style, cycles=args.cycles, fps=args.fps, units=args.units, up=args.up,
+                          naming=args.naming, noise=args.noise, seed=args.seed, arm_swing=args.arm_swing,
+                          arm_lag=args.arm_lag, in_place=args.in_place)
+    except ValueError as error:
+        raise CliError(str(error)) from None
     write_bvh(walk.motion, args.output)
     if args.truth:
         truth = [{"foot": s.foot, "ss": s.ss, "ff": s.ff, "ms": s.ms, "ho": s.ho, "es": s.es} for s in walk.stances]
@@ -272,6 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--naming", default="bandai", choices=["bandai", "cmu", "mixamo"])
     p.add_argument("--noise", type=float, default=0.0, help="joint jitter, fraction of leg length")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--arm-swing", type=float, help="shoulder swing amplitude, degrees (default: the style's)")
+    p.add_argument("--arm-lag", type=float, help="shoulder-to-hand lag, fraction of a cycle (default: the style's)")
+    p.add_argument("--in-place", action="store_true", help="walk on the spot (no root travel)")
     p.add_argument("--truth", help="also write the ground-truth key times as JSON here")
     p.add_argument("-o", "--output", required=True)
     p.set_defaults(func=cmd_synth)

@@ -49,7 +49,8 @@ class KeyTimeParams:
     min_run: float = 0.04              # planted/moving runs shorter than this are noise, seconds
     min_stance: float = 0.05           # a contact shorter than this is not a stance, seconds (dash: ~0.07)
     clip_margin: float = 0.1           # a stance must start and end this far inside the clip, seconds
-    min_swing_travel: float = 0.15     # a foot must travel this far between stances, L
+    min_swing_travel: float = 0.15     # a step travels this far between stances, L, ...
+    min_swing_lift: float = 0.05       # ... or lifts the foot this high (stepping on the spot), L
 
 
 @dataclass(frozen=True)
@@ -306,15 +307,18 @@ def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.nda
     return stances
 
 
-def _reject_shuffles(stances: list[Stance], ankle: np.ndarray, leg_length: float,
+def _reject_shuffles(stances: list[Stance], ankle: np.ndarray, signals: FootSignals, leg_length: float,
                      params: KeyTimeParams) -> list[Stance]:
-    """Merge consecutive stances of one foot that did not travel: a shuffle, not a step."""
+    """Merge consecutive stances of one foot with neither travel nor lift between them: a shuffle, not a
+    step (stepping on the spot lifts the foot, so it keeps its stances)."""
     kept: list[Stance] = []
     for stance in stances:
         if kept:
             previous = kept[-1]
             travel = np.linalg.norm(ankle[stance.ss] - ankle[previous.es]) / leg_length
-            if travel < params.min_swing_travel:
+            between = slice(previous.es, stance.ss + 1)
+            lift = max(float(signals.ankle_height[between].max()), float(signals.toe_height[between].max()))
+            if travel < params.min_swing_travel and lift < params.min_swing_lift:
                 kept[-1] = replace(previous, es=stance.es, ho=stance.ho)
                 continue
         kept.append(stance)
@@ -337,7 +341,7 @@ def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures |
     for side, other in (("left", "right"), ("right", "left")):
         found = _stances_of_foot(side, signals[side], signals[other].ankle_height, fps, params)
         horizontal = body.horizontal(tracks[side][0])
-        stances.extend(_reject_shuffles(found, horizontal, body.leg_length, params))
+        stances.extend(_reject_shuffles(found, horizontal, signals[side], body.leg_length, params))
     stances.sort(key=lambda s: s.ss)
     reason = ""
     if not stances:
@@ -348,19 +352,22 @@ def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures |
         else:
             reason = ("no complete stance found: no foot lands and lifts again inside the clip "
                       "(every contact is cut by the clip's start or end, or the feet never stop)")
-    elif _only_shuffles(stances, tracks, body):
-        reason = "the feet only shuffle in place: this is not locomotion"
+    elif _only_shuffles(signals, tracks, body, params):
+        reason = "the feet only shuffle on the ground: this is not locomotion"
         stances = []
     return KeyTimes(stances, fps, motion.frame_count, reason, signals)
 
 
-def _only_shuffles(stances: list[Stance], tracks, body: BodyMeasures) -> bool:
-    """True when no foot ever moves far between contacts (a bow, a weight shift)."""
-    travel = 0.0
+def _only_shuffles(signals: dict, tracks, body: BodyMeasures, params: KeyTimeParams) -> bool:
+    """True when no foot ever travels or lifts (a bow, a weight shift), as opposed to walking or stepping."""
     for side in SIDES:
         ankle = body.horizontal(tracks[side][0])
-        travel = max(travel, float(np.ptp(ankle, axis=0).max()) / body.leg_length)
-    return travel < 0.15
+        travel = float(np.ptp(ankle, axis=0).max()) / body.leg_length
+        lift = max(float(np.percentile(signals[side].ankle_height, 98)),
+                   float(np.percentile(signals[side].toe_height, 98)))
+        if travel >= params.min_swing_travel or lift >= params.min_swing_lift:
+            return False
+    return True
 
 
 def override_stances(keytimes: KeyTimes, overrides: list[dict]) -> KeyTimes:

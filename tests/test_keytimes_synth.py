@@ -141,3 +141,13 @@ def test_a_cycle_needs_two_stances_of_one_foot():
     one_each = KeyTimes([keytimes.of_foot("left")[0], keytimes.of_foot("right")[0]], keytimes.fps, keytimes.frames)
     with pytest.raises(ValueError, match="found 1 left and 1 right stance; a loop cycle needs two complete stances"):
         build_cycle(motion, one_each, rig, body)
+
+
+def test_stepping_on_the_spot_keeps_its_stances_and_cycle():
+    walking = synth_walk("basic", cycles=3, fps=30, noise=0.005, seed=4)
+    on_the_spot = synth_walk("basic", cycles=3, fps=30, noise=0.005, seed=4, in_place=True)
+    stances = detect_keytimes(on_the_spot.motion).stances
+    assert [s.foot for s in stances] == [t.foot for t in on_the_spot.stances]
+    assert len(stances) == len(detect_keytimes(walking.motion).stances)
+    cycle = analyse(on_the_spot.motion).cycle
+    assert np.linalg.norm(cycle.displacement) < 0.05 * analyse(on_the_spot.motion).body.leg_length
