@@ -16,8 +16,8 @@ from scipy.spatial.transform import Rotation
 
 from .ik import solve_leg
 from .keytimes import KeyTimeParams, KeyTimes, Stance, foot_signals
-from .kinematics import Pose, global_pose
-from .metrics import foot_skate, planted_speeds
+from .kinematics import Pose, end_site_positions, forward_kinematics, global_pose
+from .metrics import planted_speeds, track_planted_speeds
 from .quat import continuous, multiply, slerp
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
 from .skeleton import Motion
@@ -156,7 +156,8 @@ def parent_transform(motion: Motion, joint: int) -> tuple[np.ndarray, np.ndarray
     parent = int(motion.skeleton.parents[joint])
     if parent < 0:
         return np.eye(3), np.zeros(3)
-    pose = global_pose(motion.with_channels(motion.channels[:1]))
+    # Only the parent's chain, and only frame 0: the same values as a whole-body pass.
+    pose = forward_kinematics(motion.skeleton, motion.rotations[:1], motion.translations[:1], joints=[parent])
     return pose.rotations[0, parent], pose.positions[0, parent]
 
 
@@ -185,29 +186,37 @@ def dtw_path(cost: np.ndarray) -> tuple[np.ndarray, float]:
     The accumulated cost is filled one anti-diagonal at a time, so the Python loop runs A + B times.
     """
     rows, cols = cost.shape
-    total = np.full((rows + 1, cols + 1), np.inf)
-    total[0, 0] = 0.0
+    # Skewed layout: skew[d, i] is total[i, d - i], so each anti-diagonal and both of its predecessors
+    # are contiguous slices (no fancy indexing in the loop).
+    skew = np.full((rows + cols + 1, rows + 1), np.inf)
+    skew[0, 0] = 0.0
+    flat = cost.ravel()
     for diagonal in range(2, rows + cols + 1):
-        i = np.arange(max(1, diagonal - cols), min(rows, diagonal - 1) + 1)
-        j = diagonal - i
-        best = np.minimum(np.minimum(total[i - 1, j - 1], total[i - 1, j]), total[i, j - 1])
-        total[i, j] = cost[i - 1, j - 1] + best
-    table = total.tolist()  # the walk back is scalar work: plain floats are several times faster
+        lo, hi = max(1, diagonal - cols), min(rows, diagonal - 1)
+        # cost[i - 1, j - 1] with j = diagonal - i, for i = lo..hi: a strided slice of the flat matrix.
+        first = (lo - 1) * cols + (diagonal - lo - 1)
+        local = flat[first:first + (hi - lo) * (cols - 1) + 1:cols - 1] if hi > lo else flat[first:first + 1]
+        best = np.minimum(np.minimum(skew[diagonal - 2, lo - 1:hi], skew[diagonal - 1, lo - 1:hi]),
+                          skew[diagonal - 1, lo:hi + 1])
+        skew[diagonal, lo:hi + 1] = local + best
+    table = skew.tolist()  # the walk back is scalar work: plain floats are several times faster
     i, j = rows, cols
     matched: list[list[int]] = [[] for _ in range(rows)]
     steps = 0
     while i > 0 and j > 0:
         matched[i - 1].append(j - 1)
         steps += 1
-        diagonal, up, left = table[i - 1][j - 1], table[i - 1][j], table[i][j - 1]
+        d = i + j
+        diagonal, up, left = table[d - 2][i - 1], table[d - 1][i - 1], table[d - 1][i]
         if diagonal <= up and diagonal <= left:
             i, j = i - 1, j - 1
         elif up <= left:
             i -= 1
         else:
             j -= 1
-    mapping = np.array([np.mean(m) if m else 0.0 for m in matched])
-    return mapping, float(total[rows, cols] / max(steps, 1))
+    # Column indices are small integers: their float sum is exact, so this equals np.mean.
+    mapping = np.array([sum(m) / len(m) if m else 0.0 for m in matched])
+    return mapping, float(skew[rows + cols, rows] / max(steps, 1))
 
 
 def _sample_local(rotations: np.ndarray, translations: np.ndarray, times: np.ndarray):
@@ -297,24 +306,28 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
                                                       params) for side in SIDES}
     best, best_total = None, np.inf
     # The most regular candidates are built for real; the loop's own foot skate decides between them,
-    # since a blend of two irregular stances can skate more than either.
-    for score, index, first, second, window, mapping, path_cost, events in scored[:max(1, shortlist)]:
-        cycle = _make_cycle(motion, pose, rig, body, keytimes, signals, params, rotations, translations, root,
-                            parent, index, first, second, window, mapping, path_cost, events)
+    # since a blend of two irregular stances can skate more than either. Candidates stay local poses
+    # (quaternions) until one is chosen: only the winner goes through Euler channels.
+    for entry in scored[:max(1, shortlist)]:
+        score, index, first, second, window, mapping, path_cost, events = entry
+        cycle_rot, cycle_trans, transform = _cycle_pose(motion, pose, rig, body, signals, params, rotations,
+                                                        translations, root, parent, first, second, window, mapping)
         total = score
         if len(scored) > 1 and shortlist > 1:
-            loop_skate = foot_skate(repeat(cycle, 2), rig, body, params=params) / clip_skate
+            loop_skate = _loop_skate(motion, cycle_rot, cycle_trans, transform, rig, body, params) / clip_skate
             total += 2.0 * max(loop_skate - 0.9, 0.0)
         if total < best_total:
-            best, best_total = cycle, total
-    return best
+            best, best_total = (entry, cycle_rot, cycle_trans, transform), total
+    (_, index, first, second, _, _, path_cost, events), cycle_rot, cycle_trans, transform = best
+    return _make_cycle(motion, keytimes, cycle_rot, cycle_trans, transform, root, index, first, second, path_cost,
+                       events)
 
 
-def _make_cycle(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, keytimes: KeyTimes, signals: dict,
-                params: KeyTimeParams, rotations: np.ndarray, translations: np.ndarray, root: int, parent,
-                index: int, first: Stance, second: Stance, window: int, mapping: np.ndarray, path_cost: float,
-                events: list[KeyTime]) -> Cycle:
-    """Cut SS_i..SS_i+1 and replace its first `window` frames by the blend from stance i+1 to stance i."""
+def _cycle_pose(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, signals: dict, params: KeyTimeParams,
+                rotations: np.ndarray, translations: np.ndarray, root: int, parent, first: Stance, second: Stance,
+                window: int, mapping: np.ndarray) -> tuple[np.ndarray, np.ndarray, GroundTransform]:
+    """Local rotations (N, J, 4) and translations (N, J, 3) of the cycle SS_i..SS_i+1 whose first `window`
+    frames are the blend from stance i+1 to stance i, and the cycle's ground transform."""
     start, end = first.ss, second.ss
     transform = ground_transform(motion, pose, rig, body, first, second)
     cycle_rot = rotations[start:end].copy()
@@ -327,6 +340,32 @@ def _make_cycle(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, keytim
         cycle_rot[:window] = slerp(later_rot, cycle_rot[:window], np.broadcast_to(weight[:, None], (window, rotations.shape[1])))
         cycle_trans[:window] = later_trans + (cycle_trans[:window] - later_trans) * weight[:, None, None]
         cycle_rot = _lock_blended_feet(motion, pose, rig, signals, cycle_rot, cycle_trans, start, window, params)
+    return cycle_rot, cycle_trans, transform
+
+
+def _loop_skate(motion: Motion, rotations: np.ndarray, translations: np.ndarray, transform: GroundTransform,
+                rig: Rig, body: BodyMeasures, params: KeyTimeParams) -> float:
+    """Foot skate of two copies of a cycle laid end to end (as `foot_skate(repeat(cycle, 2))`), from its local
+    pose: forward kinematics of the feet alone, the second copy moved by the ground transform."""
+    skeleton = motion.skeleton
+    feet = [rig[f"{side}_{role}"] for side in SIDES for role in ("ankle", "toe") if rig[f"{side}_{role}"] is not None]
+    pose = forward_kinematics(skeleton, rotations, translations, joints=feet)
+    tracks = {}
+    for side in SIDES:
+        ankle = rig[f"{side}_ankle"]
+        toe = rig[f"{side}_toe"]
+        ankle_track = pose.positions[:, ankle]
+        toe_track = pose.positions[:, toe] if toe is not None else end_site_positions(motion, pose, ankle)
+        tracks[side] = tuple(np.concatenate([track, transform.apply(track)]) for track in (ankle_track, toe_track))
+    speeds, planted = track_planted_speeds(tracks, body, motion.fps, params)
+    return float(speeds[planted].mean()) if planted.any() else 0.0
+
+
+def _make_cycle(motion: Motion, keytimes: KeyTimes, cycle_rot: np.ndarray, cycle_trans: np.ndarray,
+                transform: GroundTransform, root: int, index: int, first: Stance, second: Stance, path_cost: float,
+                events: list[KeyTime]) -> Cycle:
+    """The Cycle of a chosen candidate, its local pose turned into the skeleton's channels."""
+    start, end = first.ss, second.ss
     cycle_motion = Motion.from_pose(motion.skeleton, motion.frame_time, cycle_rot, cycle_trans,
                                     name=f"{motion.name}_cycle" if motion.name else "cycle")
     relative_stances = [Stance(s.foot, s.ss - start, s.ff - start, s.ms - start, s.ho - start, s.es - start, s.strike)

@@ -35,13 +35,20 @@ def solve_leg(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarra
     the target, and the ankle keeps its global orientation (or turns toward
     `target_rotation` (F, 3, 3) by the same weight) so the foot stays level.
     """
-    pose = forward_kinematics(skeleton, rotations, translations)
-    g_rot, g_pos = pose.rotations, pose.positions
     weight = np.clip(np.asarray(weight, dtype=np.float64), 0.0, 1.0)
     active = weight > 0
     out = np.array(rotations, copy=True)
     if not active.any():
         return out
+    # Every step is per frame: work on the frames that move only, and on the leg's chain only.
+    frames = np.flatnonzero(active)
+    pose = forward_kinematics(skeleton, np.asarray(rotations)[frames], np.asarray(translations)[frames],
+                              joints=[hip, knee, ankle])
+    g_rot, g_pos = pose.rotations, pose.positions
+    weight = weight[frames]
+    target = np.asarray(target)[frames]
+    if target_rotation is not None:
+        target_rotation = np.asarray(target_rotation)[frames]
     hip_pos, knee_pos, ankle_pos = g_pos[:, hip], g_pos[:, knee], g_pos[:, ankle]
     goal = ankle_pos + (target - ankle_pos) * weight[:, None]
     thigh = np.linalg.norm(knee_pos - hip_pos, axis=-1)
@@ -68,5 +75,5 @@ def solve_leg(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarra
     ankle_parent_new = swing @ bend @ g_rot[:, skeleton.parents[ankle]]
     ankle_local = np.swapaxes(ankle_parent_new, -1, -2) @ ankle_goal
     for joint, local in ((hip, hip_local), (knee, knee_local), (ankle, ankle_local)):
-        out[active, joint] = Rotation.from_matrix(local[active]).as_quat()
+        out[frames, joint] = Rotation.from_matrix(local).as_quat()
     return out

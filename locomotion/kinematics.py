@@ -47,25 +47,52 @@ def _component_matrices(q: np.ndarray) -> np.ndarray:
 _BLOCK_FRAMES = 1024
 
 
-def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> Pose:
-    """Global positions and rotations from local quaternions (F, J, 4) and translations (F, J, 3)."""
+def chain_joints(skeleton: Skeleton, joints) -> list[int]:
+    """The given joints and all their ancestors, in skeleton (parents-first) order."""
+    needed: set[int] = set()
+    for joint in joints:
+        joint = int(joint)
+        while joint >= 0 and joint not in needed:
+            needed.add(joint)
+            joint = int(skeleton.parents[joint])
+    return sorted(needed)
+
+
+def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
+                       joints=None) -> Pose:
+    """Global positions and rotations from local quaternions (F, J, 4) and translations (F, J, 3).
+
+    With `joints`, only those joints and their ancestors are computed (the same values as a full
+    pass); every other joint is NaN.
+    """
     rotations = np.asarray(rotations, dtype=np.float64)
     translations = np.asarray(translations, dtype=np.float64)
-    frames, joints = rotations.shape[:2]
+    frames, joint_count = rotations.shape[:2]
     if (rotations.shape != (frames, skeleton.joint_count, 4)
             or translations.shape != (frames, skeleton.joint_count, 3)):
         raise ValueError(f"rotations {rotations.shape} and translations {translations.shape} must be "
                          f"(frames, {skeleton.joint_count}, 4) and (frames, {skeleton.joint_count}, 3)")
-    positions = np.empty((frames, joints, 3))
-    matrices = np.empty((frames, joints, 3, 3))
-    parents = [int(p) for p in skeleton.parents]
+    if joints is None:
+        needed = list(range(joint_count))
+        positions = np.empty((frames, joint_count, 3))
+        matrices = np.empty((frames, joint_count, 3, 3))
+    else:
+        needed = chain_joints(skeleton, joints)
+        positions = np.full((frames, joint_count, 3), np.nan)
+        matrices = np.full((frames, joint_count, 3, 3), np.nan)
+    slot = {joint: k for k, joint in enumerate(needed)}
+    parents = [slot[int(skeleton.parents[j])] if skeleton.parents[j] >= 0 else -1 for j in needed]
+    subset = None if joints is None else np.array(needed, dtype=np.int64)
     # Work in blocks of frames laid out component-major, (3, 3, J, block): every operation runs
     # over contiguous frames and the working set stays in cache, several times faster than
     # stacks of 3x3 matrices over the whole clip.
     for start in range(0, frames, _BLOCK_FRAMES):
         stop = min(start + _BLOCK_FRAMES, frames)
-        local = _component_matrices(np.ascontiguousarray(rotations[start:stop].transpose(2, 1, 0)))
-        offsets = np.ascontiguousarray(translations[start:stop].transpose(2, 1, 0))
+        block_rot, block_trans = rotations[start:stop], translations[start:stop]
+        if subset is not None:
+            block_rot, block_trans = block_rot[:, subset], block_trans[:, subset]
+        local = _component_matrices(np.ascontiguousarray(block_rot.transpose(2, 1, 0)))
+        offsets = np.ascontiguousarray(block_trans.transpose(2, 1, 0))
         global_rot = np.empty_like(local)
         global_pos = np.empty_like(offsets)
         for j, parent in enumerate(parents):
@@ -76,8 +103,12 @@ def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: 
             parent_rot = global_rot[:, :, parent]
             np.einsum("ilf,lkf->ikf", parent_rot, local[:, :, j], out=global_rot[:, :, j])
             global_pos[:, j] = global_pos[:, parent] + np.einsum("ilf,lf->if", parent_rot, offsets[:, j])
-        matrices[start:stop] = global_rot.transpose(3, 2, 0, 1)
-        positions[start:stop] = global_pos.transpose(2, 1, 0)
+        if subset is None:
+            matrices[start:stop] = global_rot.transpose(3, 2, 0, 1)
+            positions[start:stop] = global_pos.transpose(2, 1, 0)
+        else:
+            matrices[start:stop, subset] = global_rot.transpose(3, 2, 0, 1)
+            positions[start:stop, subset] = global_pos.transpose(2, 1, 0)
     return Pose(positions, matrices)
 
 

@@ -33,13 +33,19 @@ def planted_speeds(motion: Motion, rig: Rig, body: BodyMeasures, pose: Pose | No
     second, and whether each joint is planted on both ends of that frame step (F - 1, 4).
     `signals` (foot -> FootSignals, as KeyTimes.signals) saves recomputing the planted flags."""
     pose = global_pose(motion) if pose is None else pose
+    tracks = {side: foot_positions(motion, pose, rig, side) for side in SIDES}
+    return track_planted_speeds(tracks, body, motion.fps, params, signals)
+
+
+def track_planted_speeds(tracks: dict, body: BodyMeasures, fps: float, params: KeyTimeParams = KeyTimeParams(),
+                         signals: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """planted_speeds from foot tracks already at hand: side -> (ankle (F, 3), toe (F, 3)) global positions."""
     speeds, planted = [], []
     for side in SIDES:
-        tracks = foot_positions(motion, pose, rig, side)
-        foot = signals[side] if signals else foot_signals(tracks, body, motion.fps, params)
-        for track, flags in zip(tracks, (foot.ankle_planted, foot.toe_planted)):
+        foot = signals[side] if signals else foot_signals(tracks[side], body, fps, params)
+        for track, flags in zip(tracks[side], (foot.ankle_planted, foot.toe_planted)):
             horizontal = body.horizontal(track)
-            speeds.append(np.linalg.norm(np.diff(horizontal, axis=0), axis=1) * motion.fps / body.leg_length)
+            speeds.append(np.linalg.norm(np.diff(horizontal, axis=0), axis=1) * fps / body.leg_length)
             planted.append(flags[1:] & flags[:-1])
     return np.stack(speeds, axis=1), np.stack(planted, axis=1)
 

@@ -14,22 +14,22 @@ ALL_CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
 
 
 def euler_to_quat(order: str, degrees: np.ndarray) -> np.ndarray:
-    """Intrinsic Euler angles (F, len(order)) in degrees to quaternions (F, 4) (x, y, z, w).
+    """Intrinsic Euler angles (F, ..., len(order)) in degrees to quaternions (F, ..., 4) (x, y, z, w).
 
     Same result as scipy's Rotation.from_euler(order, degrees, degrees=True) (up to sign)
     but composes the elemental half-angle quaternions directly, many times faster.
     """
     half = np.deg2rad(np.asarray(degrees, dtype=np.float64)) * 0.5
-    frames = half.shape[0]
+    shape = half.shape[:-1]
     if not order:
-        return np.tile([0.0, 0.0, 0.0, 1.0], (frames, 1))
+        return np.broadcast_to(np.array([0.0, 0.0, 0.0, 1.0]), shape + (4,)).copy()
     # The first elemental rotation is the starting quaternion; the others multiply onto it.
-    zero = np.zeros(frames)
+    zero = np.zeros(shape)
     first = "XYZ".index(order[0].upper())
-    x, y, z = (np.sin(half[:, 0]) if first == axis else zero for axis in range(3))
-    w = np.cos(half[:, 0])
+    x, y, z = (np.sin(half[..., 0]) if first == axis else zero for axis in range(3))
+    w = np.cos(half[..., 0])
     for k, axis in enumerate(order.upper()[1:], start=1):
-        s, c = np.sin(half[:, k]), np.cos(half[:, k])
+        s, c = np.sin(half[..., k]), np.cos(half[..., k])
         # q = q * (axis rotation): the Hamilton product with a quaternion that has one vector component.
         if axis == "X":
             x, y, z, w = w * s + x * c, y * c + z * s, z * c - y * s, w * c - x * s
@@ -45,29 +45,32 @@ def _wrap(degrees: np.ndarray) -> np.ndarray:
 
 
 def quat_to_euler(order: str, quaternions: np.ndarray) -> np.ndarray:
-    """Quaternions (F, 4) to intrinsic Euler angles (F, len(order)) in degrees, continuous over frames.
+    """Quaternions (F, ..., 4) to intrinsic Euler angles (F, ..., len(order)) in degrees, continuous over frames.
 
     Every rotation has two Tait-Bryan solutions, (a, b, c) and (a + 180, 180 - b, c + 180);
     each frame takes the one nearer the previous frame's (a parity flip per frame, so it is
     a cumulative sum, no frame loop), then each curve is unwrapped: no 360-degree jumps.
     With fewer than three rotation channels the solution whose dropped angles are nearest
-    zero is kept instead.
+    zero is kept instead. Axes after the first are independent curves (say, joints).
     """
     order = order.upper()
     full = order + "".join(a for a in "XYZ" if a not in order)
-    quaternions = np.asarray(quaternions, dtype=np.float64).reshape(-1, 4)
+    quaternions = np.asarray(quaternions, dtype=np.float64)
+    shape = quaternions.shape[:-1] if quaternions.ndim > 1 else (1,)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # gimbal lock: scipy picks one of the equivalent solutions
-        first = Rotation.from_quat(quaternions).as_euler(full, degrees=True)
+        first = Rotation.from_quat(quaternions.reshape(-1, 4)).as_euler(full, degrees=True).reshape(shape + (3,))
     second = _wrap(first * np.array([1.0, -1.0, 1.0]) + np.array([180.0, 180.0, 180.0]))
     if len(order) == 3:
-        step_same = np.abs(_wrap(np.diff(first, axis=0))).sum(axis=1)
-        step_cross = np.abs(_wrap(second[1:] - first[:-1])).sum(axis=1)
-        use_second = np.concatenate([[0], np.cumsum(step_cross < step_same)]) % 2 == 1
+        step_same = np.abs(_wrap(np.diff(first, axis=0))).sum(axis=-1)
+        step_cross = np.abs(_wrap(second[1:] - first[:-1])).sum(axis=-1)
+        flips = np.cumsum(step_cross < step_same, axis=0)
+        use_second = np.concatenate([np.zeros((1,) + flips.shape[1:], dtype=flips.dtype), flips]) % 2 == 1
     else:
         dropped = slice(len(order), 3)
-        use_second = np.abs(second[:, dropped]).sum(axis=1) < np.abs(_wrap(first[:, dropped])).sum(axis=1)
-    chosen = np.where(use_second[:, None], second, first)[:, :len(order)]
+        use_second = (np.abs(second[..., dropped]).sum(axis=-1)
+                      < np.abs(_wrap(first[..., dropped])).sum(axis=-1))
+    chosen = np.where(use_second[..., None], second, first)[..., :len(order)]
     return np.unwrap(chosen, period=360.0, axis=0)
 
 
@@ -121,6 +124,22 @@ class Skeleton:
             if owner == joint:
                 return offset
         return None
+
+    @cached_property
+    def rotation_groups(self) -> tuple[tuple[str, np.ndarray, np.ndarray], ...]:
+        """Joints grouped by Euler order: (order, joints (G,), channel columns (G, len(order))) per order."""
+        groups: dict[str, tuple[list[int], list[list[int]]]] = {}
+        for j in range(self.joint_count):
+            order = self.rotation_order(j)
+            if not order:
+                continue
+            start = int(self.channel_starts[j])
+            columns = [start + self.channels[j].index(axis + "rotation") for axis in order]
+            joints, rows = groups.setdefault(order, ([], []))
+            joints.append(j)
+            rows.append(columns)
+        return tuple((order, np.array(joints, dtype=np.int64), np.array(rows, dtype=np.int64).reshape(len(joints), -1))
+                     for order, (joints, rows) in groups.items())
 
     def rotation_order(self, joint: int) -> str:
         """Intrinsic Euler order of the joint's rotation channels, e.g. "ZXY" ('' if none)."""
@@ -193,13 +212,9 @@ class Motion:
         sk = self.skeleton
         out = np.zeros((self.frame_count, sk.joint_count, 4))
         out[..., 3] = 1.0
-        for j in range(sk.joint_count):
-            order = sk.rotation_order(j)
-            if not order:
-                continue
-            columns = self._joint_columns(j)
-            angles = self.channels[:, [columns[axis + "rotation"] for axis in order]]
-            out[:, j] = euler_to_quat(order, angles)
+        # Joints sharing an Euler order are converted together: one call per order, not per joint.
+        for order, joints, columns in sk.rotation_groups:
+            out[:, joints] = euler_to_quat(order, self.channels[:, columns])
         out.setflags(write=False)
         return out
 
@@ -219,14 +234,11 @@ class Motion:
             raise ValueError(f"rotations {rotations.shape} and translations {translations.shape} must be "
                              f"(frames, {joints}, 4) and (frames, {joints}, 3)")
         values = np.zeros((frames, skeleton.channel_count))
+        for order, group, columns in skeleton.rotation_groups:
+            values[:, columns] = quat_to_euler(order, rotations[:, group])
         for j in range(skeleton.joint_count):
             start = int(skeleton.channel_starts[j])
             names = skeleton.channels[j]
-            order = skeleton.rotation_order(j)
-            if order:
-                angles = quat_to_euler(order, rotations[:, j])
-                for k, axis in enumerate(order):
-                    values[:, start + names.index(axis + "rotation")] = angles[:, k]
             for axis, channel in enumerate(POSITION_CHANNELS):
                 if channel in names:
                     values[:, start + names.index(channel)] = translations[:, j, axis]
