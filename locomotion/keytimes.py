@@ -252,11 +252,20 @@ def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, fps: fl
     leg and a multiple of the noise measured on the run itself.
     """
     out = np.zeros_like(planted)
-    for start, stop in _runs(planted):
-        spot = np.median(track[start:stop], axis=0)
-        distance = np.linalg.norm(track - spot, axis=1) / leg_length
-        if params.spot_smoothing * fps >= 0.5:
-            distance = gaussian_filter1d(distance, params.spot_smoothing * fps, mode="nearest")
+    sigma = params.spot_smoothing * fps
+    radius = int(4.0 * sigma + 0.5) if sigma >= 0.5 else 0   # gaussian_filter1d's kernel radius (truncate=4)
+    # Each run looks at most 2 * reach frames past its ends (extension, then the onset fit); the
+    # distance is computed on that stretch plus the filter's radius, which gives the same values there
+    # as filtering the whole clip.
+    margin = 2 * reach + 2 + radius
+    for run_start, run_stop in _runs(planted):
+        offset = max(run_start - margin, 0)
+        stretch = track[offset:min(run_stop + margin, track.shape[0])]
+        start, stop = run_start - offset, run_stop - offset
+        spot = np.median(stretch[start:stop], axis=0)
+        distance = np.linalg.norm(stretch - spot, axis=1) / leg_length
+        if sigma >= 0.5:
+            distance = gaussian_filter1d(distance, sigma, mode="nearest")
         resting = distance[start:stop]
         floor = float(np.median(resting))
         spread = 1.4826 * float(np.median(np.abs(resting - floor)))
@@ -272,7 +281,7 @@ def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, fps: fl
             # the distance grows like a parabola and crosses the tolerance late: ES needs the fit.
             last = max(_onset(distance, last, floor, tolerance, reach, arriving=False,
                               min_fit=params.spot_onset_fit), first)
-        out[first:last + 1] = True
+        out[offset + first:offset + last + 1] = True
     return out
 
 
