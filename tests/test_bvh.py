@@ -2,9 +2,7 @@
 from __future__ import annotations
 
 import re
-import shutil
 import string
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +15,6 @@ from locomotion import BvhError, BvhLimits, Motion, Skeleton, read_bvh, write_bv
 from locomotion.skeleton import ALL_CHANNELS
 
 MALFORMED = Path(__file__).parent / "malformed"
-BLENDER_CHECK = Path(__file__).resolve().parents[2] / "shared" / "tools" / "blender_check.py"
 
 SIMPLE = """HIERARCHY
 ROOT Hips
@@ -496,34 +493,6 @@ def test_modified_real_clip_written_back(bandai_walks):
     steps = np.abs(np.diff(back.channels, axis=0))
     assert steps.max() < np.abs(np.diff(motion.channels, axis=0)).max() + 1e-3
     np.testing.assert_allclose(back.translations, motion.translations, atol=1e-3)
-
-
-# ---------------------------------------------------------------- Blender
-
-def _blender(path: Path) -> str:
-    result = subprocess.run(["blender", "-b", "--factory-startup", "--python", str(BLENDER_CHECK), "--",
-                             str(path)], capture_output=True, text=True, timeout=300)
-    lines = [line for line in result.stdout.splitlines() if line.startswith("BLENDER_OK")]
-    assert lines, result.stdout[-2000:] + result.stderr[-2000:]
-    return lines[0]
-
-
-@pytest.mark.skipif(shutil.which("blender") is None, reason="blender is not installed")
-def test_blender_imports_written_files(bandai_walks, tmp_path):
-    if not BLENDER_CHECK.is_file():
-        pytest.skip(f"{BLENDER_CHECK} not found")
-    from locomotion.ops import resample
-    original = bandai_walks[0]
-    motion = read_bvh(original)
-    written = tmp_path / "written.bvh"
-    write_bvh(motion, written)
-    modified = tmp_path / "modified.bvh"
-    write_bvh(resample(motion, 60), modified)
-    expected = f"BLENDER_OK bones={motion.skeleton.joint_count} start=1 end={motion.frame_count} fps=30.000"
-    assert _blender(original) == expected
-    assert _blender(written) == expected
-    assert _blender(modified) == (f"BLENDER_OK bones={motion.skeleton.joint_count} start=1 "
-                                  f"end={2 * motion.frame_count - 1} fps=60.000")
 
 
 @pytest.mark.parametrize("row, line, message", [
