@@ -28,8 +28,13 @@ run: install
 test: install-test
 	$(BIN)/python -m pytest -q
 
-bench: install-test
+# The bench extra (the PyPI readers bvh and bvhio, compared against in bench_bvh) on top of the test
+# extra (bench_service drives the server with the e2e helpers); run_all.py runs every bench/bench_*.py.
+$(VENV)/.installed-bench: pyproject.toml $(VENV)/.installed-test
 	$(BIN)/python -m pip install -q -e '.[bench]'
+	touch $@
+
+bench: $(VENV)/.installed-bench
 	$(BIN)/python bench/run_all.py
 
 openapi: install
