@@ -20,7 +20,7 @@ from .kinematics import Pose, end_site_positions, forward_kinematics, global_pos
 from .metrics import planted_speeds, track_planted_speeds
 from .quat import continuous, multiply, slerp
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
-from .skeleton import Motion
+from .skeleton import POSITION_CHANNELS, Motion, quat_to_euler
 
 
 class CycleError(ValueError):
@@ -393,16 +393,95 @@ def repeat(cycle: Cycle, count: int) -> Motion:
     if count < 1:
         raise ValueError(f"repeat count must be at least 1, got {count}")
     motion = cycle.motion
-    rotations = np.array(motion.rotations)
-    translations = np.array(motion.translations)
-    parent = parent_transform(motion, cycle.root_joint)
+    root = cycle.root_joint
+    parent = parent_transform(motion, root)
+    if count > 1 and _copies_continue(motion, root):
+        # Only the root-motion joint changes from copy to copy; every other joint's Euler curves run on
+        # from one copy into the next, so they are the cycle's own channels again.
+        rotations, translations = _laid_end_to_end(cycle, motion.rotations[:, root:root + 1],
+                                                   motion.translations[:, root:root + 1], 0, parent, count)
+        return _with_joint_pose(motion, np.tile(motion.channels, (count, 1)), root, rotations[:, 0],
+                                translations[:, 0])
+    rotations, translations = _laid_end_to_end(cycle, motion.rotations, motion.translations, root, parent, count)
+    return Motion.from_pose(motion.skeleton, motion.frame_time, rotations, translations, name=motion.name)
+
+
+def _laid_end_to_end(cycle: Cycle, rotations: np.ndarray, translations: np.ndarray, joint: int, parent,
+                     count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Local rotations and translations of `count` copies, each moved by one more cycle transform."""
+    rotations, translations = np.array(rotations), np.array(translations)
     identity = GroundTransform(Rotation.identity(), cycle.transform.pivot, np.zeros(3))
     parts_rot, parts_trans = [], []
     step = identity
     for _ in range(count):
-        rot, trans = move_root(rotations, translations, cycle.root_joint, parent, step)
+        rot, trans = move_root(rotations, translations, joint, parent, step)
         parts_rot.append(rot)
         parts_trans.append(trans)
         step = step.then(cycle.transform)
-    return Motion.from_pose(motion.skeleton, motion.frame_time, np.concatenate(parts_rot), np.concatenate(parts_trans),
-                            name=motion.name)
+    return np.concatenate(parts_rot), np.concatenate(parts_trans)
+
+
+def _copies_continue(motion: Motion, root: int, tolerance: float = 1e-6) -> bool:
+    """Whether converting copies of the cycle to Euler angles (as Motion.from_pose does over the whole
+    repeat) gives every joint but `root` the cycle's own channels again: they are already in that
+    form, and the first frame of the next copy continues onto the same values (no 360-degree or
+    alternative-solution jump at the seam)."""
+    skeleton = motion.skeleton
+    if motion.frame_count < 1:
+        return False
+    rotations = motion.rotations
+    for order, joints, columns in skeleton.rotation_groups:
+        keep = joints != root
+        if not keep.any():
+            continue
+        joints, columns = joints[keep], columns[keep]
+        quaternions = np.concatenate([rotations[:, joints], rotations[:1, joints]])
+        angles = quat_to_euler(order, quaternions)
+        own = motion.channels[:, columns]
+        if not (np.abs(angles[:-1] - own).max() < tolerance and np.abs(angles[-1] - own[0]).max() < tolerance):
+            return False
+    return True
+
+
+def _with_joint_pose(motion: Motion, channels: np.ndarray, joint: int, rotations: np.ndarray,
+                     translations: np.ndarray) -> Motion:
+    """A motion with `channels`, the channels of `joint` replaced by local rotations (F, 4) and translations (F, 3)."""
+    skeleton = motion.skeleton
+    start = int(skeleton.channel_starts[joint])
+    names = skeleton.channels[joint]
+    order = skeleton.rotation_order(joint)
+    if order:
+        angles = quat_to_euler(order, rotations)
+        for k, axis in enumerate(order):
+            channels[:, start + names.index(axis + "rotation")] = angles[:, k]
+    for axis, channel in enumerate(POSITION_CHANNELS):
+        if channel in names:
+            channels[:, start + names.index(channel)] = translations[:, axis]
+    return Motion(skeleton, motion.frame_time, channels, name=motion.name)
+
+
+def repeated_pose(cycle: Cycle, pose: Pose, count: int) -> Pose:
+    """The global pose of `repeat(cycle, count)` from the cycle's own pose (F, J, ...): each copy is the
+    last moved by the cycle's ground transform (the root-motion joint and everything below it)."""
+    skeleton = cycle.motion.skeleton
+    moving = np.array([cycle.root_joint in _chain(skeleton, j) for j in range(skeleton.joint_count)])
+    positions, rotations = [pose.positions], [pose.rotations]
+    step = cycle.transform
+    for _ in range(1, count):
+        moved_pos = pose.positions.copy()
+        moved_rot = pose.rotations.copy()
+        moved_pos[:, moving] = step.apply(pose.positions[:, moving].reshape(-1, 3)).reshape(-1, int(moving.sum()), 3)
+        moved_rot[:, moving] = step.rotation.as_matrix() @ pose.rotations[:, moving]
+        positions.append(moved_pos)
+        rotations.append(moved_rot)
+        step = step.then(cycle.transform)
+    return Pose(np.concatenate(positions), np.concatenate(rotations))
+
+
+def _chain(skeleton, joint: int) -> list[int]:
+    """The joint and its ancestors."""
+    out = []
+    while joint >= 0:
+        out.append(joint)
+        joint = int(skeleton.parents[joint])
+    return out

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import analysis
 from .analysis import Analysis
-from .cycle import Cycle, KeyTime, move_root, parent_transform, repeat
+from .cycle import Cycle, KeyTime, move_root, parent_transform, repeat, repeated_pose
 from .keytimes import detect_keytimes
 from .kinematics import Pose, global_pose
 from .quat import continuous, slerp
@@ -469,7 +469,9 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
 def _detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
     """Key times detected on three copies of a loop cycle, label -> frames relative to the middle copy."""
     tripled = repeat(cycle, 3)
-    keytimes = detect_keytimes(tripled, rig, body)
+    # The copies' pose follows from the cycle's own by the ground transform: one cycle of kinematics, not three.
+    pose = repeated_pose(cycle, global_pose(cycle.motion), 3)
+    keytimes = detect_keytimes(tripled, rig, body, pose=pose)
     events: dict[str, list[int]] = {}
     for s in keytimes.stances:
         for kind, frame in (("SS", s.ss), ("MS", s.ms), ("ES", s.es)):
@@ -490,15 +492,18 @@ def _nearest(events: dict[str, np.ndarray], labels: Sequence[str], targets: Sequ
     return found
 
 
-def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
+def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: BodyMeasures,
+                   input_events: dict[str, np.ndarray] | None = None) -> dict:
     """Key times detected on the looped output, against Eq. (1)'s targets and against the key times
     detected the same way on the looped input cycle carried through the time warp (`expected`):
-    the latter cancels what the detector itself moves when a cycle is looped."""
+    the latter cancels what the detector itself moves when a cycle is looped. `input_events`
+    (`_detected_events` of the input cycle) saves detecting them again."""
     n = result.motion.frame_count
     found = _nearest(_detected_events(result.cycle, rig, body), result.labels, result.target_times, n)
     input_keys = {k.label: k.frame for k in input_cycle.keytimes}
-    input_found = _nearest(_detected_events(input_cycle, rig, body), result.labels,
-                           [input_keys[x] for x in result.labels], input_cycle.frames)
+    if input_events is None:
+        input_events = _detected_events(input_cycle, rig, body)
+    input_found = _nearest(input_events, result.labels, [input_keys[x] for x in result.labels], input_cycle.frames)
     out_frames = np.arange(result.warp.size, dtype=float)
     expected = [None if f is None else float(np.interp(f % input_cycle.frames, result.warp, out_frames))
                 for f in input_found]
@@ -551,10 +556,11 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     if measure:
         tell(0.85, "measuring the output")
         try:
-            measured = measure_output(result, target.cycle, target.rig, target.body)
+            input_events = _detected_events(target.cycle, target.rig, target.body)
+            measured = measure_output(result, target.cycle, target.rig, target.body, input_events)
             # The foot lock holds ankles still, which can move where the detector sees a foot lift:
             # the time warp itself is judged before it.
-            global_errors = (measure_output(unlocked, target.cycle, target.rig, target.body)["errors"]
+            global_errors = (measure_output(unlocked, target.cycle, target.rig, target.body, input_events)["errors"]
                              if lock else measured["errors"])
         except (ValueError, IndexError) as error:
             measured = {"keytimes": None, "phases": None, "error": str(error)}
