@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
+from scipy.spatial.distance import cdist
 from scipy.spatial.transform import Rotation
 
 from .ik import solve_leg
@@ -291,7 +292,7 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
         window = int(min(first.es - first.ss, second.es - second.ss, period))
         a = relative[first.ss:first.ss + window]
         b = relative[second.ss:second.ss + window]
-        cost = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=-1) / relative.shape[1] * 3)
+        cost = np.sqrt(cdist(a, b, "sqeuclidean") / relative.shape[1] * 3)
         mapping, path_cost = dtw_path(cost)
         events = _events(keytimes.stances, first.ss, second.ss)
         missing = 6 - len(events)

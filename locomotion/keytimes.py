@@ -208,13 +208,14 @@ def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, f
                  params: KeyTimeParams) -> FootSignals:
     """Smoothed heights, speeds, coarse contact and fine planted flags of an (ankle, toe) pair of (F, 3) tracks."""
     min_run = max(1, int(round(params.min_run * fps)))
-    heights, speeds, coarse = [], [], []
+    heights, speeds, coarse, fast = [], [], [], []
     for track in positions:
         velocity, smooth = _velocity_and_smooth(track, fps, params)
         speed = np.linalg.norm(velocity, axis=1) / body.leg_length
         height = body.height(smooth)
         height = (height - np.percentile(height, 5)) / body.leg_length
-        threshold = max(params.speed, params.relative_speed * float(np.percentile(speed, 95)))
+        fast.append(float(np.percentile(speed, 95)))
+        threshold = max(params.speed, params.relative_speed * fast[-1])
         low_and_slow = (speed < threshold) & (height < params.height)
         if params.acceleration > 0:
             sigma = max(params.log_sigma * fps, 0.5)
@@ -224,8 +225,7 @@ def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, f
         speeds.append(speed)
         coarse.append(low_and_slow)
     contact = _clean(coarse[0] | coarse[1], min_run)
-    fine_speed = [max(params.planted_speed, params.relative_planted_speed * float(np.percentile(v, 95)))
-                  for v in speeds]
+    fine_speed = [max(params.planted_speed, params.relative_planted_speed * f) for f in fast]
     planted = [np.zeros_like(contact), np.zeros_like(contact)]
     for start, stop in _runs(contact):
         if min(heights[0][start:stop].min(), heights[1][start:stop].min()) > params.ground_height:
@@ -240,6 +240,14 @@ def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, f
     at_spot = [_at_planted_spot(positions[k], planted[k], reach, fps, body.leg_length, params) for k in range(2)]
     return FootSignals(heights[0], heights[1], speeds[0], speeds[1], planted[0], planted[1], contact,
                        at_spot[0], at_spot[1])
+
+
+def _median(values: np.ndarray) -> np.ndarray:
+    """np.median over axis 0 of finite values (the same numbers: the middle one, or the mean of the middle
+    two), without its per-call overhead, which dominates on the short runs here."""
+    ordered = np.sort(values, axis=0)
+    half = ordered.shape[0] // 2
+    return ordered[half] if ordered.shape[0] % 2 else (ordered[half - 1] + ordered[half]) / 2
 
 
 def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, fps: float, leg_length: float,
@@ -262,13 +270,13 @@ def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, fps: fl
         offset = max(run_start - margin, 0)
         stretch = track[offset:min(run_stop + margin, track.shape[0])]
         start, stop = run_start - offset, run_stop - offset
-        spot = np.median(stretch[start:stop], axis=0)
+        spot = _median(stretch[start:stop])
         distance = np.linalg.norm(stretch - spot, axis=1) / leg_length
         if sigma >= 0.5:
             distance = gaussian_filter1d(distance, sigma, mode="nearest")
         resting = distance[start:stop]
-        floor = float(np.median(resting))
-        spread = 1.4826 * float(np.median(np.abs(resting - floor)))
+        floor = float(_median(resting))
+        spread = 1.4826 * float(_median(np.abs(resting - floor)))
         tolerance = max(params.spot_distance, floor + params.spot_noise * spread)
         near = distance < tolerance
         first, last = start, stop - 1
