@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .quat import slerp
 from .skeleton import Motion, Skeleton
 
 __all__ = ["concatenate", "resample", "sample", "sample_pose", "slerp", "slice_motion"]
@@ -57,29 +58,6 @@ def concatenate(motions: list[Motion] | tuple[Motion, ...]) -> Motion:
             raise ValueError(f"cannot concatenate: {label} has frame time {other.frame_time:g} s, "
                              f"motion 0 has {first.frame_time:g} s (resample it first)")
     return first.with_channels(np.concatenate([m.channels for m in motions], axis=0))
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, fraction: np.ndarray) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions (..., 4) with fractions broadcast to (...).
-
-    Takes the shorter arc: q1 is flipped into q0's hemisphere first, since q and -q are
-    the same rotation and interpolating towards the far one would spin the long way round.
-    """
-    q0 = np.asarray(q0, dtype=np.float64)
-    q1 = np.asarray(q1, dtype=np.float64)
-    fraction = np.asarray(fraction, dtype=np.float64)[..., None]
-    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0.0, -q1, q1)
-    dot = np.clip(np.abs(dot), 0.0, 1.0)
-    angle = np.arccos(dot)
-    sin_angle = np.sin(angle)
-    # Nearly equal quaternions: sin(angle) -> 0, the linear blend is exact to rounding.
-    close = sin_angle < 1e-9
-    safe = np.where(close, 1.0, sin_angle)
-    w0 = np.where(close, 1.0 - fraction, np.sin((1.0 - fraction) * angle) / safe)
-    w1 = np.where(close, fraction, np.sin(fraction * angle) / safe)
-    out = w0 * q0 + w1 * q1
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
 def _frame_pairs(motion: Motion, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -21,8 +21,13 @@ def continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Spherical interpolation from q0 to q1 (..., 4) by weights t broadcast against (...,)."""
-    q1 = align_hemisphere(q1, q0)
+    """Spherical interpolation from q0 to q1 (..., 4) by weights t broadcast against (...,).
+
+    Takes the shorter arc: q1 is flipped into q0's hemisphere first, since q and -q are the
+    same rotation and interpolating towards the far one would spin the long way round.
+    """
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = align_hemisphere(np.asarray(q1, dtype=np.float64), q0)
     t = np.asarray(t, dtype=np.float64)[..., None]
     dot = np.clip(np.sum(q0 * q1, axis=-1, keepdims=True), -1.0, 1.0)
     theta = np.arccos(dot)

@@ -7,7 +7,8 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from locomotion import Motion, Skeleton, read_bvh
 from locomotion.kinematics import global_pose
-from locomotion.ops import concatenate, resample, sample, sample_pose, slerp, slice_motion
+from locomotion.ops import concatenate, resample, sample, sample_pose, slice_motion
+from locomotion.quat import slerp
 
 
 def two_joint_motion(values, frame_time: float = 0.1) -> Motion:
