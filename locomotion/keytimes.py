@@ -207,6 +207,23 @@ def _velocity_and_smooth(track: np.ndarray, fps: float, params: KeyTimeParams) -
 def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, fps: float,
                  params: KeyTimeParams) -> FootSignals:
     """Smoothed heights, speeds, coarse contact and fine planted flags of an (ankle, toe) pair of (F, 3) tracks."""
+    heights, speeds, planted, contact = _planted_signals(positions, body, fps, params)
+    reach = smoothing(fps, params)[0]
+    at_spot = [_at_planted_spot(positions[k], planted[k], reach, fps, body.leg_length, params) for k in range(2)]
+    return FootSignals(heights[0], heights[1], speeds[0], speeds[1], planted[0], planted[1], contact,
+                       at_spot[0], at_spot[1])
+
+
+def planted_flags(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, fps: float,
+                  params: KeyTimeParams) -> tuple[np.ndarray, np.ndarray]:
+    """foot_signals' ankle and toe planted flags (F,) alone, without the at-spot refinement (foot skate needs no more)."""
+    _, _, planted, _ = _planted_signals(positions, body, fps, params)
+    return planted[0], planted[1]
+
+
+def _planted_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, fps: float,
+                     params: KeyTimeParams) -> tuple[list, list, list, np.ndarray]:
+    """Heights, speeds and planted flags of ankle and toe (two of each, (F,)) and the foot's contact (F,)."""
     min_run = max(1, int(round(params.min_run * fps)))
     heights, speeds, coarse, fast = [], [], [], []
     for track in positions:
@@ -236,10 +253,7 @@ def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, f
             fine = (local - local.min() < params.planted_height) & (speeds[k][start:stop] < fine_speed[k])
             planted[k][start:stop] = fine
     planted = [_clean(p, min_run) & contact for p in planted]
-    reach = smoothing(fps, params)[0]
-    at_spot = [_at_planted_spot(positions[k], planted[k], reach, fps, body.leg_length, params) for k in range(2)]
-    return FootSignals(heights[0], heights[1], speeds[0], speeds[1], planted[0], planted[1], contact,
-                       at_spot[0], at_spot[1])
+    return heights, speeds, planted, contact
 
 
 def _median(values: np.ndarray) -> np.ndarray:

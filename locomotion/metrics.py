@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .keytimes import KeyTimeParams, foot_signals
+from .keytimes import KeyTimeParams, planted_flags
 from .kinematics import Pose, global_pose
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
 from .skeleton import Motion
@@ -42,8 +42,9 @@ def track_planted_speeds(tracks: dict, body: BodyMeasures, fps: float, params: K
     """planted_speeds from foot tracks already at hand: side -> (ankle (F, 3), toe (F, 3)) global positions."""
     speeds, planted = [], []
     for side in SIDES:
-        foot = signals[side] if signals else foot_signals(tracks[side], body, fps, params)
-        for track, flags in zip(tracks[side], (foot.ankle_planted, foot.toe_planted)):
+        flags_of_side = ((signals[side].ankle_planted, signals[side].toe_planted) if signals
+                         else planted_flags(tracks[side], body, fps, params))
+        for track, flags in zip(tracks[side], flags_of_side):
             horizontal = body.horizontal(track)
             speeds.append(np.linalg.norm(np.diff(horizontal, axis=0), axis=1) * fps / body.leg_length)
             planted.append(flags[1:] & flags[:-1])

@@ -426,7 +426,7 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
     Contacts are found on three copies of the loop so that a stance over the seam is one contact.
     """
     from .ik import solve_leg
-    from .keytimes import KeyTimeParams, foot_signals
+    from .keytimes import KeyTimeParams, planted_flags
     from .rig import foot_positions
 
     from .succession import with_rotations
@@ -448,9 +448,9 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
         ankle, toe = foot_positions(motion, pose, rig, side)
         ankle3 = np.concatenate([ankle, once.apply(ankle), twice.apply(ankle)])
         toe3 = np.concatenate([toe, once.apply(toe), twice.apply(toe)])
-        signals = foot_signals((ankle3, toe3), body, motion.fps, params)
-        shifts = _contact_corrections(body.horizontal(ankle3), body.horizontal(toe3), signals.ankle_planted,
-                                      signals.toe_planted, ramp)[n:2 * n]
+        ankle_planted, toe_planted = planted_flags((ankle3, toe3), body, motion.fps, params)
+        shifts = _contact_corrections(body.horizontal(ankle3), body.horizontal(toe3), ankle_planted,
+                                      toe_planted, ramp)[n:2 * n]
         shifts = body.horizontal(back.apply(shifts))   # middle copy -> the cycle's own frame
         size = np.linalg.norm(shifts, axis=1)
         active = size > 1e-9 * body.leg_length
