@@ -88,6 +88,7 @@ def all_pairs() -> None:
         except TransferError as error:
             print(f"cannot analyse {name}: {error}")
     failures, times, errors, skate_ratios, dropped, corrections, warp_errors = [], [], [], [], 0, [], []
+    unmeasured = []
     for a, b in permutations(walks, 2):
         start = time.perf_counter()
         try:
@@ -96,7 +97,9 @@ def all_pairs() -> None:
             failures.append((a, b, str(error)))
             continue
         times.append(time.perf_counter() - start)
-        errors.extend(e for e in report["output_keytime_errors"] if e is not None)
+        if report["output_keytime_errors"] is None:
+            unmeasured.append((a, b))   # key-time detection failed on the output (the report says so)
+        errors.extend(e for e in report["output_keytime_errors"] or [] if e is not None)
         warp_errors.extend(e for e in report["global_keytime_errors"] or [] if e is not None)
         dropped += len(report["dropped_keytimes"]) > 0
         corrections.append(report["foot_lock"]["largest_correction"])
@@ -112,6 +115,9 @@ def all_pairs() -> None:
         print(f"  failed {a} <- {b}: {message}")
     if len(failures) > 6:
         print(f"  ... {len(failures) - 6} more failures")
+    if unmeasured:
+        print(f"  {len(unmeasured)} pairs without output key times (detection failed on the output): "
+              + ", ".join(f"{a} <- {b}" for a, b in unmeasured[:6]) + (" ..." if len(unmeasured) > 6 else ""))
     print(f"  output key times (final output) vs Eq. (1): {len(errors)} key times, within 1 frame {np.mean(errors <= 1.0001):.1%}, "
           f"within 2 frames {np.mean(errors <= 2.0001):.1%}, max {errors.max():.1f}")
     warp_errors = np.abs(np.array(warp_errors))
