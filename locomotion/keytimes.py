@@ -386,7 +386,7 @@ def _reject_shuffles(stances: list[Stance], ankle: np.ndarray, signals: FootSign
         if kept:
             previous = kept[-1]
             travel = np.linalg.norm(ankle[stance.ss] - ankle[previous.es]) / leg_length
-            between = slice(previous.es, stance.ss + 1)
+            between = slice(previous.es, max(stance.ss + 1, previous.es + 1))  # never empty, even if they touch
             lift = max(float(signals.ankle_height[between].max()), float(signals.toe_height[between].max()))
             if travel < params.min_swing_travel and lift < params.min_swing_lift:
                 kept[-1] = replace(previous, es=stance.es, ho=stance.ho)

@@ -292,3 +292,11 @@ def test_foot_lock_moves_only_the_legs_and_holds_planted_ankles(analyses):
         speeds, planted = planted_speeds(repeat(replace(result.cycle, motion=motion), 3), a.rig, a.body)
         return float(speeds[:, [0, 2]][planted[:, [0, 2]]].mean())
     assert ankle_skate(locked) < 0.5 * ankle_skate(result.motion)
+
+
+def test_output_key_times_found_where_stances_touch(shared_data):
+    # walk_not-confident re-timed by walk_angry gives contacts of one foot that touch after looping.
+    output, report = transfer(read_bvh(shared_data / "bandai" / "walk_not-confident_001.bvh"),
+                              [(read_bvh(shared_data / "bandai" / "walk_angry_001.bvh"), 1.0)])
+    assert report["output_keytimes"] is not None and None not in report["output_keytimes"], report
+    assert np.nanmax(np.abs(np.array(report["output_keytime_errors"], dtype=float))) <= 1.5
