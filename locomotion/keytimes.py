@@ -11,11 +11,10 @@ Every threshold is in leg lengths and seconds.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
-from functools import lru_cache
 
 import numpy as np
-from scipy.ndimage import binary_closing, binary_opening, convolve1d, gaussian_filter1d, gaussian_laplace
-from scipy.signal import savgol_coeffs
+from scipy.ndimage import binary_closing, binary_opening, gaussian_filter1d, gaussian_laplace
+from scipy.signal import savgol_filter
 
 from .kinematics import Pose, global_pose
 from .rig import SIDES, BodyMeasures, Rig, find_rig, foot_positions, measure_body
@@ -160,48 +159,14 @@ def _clean(flags: np.ndarray, frames: int) -> np.ndarray:
     return padded[frames:-frames]
 
 
-@lru_cache(maxsize=64)
-def _savgol_operators(window: int, degree: int, deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Savitzky-Golay convolution coefficients and the (window // 2, window) matrices that give the first and
-    last window // 2 outputs from the first and last `window` samples (scipy's mode="interp" edge fit:
-    a least-squares polynomial through the edge window, differentiated `deriv` times)."""
-    coeffs = savgol_coeffs(window, degree, deriv=deriv)
-    half = window // 2
-    # Centred sample times keep the Vandermonde matrix well conditioned.
-    t = np.arange(window, dtype=np.float64) - (window - 1) / 2
-    fit = np.linalg.pinv(np.vander(t, degree + 1))        # samples -> polynomial coefficients, highest first
-    powers = np.arange(degree, -1, -1)
-    # d^k/dt^k t^n = n! / (n - k)! t^(n - k)
-    falling = np.array([np.prod(np.arange(n - deriv + 1, n + 1, dtype=np.float64)) if n >= deriv else 0.0
-                        for n in powers])
-
-    def evaluate(at: np.ndarray) -> np.ndarray:
-        exponent = np.maximum(powers - deriv, 0)
-        return (falling * at[:, None] ** exponent) @ fit
-
-    return coeffs, evaluate(t[:half]), evaluate(t[window - half:])
-
-
-def _savgol(track: np.ndarray, window: int, degree: int, deriv: int = 0) -> np.ndarray:
-    """scipy.signal.savgol_filter(track, window, degree, deriv, axis=0, mode="interp") for (F, ...) tracks,
-    F >= window, with the edge fits as precomputed matrices (scipy refits them per call and column)."""
-    coeffs, low, high = _savgol_operators(window, degree, deriv)
-    out = convolve1d(track, coeffs, axis=0, mode="constant")
-    half = window // 2
-    if half:
-        out[:half] = np.tensordot(low, track[:window], axes=1)
-        out[-half:] = np.tensordot(high, track[-window:], axes=1)
-    return out
-
-
 def _velocity_and_smooth(track: np.ndarray, fps: float, params: KeyTimeParams) -> tuple[np.ndarray, np.ndarray]:
     window, degree = smoothing(fps, params)
     if track.shape[0] <= window:
         velocity = np.gradient(track, axis=0) * fps if track.shape[0] > 1 else np.zeros_like(track)
         return velocity, track
     velocity_degree = min(params.velocity_degree, window - 2)
-    velocity = _savgol(track, window, velocity_degree, deriv=1) * fps
-    return velocity, _savgol(track, window, degree)
+    velocity = savgol_filter(track, window, velocity_degree, deriv=1, axis=0, mode="interp") * fps
+    return velocity, savgol_filter(track, window, degree, axis=0, mode="interp")
 
 
 def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, fps: float,
