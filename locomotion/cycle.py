@@ -19,6 +19,7 @@ from .ik import solve_leg
 from .keytimes import KeyTimeParams, KeyTimes, Stance, foot_signals
 from .kinematics import Pose, end_site_positions, forward_kinematics, global_pose
 from .metrics import planted_speeds, track_planted_speeds
+from .ops import sample_track, smoothstep
 from .quat import continuous, multiply, slerp
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
 from .skeleton import POSITION_CHANNELS, Motion, quat_to_euler
@@ -220,16 +221,6 @@ def dtw_path(cost: np.ndarray) -> tuple[np.ndarray, float]:
     return mapping, float(skew[rows + cols, rows] / max(steps, 1))
 
 
-def _sample_local(rotations: np.ndarray, translations: np.ndarray, times: np.ndarray):
-    """Local pose at fractional frames: translations lerped, rotations slerped."""
-    low = np.clip(np.floor(times).astype(int), 0, rotations.shape[0] - 1)
-    high = np.clip(low + 1, 0, rotations.shape[0] - 1)
-    weight = times - low
-    rot = slerp(rotations[low], rotations[high], np.broadcast_to(weight[:, None], rotations[low].shape[:2]))
-    trans = translations[low] + (translations[high] - translations[low]) * weight[:, None, None]
-    return rot, trans
-
-
 def _events(stances: list[Stance], start: int, end: int) -> list[KeyTime]:
     """Key times in [start, end), completed by events one period later where missing."""
     period = end - start
@@ -334,10 +325,10 @@ def _cycle_pose(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, signal
     cycle_rot = rotations[start:end].copy()
     cycle_trans = translations[start:end].copy()
     if window >= 2:
-        later_rot, later_trans = _sample_local(rotations, translations, second.ss + mapping)
+        later_rot, later_trans = sample_track(rotations, translations, second.ss + mapping)
         later_rot, later_trans = move_root(later_rot, later_trans, root, parent, transform.inverse())
         ramp = np.arange(window) / (window - 1)
-        weight = ramp * ramp * (3 - 2 * ramp)
+        weight = smoothstep(ramp)
         cycle_rot[:window] = slerp(later_rot, cycle_rot[:window], np.broadcast_to(weight[:, None], (window, rotations.shape[1])))
         cycle_trans[:window] = later_trans + (cycle_trans[:window] - later_trans) * weight[:, None, None]
         cycle_rot = _lock_blended_feet(motion, pose, rig, signals, cycle_rot, cycle_trans, start, window, params)

@@ -80,15 +80,29 @@ def _frame_pairs(motion: Motion, times: np.ndarray) -> tuple[np.ndarray, np.ndar
     return before, after, times - before
 
 
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """The cubic ease 3x^2 - 2x^3 of x clipped to [0, 1]: blend weights with zero slope at both ends."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def sample_track(rotations: np.ndarray, translations: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Local pose at fractional frames (T,) of an (M, J, 4) / (M, J, 3) track: translations lerped,
+    rotations slerped; times are clipped to the track."""
+    last = rotations.shape[0] - 1
+    times = np.clip(np.asarray(times, dtype=np.float64), 0.0, last)
+    low = np.minimum(np.floor(times).astype(np.int64), max(last - 1, 0))
+    high = np.minimum(low + 1, last)
+    weight = times - low
+    rot = slerp(rotations[low], rotations[high], np.broadcast_to(weight[:, None], rotations[low].shape[:2]))
+    trans = translations[low] + (translations[high] - translations[low]) * weight[:, None, None]
+    return rot, trans
+
+
 def sample_pose(motion: Motion, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Local rotations (N, J, 4) and translations (N, J, 3) at fractional frame indices (N,)."""
-    before, after, fraction = _frame_pairs(motion, times)
-    rotations = motion.rotations
-    translations = motion.translations
-    sampled_rotations = slerp(rotations[before], rotations[after], fraction[:, None])
-    weight = fraction[:, None, None]
-    sampled_translations = (1.0 - weight) * translations[before] + weight * translations[after]
-    return sampled_rotations, sampled_translations
+    _frame_pairs(motion, times)  # checks the times
+    return sample_track(motion.rotations, motion.translations, times)
 
 
 def sample(motion: Motion, times: np.ndarray) -> Motion:

@@ -21,7 +21,8 @@ from .ik import solve_leg
 from .keytimes import Stance, detect_keytimes
 from .kinematics import forward_kinematics, global_pose
 from .metrics import distance_to_track, foot_skate, frame_jumps
-from .quat import continuous, multiply, slerp
+from .ops import smoothstep
+from .quat import continuous, slerp
 from .rig import SIDES, BodyMeasures, Rig, find_rig, measure_body
 from .skeleton import Motion
 
@@ -342,11 +343,6 @@ class InPlace:
     label: str
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3 - 2 * x)
-
-
 def _lock_curve(stances: list[Stance], foot: str, frames: int, fps: float) -> np.ndarray:
     """(frames,) periodic lock weight: up from SS to FF, 1 through push off, down to 0 just before ES."""
     t = np.arange(frames, dtype=float)
@@ -357,10 +353,10 @@ def _lock_curve(stances: list[Stance], foot: str, frames: int, fps: float) -> np
             continue
         for shift in (-frames, 0, frames):
             x = t - shift
-            rise = _smoothstep((x - s.ss + 1) / max(s.ff - s.ss + 1, ramp))
+            rise = smoothstep((x - s.ss + 1) / max(s.ff - s.ss + 1, ramp))
             # Held through push off (the foot turns on its toe then), released over `ramp` frames before ES.
             release = max(min(ramp, s.es - s.ho), 1.0)
-            fall = 1.0 - _smoothstep((x - (s.es - release)) / release)
+            fall = 1.0 - smoothstep((x - (s.es - release)) / release)
             inside = (x >= s.ss) & (x < s.es)
             out = np.maximum(out, np.where(inside, np.minimum(rise, fall), 0.0))
     return out
@@ -456,7 +452,7 @@ def _sample(c: InPlace, x: np.ndarray):
 def _segment_weights(bounds: np.ndarray, u: np.ndarray, half: float) -> np.ndarray:
     """(S, len(u)) partition of unity over segments with smooth hand-overs of half-width `half` (cycles)."""
     def up(x):
-        return _smoothstep((x + half) / (2 * half)) if half > 0 else (x >= 0).astype(float)
+        return smoothstep((x + half) / (2 * half)) if half > 0 else (x >= 0).astype(float)
     starts = [up(u - b) for b in bounds[1:-1]]
     rises = [np.ones_like(u)] + starts
     falls = starts + [np.zeros_like(u)]

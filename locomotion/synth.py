@@ -24,6 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .kinematics import forward_kinematics
+from .ops import smoothstep
 from .skeleton import Motion, Skeleton
 
 LEG_LENGTH_M = 0.85
@@ -321,11 +322,6 @@ def _normalize(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3 - 2 * x)
-
-
 # ---------------------------------------------------------------- gait timeline
 
 @dataclass(frozen=True)
@@ -517,7 +513,7 @@ def _foot_trajectory(profile: GaitProfile, f: _Foot, planted: np.ndarray, yaw: f
                                                         np.where(in_po[:, None], ankle_po, ankle_swing)))
     pitch = np.where(in_fs, pitch_fs, np.where(in_ff, 0.0, np.where(in_po, pitch_po, pitch_swing)))
     # The toe segment stays flat on the ground while the heel is up; it relaxes in the air.
-    relax = 1.0 - _smoothstep(u / 0.4) + (0.0 if heel else _smoothstep((u - 0.6) / 0.4))
+    relax = 1.0 - smoothstep(u / 0.4) + (0.0 if heel else smoothstep((u - 0.6) / 0.4))
     bend = np.maximum(-pitch, 0.0) * np.where(in_po, 1.0, relax)
     return replace(f, ankle=ankle, pitch=pitch, toe_bend=bend)
 

@@ -22,7 +22,8 @@ from .analysis import Analysis
 from .cycle import Cycle, KeyTime, move_root, parent_transform, repeat, repeated_pose
 from .keytimes import detect_keytimes
 from .kinematics import Pose, global_pose
-from .quat import continuous, slerp
+from .ops import sample_track
+from .quat import continuous
 from .rig import SIDES, BodyMeasures, Rig, RigError
 from .skeleton import Motion
 
@@ -253,17 +254,6 @@ def parse_stretch(stretch: dict[str, float] | None, labels: Sequence[str]) -> np
                                 f"{' '.join(labels)}")
         factors[mask] *= factor
     return factors
-
-
-def sample_track(rotations: np.ndarray, translations: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Local pose at fractional frames (T,) of an (M, J, ·) track: translations lerped, rotations slerped."""
-    last = rotations.shape[0] - 1
-    low = np.clip(np.floor(times).astype(int), 0, last)
-    high = np.minimum(low + 1, last)
-    weight = np.clip(times - low, 0.0, 1.0)
-    rot = slerp(rotations[low], rotations[high], np.broadcast_to(weight[:, None], rotations[low].shape[:2]))
-    trans = translations[low] + (translations[high] - translations[low]) * weight[:, None, None]
-    return rot, trans
 
 
 def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,

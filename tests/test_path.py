@@ -119,15 +119,7 @@ def clips(shared_data):
 SCHEDULE = [{"timing": SOURCES[0], "until": 0.33}, {"timing": SOURCES[1], "until": 0.66}, {"timing": SOURCES[2]}]
 
 
-def _retimed_available() -> bool:
-    try:
-        import locomotion.timing  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-SOURCE_KINDS = ["plain"] + (["retimed"] if _retimed_available() else [])
+SOURCE_KINDS = ["plain", "retimed"]
 
 
 @pytest.fixture(scope="module", params=SOURCE_KINDS)

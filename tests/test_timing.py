@@ -13,7 +13,7 @@ from locomotion.cycle import KeyTime, repeat
 from locomotion.kinematics import global_pose
 from locomotion.metrics import distance_to_track, foot_skate, root_relative
 from locomotion.synth import synth_walk
-from locomotion.timing import (TransferError, analyse, cumulative_arc, match_keytimes, parse_stretch,
+from locomotion.timing import (TransferError, analyse, match_keytimes, parse_stretch,
                                ratio_phases, retime, transfer)
 
 LABELS = ["SS_L", "MS_L", "ES_L", "SS_R", "MS_R", "ES_R"]
