@@ -370,8 +370,9 @@ def _contact_corrections(ankle: np.ndarray, toe: np.ndarray, ankle_planted: np.n
                          ramp: int) -> np.ndarray:
     """(F, 3) ground-plane shifts that hold each planted ankle where it first lies flat.
 
-    While only the toe is down (push-off, or a toe strike before the heel lands) the shift is
-    held, so the foot rolls as it did; a contact without a planted ankle holds its toe instead.
+    Before the heel lands (a toe strike) the first ankle shift is held, so the foot rolls as it did;
+    in push off, once the heel is up, the toe is held where it was; a contact without a planted
+    ankle holds its toe throughout.
     Shifts ease in and out over `ramp` frames of the neighbouring swing so nothing jumps.
     """
     frames = ankle.shape[0]
@@ -392,6 +393,10 @@ def _contact_corrections(ankle: np.ndarray, toe: np.ndarray, ankle_planted: np.n
             earlier = planted[np.clip(np.searchsorted(planted, span - start, side="right") - 1, 0, planted.size - 1)]
             nearest = np.where(span - start > planted[-1], earlier, nearest)
             held = held[nearest]
+            # Push off: the heel is up and the foot turns on its toe, so from then on hold the toe.
+            last = start + int(planted[-1])
+            rolling = span > last
+            held[rolling] = held[last - start] + (toe[last] - toe[span[rolling]])
         else:
             held = toe[start] - toe[span]
         corrections[span] = held

@@ -263,8 +263,10 @@ def test_real_walk_foot_skate_and_key_times(real_walks):
         assert foot_skate(output, a.rig, a.body) <= 1.1 * reference + 0.01, name
         errors = np.array(report["global_keytime_errors"], dtype=float)
         assert np.nanmax(np.abs(errors)) <= 1.5, (name, report["labels"], errors)
+        # The foot lock holds a rolling toe until it lifts, which the detector sees a little later: it may
+        # move a key time by up to 2.5 frames (30 fps) from where the time warp alone put it.
         locked = np.array(report["output_keytime_errors"], dtype=float)
-        assert np.nanmax(np.abs(locked)) <= 3.0, (name, report["labels"], locked)
+        assert np.nanmax(np.abs(locked - errors)) <= 2.5, (name, report["labels"], locked, errors)
 
 
 def test_real_non_walk_source_names_the_problem(real_walks, shared_data):
@@ -300,3 +302,13 @@ def test_output_key_times_found_where_stances_touch(shared_data):
                               [(read_bvh(shared_data / "bandai" / "walk_angry_001.bvh"), 1.0)])
     assert report["output_keytimes"] is not None and None not in report["output_keytimes"], report
     assert np.nanmax(np.abs(np.array(report["output_keytime_errors"], dtype=float))) <= 1.5
+
+
+def test_fast_source_on_a_rolling_foot_keeps_foot_skate_down(shared_data):
+    # walk_happy's toes roll and slide in push off; re-timed by the faster walk_angry that slide would
+    # speed up (1.5x the input cycle's skate before the toe was held in push off).
+    happy = read_bvh(shared_data / "bandai" / "walk_happy_001.bvh")
+    output, _ = transfer(happy, [(read_bvh(shared_data / "bandai" / "walk_angry_001.bvh"), 1.0)], cycles=3,
+                         measure=False)
+    a = analyse(happy)
+    assert foot_skate(output, a.rig, a.body) <= 1.1 * foot_skate(repeat(a.cycle, 3), a.rig, a.body)
