@@ -9,7 +9,7 @@ length walked so far, turned with the path tangent, and planted feet are held wi
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -280,8 +280,10 @@ def plain_cycles(timing_clips: dict[str, Motion]) -> CycleSource:
 
 
 def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method: str = "ratio") -> CycleSource:
-    """The input's loop cycle re-timed by each segment's timing (locomotion.timing.retime)."""
+    """The input's loop cycle re-timed by each segment's timing: global transfer (timing.retime) and the
+    upper-body succession of its sources (succession.transfer_upper_body)."""
     from . import timing
+    from .succession import transfer_upper_body
 
     target = timing.analyse(input_motion, what="input")
     analyses: dict[str, object] = {}
@@ -298,9 +300,13 @@ def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method
     def source(segment: Segment) -> list[tuple[Cycle, float]]:
         key = (segment.timing, tuple(sorted((segment.stretch or {}).items())))
         if key not in cache:
-            sources = [(a.cycle, a.rig, a.body, w) for a, w in ((analysed(c), w) for c, w in segment.timing)]
+            weighted = [(analysed(c), w) for c, w in segment.timing]
+            sources = [(a.cycle, a.rig, a.body, w) for a, w in weighted]
             result = timing.retime(target.cycle, target.rig, target.body, sources, method=method,
                                    stretch=segment.stretch, fps=input_motion.fps)
+            # The upper body takes the segment's succession too (legs untouched: the path locks them).
+            upper = transfer_upper_body(result, target, weighted)
+            result = replace(result, motion=upper.motion, cycle=upper.cycle)
             # Stances of the input cycle, carried through the time warp onto the re-timed frames.
             out_times = np.arange(result.warp.size, dtype=float)
             n_in = target.cycle.frames

@@ -189,3 +189,21 @@ def test_single_source_blend_and_cycles_schedule(clips):
     assert report["path_error"]["max_legs"] <= 0.4
     assert report["seam_jumps"]["max_over_median"] <= 2.5
     assert motion.frame_count == report["frames"]
+
+
+def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
+    from locomotion import timing
+    from locomotion.path import parse_schedule
+
+    input_motion = clips[SOURCES[0]]
+    segment = parse_schedule([{"timing": SOURCES[2], "cycles": 1}], list(clips))[0]
+    (cycle, weight), = retimed_cycles(input_motion, clips)(segment)
+    target = timing.analyse(input_motion)
+    source = timing.analyse(clips[SOURCES[2]], foot=target.cycle.foot)
+    plain = timing.retime(target.cycle, target.rig, target.body, [(source.cycle, source.rig, source.body, 1.0)],
+                          fps=input_motion.fps)
+    rig = target.rig
+    legs = [rig[f"{s}_{r}"] for s in ("left", "right") for r in ("hip", "knee", "ankle")]
+    arms = [rig[f"{s}_{r}"] for s in ("left", "right") for r in ("upper_arm", "forearm", "hand")]
+    np.testing.assert_array_equal(cycle.motion.rotations[:, legs], plain.motion.rotations[:, legs])
+    assert not np.allclose(cycle.motion.rotations[:, arms], plain.motion.rotations[:, arms], atol=1e-6)
