@@ -93,8 +93,8 @@ def cmd_info(args) -> None:
 def cmd_convert(args) -> None:
     from .ops import resample
     motion = _read(args.clip)
-    if args.fps:
-        if args.fps <= 0:
+    if args.fps is not None:
+        if not args.fps > 0:
             raise CliError(f"--fps must be positive, got {args.fps}")
         motion = resample(motion, args.fps)
     write_bvh(motion, args.output, precision=args.precision)

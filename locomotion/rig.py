@@ -311,6 +311,8 @@ def foot_positions(motion: Motion, pose: Pose, rig: Rig, side: str) -> tuple[np.
 
 def measure_body(motion: Motion, rig: Rig, pose: Pose | None = None) -> BodyMeasures:
     """Up axis, ground height, leg length, direction of travel and a units guess."""
+    if motion.frame_count == 0:
+        raise RigError("the clip has no frames: nothing to measure the body on")
     pose = global_pose(motion) if pose is None else pose
     positions = pose.positions
     feet = np.stack([p for side in SIDES for p in foot_positions(motion, pose, rig, side)], axis=1)

@@ -83,3 +83,16 @@ def test_table_lists_every_clip(shared_data, capsys):
     rows = json.loads(capsys.readouterr().out)
     assert [r["clip"] for r in rows] == clips
     assert all(r["table"]["left"]["stances"] > 0 for r in rows)
+
+
+def test_zero_fps_and_empty_clips_are_clear_errors(shared_data, tmp_path):
+    clip = shared_data / "bandai" / "walk_normal_001.bvh"
+    result = run("convert", str(clip), "--fps", "0", "-o", str(tmp_path / "out.bvh"))
+    assert result.returncode == 1 and "--fps must be positive" in result.stderr
+    text = clip.read_text()
+    header, motion = text.split("MOTION", 1)
+    empty = tmp_path / "empty.bvh"
+    empty.write_text(header + "MOTION\nFrames: 0\nFrame Time: 0.0333333\n")
+    result = run("info", str(empty))
+    assert result.returncode == 1 and "the clip has no frames" in result.stderr
+    assert "Traceback" not in result.stderr
