@@ -125,7 +125,14 @@ def _rounded_polyline(points: np.ndarray, radius: float, spacing: float) -> np.n
         arc = centre + cos * offset + sin * np.stack([-offset[1], offset[0]])[None]
         out.append(arc)
     out.append(points[-1:])
-    return np.vstack(out)
+    return _densify(np.vstack(out), spacing)
+
+
+def _densify(points: np.ndarray, spacing: float) -> np.ndarray:
+    """The (P, 2) polyline with its long straight pieces cut into steps of at most `spacing`."""
+    steps = np.maximum(np.ceil(np.linalg.norm(np.diff(points, axis=0), axis=1) / spacing).astype(int), 1)
+    pieces = [points[k] + (points[k + 1] - points[k]) * (np.arange(n) / n)[:, None] for k, n in enumerate(steps)]
+    return np.vstack(pieces + [points[-1:]])
 
 
 def make_path(spec: dict, body: BodyMeasures, corner_radius: float = CORNER_RADIUS) -> GroundPath:
@@ -259,8 +266,16 @@ def parse_schedule(spec, clips: Sequence[str] | None = None) -> list[Segment]:
 CycleSource = Callable[[Segment], list[tuple[Cycle, float]]]
 
 
-def plain_cycles(timing_clips: dict[str, Motion]) -> CycleSource:
-    """Each timing clip's own (un-retimed) loop cycle; a blend becomes a weighted mixture of cycles."""
+def plain_cycles(timing_clips: dict[str, Motion], input_motion: Motion | None = None) -> CycleSource:
+    """Each timing clip's own (un-retimed) loop cycle; a blend becomes a weighted mixture of cycles.
+
+    The clips' poses are walked, so they must share the skeleton layout (of `input_motion`, if given).
+    """
+    reference = input_motion if input_motion is not None else next(iter(timing_clips.values()), None)
+    for name, clip in timing_clips.items():
+        if reference is not None and not clip.skeleton.same_layout(reference.skeleton):
+            raise ValueError(f"timing clip {name!r} has a different skeleton layout from the input: plain cycles "
+                             f"walk the clips' own poses, so they must share one skeleton")
     cache: dict[str, Cycle] = {}
 
     def source(segment: Segment) -> list[tuple[Cycle, float]]:
@@ -485,9 +500,6 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     ground_path = path if isinstance(path, GroundPath) else make_path(path, body)
     segments = list(schedule) if schedule and isinstance(schedule[0], Segment) else parse_schedule(
         schedule, list(timing_clips))
-    for name, clip in timing_clips.items():
-        if not clip.skeleton.same_layout(input_motion.skeleton):
-            raise ValueError(f"timing clip {name!r} has a different skeleton layout from the input")
     source = cycle_source or retimed_cycles(input_motion, timing_clips)
 
     tell(0.05, "loop cycles")
@@ -744,8 +756,12 @@ def _report(input_motion: Motion, motion: Motion, unlocked: Motion, foot_lock: b
     skate_before = foot_skate(unlocked, rig, body)
     skate_after = foot_skate(motion, rig, body, pose) if foot_lock else skate_before
     input_skate = foot_skate(input_motion, rig, body)
-    source_skate = {name: round(foot_skate(clip, rig, body), 5) for name, clip in timing_clips.items()
-                    if any(name == c for seg in segments for c, _ in seg.timing)}
+    used = {c for seg in segments for c, _ in seg.timing}
+    source_skate = {}
+    for name, clip in timing_clips.items():
+        if name in used:  # each source in its own rig and leg lengths (it may be another skeleton)
+            clip_rig = find_rig(clip.skeleton)
+            source_skate[name] = round(foot_skate(clip, clip_rig, measure_body(clip, clip_rig)), 5)
     rows = []
     for k, seg in enumerate(segments):
         start, stop = int(round(t_bounds[k])), int(round(t_bounds[k + 1]))

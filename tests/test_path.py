@@ -207,3 +207,14 @@ def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
     arms = [rig[f"{s}_{r}"] for s in ("left", "right") for r in ("upper_arm", "forearm", "hand")]
     np.testing.assert_array_equal(cycle.motion.rotations[:, legs], plain.motion.rotations[:, legs])
     assert not np.allclose(cycle.motion.rotations[:, arms], plain.motion.rotations[:, arms], atol=1e-6)
+
+
+def test_timing_sources_may_have_another_skeleton(clips):
+    # Only timing crosses over: a CMU-named, metre, Z-up synthetic walk can drive a Bandai clip along a path.
+    from locomotion.synth import synth_walk
+
+    other = synth_walk("tired", cycles=4, fps=60, units="m", naming="cmu", up="z").motion
+    path = {"points": [[0, 0], [0, 8]], "units": "leg", "smooth": False}
+    motion, report = synthesize(clips[SOURCES[0]], path, [{"timing": "tired"}], {"tired": other})
+    assert motion.skeleton.same_layout(clips[SOURCES[0]].skeleton)
+    assert report["path_error"]["mean_legs"] <= 0.15
