@@ -365,7 +365,7 @@ class InPlace:
 
 
 def _lock_curve(stances: list[Stance], foot: str, frames: int, fps: float) -> np.ndarray:
-    """(frames,) periodic lock weight: up from SS to FF, 1 through push off, down to 0 just before ES."""
+    """(frames,) periodic lock weight: up from SS to FF, 1 through push off to ES, down to 0 early in the swing."""
     t = np.arange(frames, dtype=float)
     out = np.zeros(frames)
     ramp = max(2.0, 0.05 * fps)
@@ -375,10 +375,10 @@ def _lock_curve(stances: list[Stance], foot: str, frames: int, fps: float) -> np
         for shift in (-frames, 0, frames):
             x = t - shift
             rise = smoothstep((x - s.ss + 1) / max(s.ff - s.ss + 1, ramp))
-            # Held through push off (the foot turns on its toe then), released over `ramp` frames before ES.
-            release = max(min(ramp, s.es - s.ho), 1.0)
-            fall = 1.0 - smoothstep((x - (s.es - release)) / release)
-            inside = (x >= s.ss) & (x < s.es)
+            # Held through push off (the foot turns on its toe then) up to the last frame in contact, and
+            # released over the first `ramp` frames of the swing, when the toe is off the ground.
+            fall = 1.0 - smoothstep((x - s.es) / (ramp + 1))
+            inside = (x >= s.ss) & (x < s.es + ramp + 1)
             out = np.maximum(out, np.where(inside, np.minimum(rise, fall), 0.0))
     return out
 
