@@ -48,9 +48,10 @@ def analyse(motion: Motion, roles: dict | None = None, stances: list[dict] | Non
         raise PipelineError(str(error)) from None
 
 
-def clip_info(motion: Motion, roles: dict | None = None) -> dict:
-    """Frames, fps, duration, joints, channels, up axis, leg length, units guess and rig roles."""
-    rig, body, _ = rig_of(motion, roles)
+def clip_info(motion: Motion, roles: dict | None = None, result: Analysis | None = None) -> dict:
+    """Frames, fps, duration, joints, channels, up axis, leg length, units guess and rig roles
+    (from `result`, the clip's analysis, when the caller has it already)."""
+    rig, body = (result.rig, result.body) if result is not None else rig_of(motion, roles)[:2]
     return {
         "name": motion.name,
         "frames": motion.frame_count,
@@ -91,6 +92,12 @@ def analysis_dict(result: Analysis) -> dict:
 def analyze_clip(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None) -> dict:
     """Key times, foot phases and loop cycle of a clip as JSON-ready data."""
     return analysis_dict(analyse(motion, roles, stances))
+
+
+def describe_clip(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None) -> tuple[dict, dict]:
+    """`clip_info` and `analyze_clip` of a clip from one analysis (one rig search, one forward kinematics)."""
+    result = analyse(motion, roles, stances)
+    return clip_info(motion, result=result), analysis_dict(result)
 
 
 def run_cycle(motion: Motion, params: dict | None = None, progress: Progress = _no_progress) -> tuple[Motion, dict]:

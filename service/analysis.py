@@ -73,8 +73,7 @@ def describe(motion: Motion, roles: dict | None = None,
     """(clip_info, analysis) of a motion, as plain JSON; user-facing failures become 422."""
     module = pipeline()
     try:
-        info = module.clip_info(motion, roles)
-        analysis = module.analyze_clip(motion, roles, stances)
+        info, analysis = module.describe_clip(motion, roles, stances)
     except user_errors() as error:
         raise ApiError("analysis-failed", f"{motion.name or 'clip'}: {error}") from None
     return jsonable(info), jsonable(analysis)
