@@ -47,6 +47,7 @@ class KeyTimeParams:
     spot_onset_fit: float = 0.98       # ... where the parabola explains at least this share of its variance
     acceleration: float = 0.0          # if > 0, planted also needs |LoG acceleration| below this, L/s^2
     log_sigma: float = 0.02            # Laplacian-of-Gaussian sigma, seconds
+    peak_fit: float = 0.05             # MS: parabola fitted over this much either side of the swing peak, s
     min_run: float = 0.04              # planted/moving runs shorter than this are noise, seconds
     min_stance: float = 0.05           # a contact shorter than this is not a stance, seconds (dash: ~0.07)
     clip_margin: float = 0.1           # a stance must start and end this far inside the clip, seconds
@@ -302,6 +303,18 @@ def _onset(distance: np.ndarray, edge: int, floor: float, tolerance: float, reac
     return max(moved, edge) if arriving else min(moved, edge)
 
 
+def _peak(height: np.ndarray, window: slice, half: int) -> int:
+    """Frame of the highest point of `height` inside `window`: the vertex of a parabola fitted over
+    `half` frames either side of the highest sample, since a broad, noisy peak's sample maximum wanders."""
+    top = window.start + int(np.argmax(height[window]))
+    frames = np.arange(max(top - half, 0), min(top + half, height.size - 1) + 1)
+    if frames.size < 3:
+        return top
+    a, b, _ = np.polyfit(frames - top, height[frames], 2)
+    vertex = top - b / (2 * a) if a < 0 else top
+    return int(np.clip(np.round(vertex), window.start, window.stop - 1))
+
+
 def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.ndarray,
                      fps: float, params: KeyTimeParams) -> list[Stance]:
     either = signals.ankle_at_spot | signals.toe_at_spot
@@ -335,7 +348,7 @@ def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.nda
         else:
             ff = ho = None  # never flat (running on the toes): MS within the whole contact
         window = slice(ss if ff is None else ff, (es if ho is None else ho) + 1)
-        ms = window.start + int(np.argmax(swing_ankle_height[window]))
+        ms = _peak(swing_ankle_height, window, max(2, int(round(params.peak_fit * fps))))
         ff = ms if ff is None else ff
         ho = ms if ho is None else ho
         stances.append(Stance(foot, int(ss), int(ff), int(ms), int(ho), int(es), strike))
