@@ -7,6 +7,7 @@ so memory stays near the size of the file plus the frame matrix.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,12 +30,19 @@ class BvhError(ValueError):
 
 @dataclass(frozen=True)
 class BvhLimits:
-    """Guards against files that would exhaust memory or time."""
+    """Guards against files that would exhaust memory or time.
+
+    The frame time bounds keep every time window of the analysis (sized in seconds, so in
+    frames it is seconds x fps) a bounded number of frames: with the frame count bounded by
+    the bytes of the motion section, the work of a clip follows its size.
+    """
 
     max_joints: int = 1000
     max_depth: int = 256
     max_frames: int = 1_000_000
     max_bytes: int = 256 * 1024 * 1024
+    min_frame_time: float = 1e-4   # seconds (10 kHz)
+    max_frame_time: float = 10.0   # seconds
 
 
 DEFAULT_LIMITS = BvhLimits()
@@ -65,11 +73,21 @@ def _load_bytes(source: str | bytes | os.PathLike, limits: BvhLimits) -> tuple[b
     return data, label
 
 
+_HEADER_TOKEN = re.compile(r"[{}]|[^\s{}]+|\n")
+
+
 def _tokens_with_lines(text: str):
-    """Yield (token, line) over the header, with braces split off as their own tokens."""
-    # Split on "\n" only, so line numbers agree with the byte offsets used for the MOTION block.
-    for number, line in enumerate(text.split("\n"), start=1):
-        for token in line.replace("{", " { ").replace("}", " } ").split():
+    """Yield (token, line) over the header, with braces split off as their own tokens.
+
+    Lazily, one match at a time: a header of millions of tokens costs no more memory than its
+    text (the parser stops at the first token that cannot come next)."""
+    # Count "\n" only, so line numbers agree with the byte offsets used for the MOTION block.
+    number = 1
+    for match in _HEADER_TOKEN.finditer(text):
+        token = match.group()
+        if token == "\n":
+            number += 1
+        else:
             yield token, number
 
 
@@ -85,9 +103,10 @@ def _number(token: str, line: int, what: str, label: str) -> float:
 
 def _parse_hierarchy(text: str, label: str, limits: BvhLimits) -> Skeleton:
     motion_line = text.count("\n") + 1
-    tokens = list(_tokens_with_lines(text))
-    if not tokens or tokens[0][0].upper() != "HIERARCHY":
-        raise BvhError("missing HIERARCHY at the start of the file", tokens[0][1] if tokens else 1, label)
+    tokens = _tokens_with_lines(text)
+    first = next(tokens, None)
+    if first is None or first[0].upper() != "HIERARCHY":
+        raise BvhError("missing HIERARCHY at the start of the file", first[1] if first else 1, label)
     names: list[str] = []
     parents: list[int] = []
     offsets: list[list[float]] = []
@@ -98,19 +117,19 @@ def _parse_hierarchy(text: str, label: str, limits: BvhLimits) -> Skeleton:
     opened_on: list[int] = []
     pending: tuple[str, int, int] | None = None  # (kind, joint index, line) awaiting '{'
     seen: set[str] = set()
-    i, n = 1, len(tokens)
     roots = 0
+    last_line = first[1]
 
     def take(what: str) -> tuple[str, int]:
-        nonlocal i
-        if i >= n:
-            raise BvhError(f"file ends inside the hierarchy while reading {what}", tokens[-1][1], label)
-        token = tokens[i]
-        i += 1
+        nonlocal last_line
+        token = next(tokens, None)
+        if token is None:
+            raise BvhError(f"file ends inside the hierarchy while reading {what}", last_line, label)
+        last_line = token[1]
         return token
 
-    while i < n:
-        token, line = take("a keyword")
+    for token, line in tokens:
+        last_line = line
         keyword = token.upper()
         if keyword in ("ROOT", "JOINT"):
             if pending is not None:
@@ -142,6 +161,8 @@ def _parse_hierarchy(text: str, label: str, limits: BvhLimits) -> Skeleton:
             site, site_line = take("'Site'")
             if site.upper() != "SITE":
                 raise BvhError(f"expected 'Site' after End, got {site!r}", site_line, label)
+            if len(end_sites) >= limits.max_joints:
+                raise BvhError(f"more than {limits.max_joints} End Sites (limit)", line, label)
             end_sites.append((stack[-1], np.zeros(3)))
             pending = ("End Site", -2, line)
         elif token == "{":
@@ -197,7 +218,7 @@ def _parse_hierarchy(text: str, label: str, limits: BvhLimits) -> Skeleton:
                        f"{innermost} (line {opened_on[-1]}) has no closing '}}'",
                        motion_line, label)
     if roots == 0:
-        raise BvhError("the hierarchy has no ROOT joint", tokens[0][1], label)
+        raise BvhError("the hierarchy has no ROOT joint", first[1], label)
     return Skeleton(tuple(names), np.array(parents), np.array(offsets), tuple(channels), tuple(end_sites))
 
 
@@ -352,6 +373,10 @@ def read_bvh(source: str | bytes | os.PathLike, limits: BvhLimits = DEFAULT_LIMI
     frame_time = _number(time_text, time_line, "Frame Time", label)
     if frame_time <= 0:
         raise BvhError(f"'Frame Time' must be positive, got {time_text}", time_line, label)
+    if not limits.min_frame_time <= frame_time <= limits.max_frame_time:
+        raise BvhError(f"'Frame Time' {time_text} s is outside {limits.min_frame_time:g} to "
+                       f"{limits.max_frame_time:g} s ({1 / limits.max_frame_time:g} to "
+                       f"{1 / limits.min_frame_time:g} fps)", time_line, label)
     values = _parse_frames(data, cursor, frame_count, skeleton.channel_count, label, _line_of(data, cursor))
     name = Path(label).stem if label else ""
     return Motion(skeleton, frame_time, values, name=name)
