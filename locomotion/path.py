@@ -135,8 +135,18 @@ def _densify(points: np.ndarray, spacing: float) -> np.ndarray:
     return np.vstack(pieces + [points[-1:]])
 
 
-def make_path(spec: dict, body: BodyMeasures, corner_radius: float = CORNER_RADIUS) -> GroundPath:
-    """A GroundPath from path JSON {"points": [[a, b], ...], "units": "clip"|"leg", "smooth": bool}."""
+def _finite_float(value) -> bool:
+    """A JSON number that is a finite float (not a bool, NaN, infinity or an integer past float range)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return bool(np.isfinite(float(value)))
+    except OverflowError:
+        return False
+
+
+def path_points(spec: dict) -> tuple[np.ndarray, str, bool]:
+    """The (P, 2) points, units and smoothing of path JSON, validated (PathError says what is wrong)."""
     if not isinstance(spec, dict):
         raise PathError(f"path must be an object with 'points', got {type(spec).__name__}")
     unknown = set(spec) - {"points", "units", "smooth"}
@@ -146,16 +156,21 @@ def make_path(spec: dict, body: BodyMeasures, corner_radius: float = CORNER_RADI
     if not isinstance(raw, list) or len(raw) < 2:
         raise PathError("path 'points' must be a list of at least two [a, b] pairs")
     for k, p in enumerate(raw):
-        if (not isinstance(p, (list, tuple)) or len(p) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in p)):
-            raise PathError(f"path point {k}: expected [a, b] with two finite numbers, got {p!r}")
+        if not isinstance(p, (list, tuple)) or len(p) != 2 or not all(_finite_float(v) for v in p):
+            raise PathError(f"path point {k}: expected [a, b] with two finite numbers, got {p!r}"[:200])
     units = spec.get("units", "clip")
     if units not in ("clip", "leg"):
         raise PathError(f"path 'units' must be 'clip' or 'leg', got {units!r}")
     smooth = spec.get("smooth", False)
     if not isinstance(smooth, bool):
         raise PathError(f"path 'smooth' must be true or false, got {smooth!r}")
-    points = np.asarray(raw, dtype=float) * (body.leg_length if units == "leg" else 1.0)
+    return np.asarray(raw, dtype=float).reshape(-1, 2), units, smooth
+
+
+def make_path(spec: dict, body: BodyMeasures, corner_radius: float = CORNER_RADIUS) -> GroundPath:
+    """A GroundPath from path JSON {"points": [[a, b], ...], "units": "clip"|"leg", "smooth": bool}."""
+    raw, units, smooth = path_points(spec)
+    points = raw * (body.leg_length if units == "leg" else 1.0)
     keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9 * body.leg_length])
     points = points[keep]
     if len(points) < 2:
@@ -190,7 +205,7 @@ class Segment:
 
 
 def _number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and bool(np.isfinite(value))
+    return _finite_float(value)
 
 
 def parse_schedule(spec, clips: Sequence[str] | None = None) -> list[Segment]:

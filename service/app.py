@@ -30,15 +30,18 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
 from . import __version__
-from .analysis import describe, parse_bvh, pipeline, user_errors
+from .analysis import pipeline
+from .budget import JobBudget, OverBudget, check_job
 from .config import Settings
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
-from .limits import BodyLimitMiddleware
+from .limits import BodyLimitMiddleware, HeaderLimitMiddleware
 from .models import (Clip, ClipFromJob, ClipList, Health, Job, JobAccepted, JobList, JobReport,
                      JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
 from .problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
+from .ratelimit import RateLimit
 from .store import IN_FLIGHT, Store, new_id
+from .upload_pool import UploadAnalyser
 
 log = logging.getLogger("service")
 BVH_MEDIA_TYPE = "text/plain; charset=utf-8"
@@ -204,6 +207,8 @@ class Context:
     runner: JobRunner
     examples: list[ExampleClip] = field(default_factory=list)
     lock_file: Any = None
+    analyser: UploadAnalyser | None = None
+    session_rate: RateLimit | None = None
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -212,6 +217,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     store = Store(settings.db_path, settings.sessions_dir)
     ctx = Context(settings, store, JobRunner(settings, store))
     limits = bvh_limits(settings)
+    ctx.analyser = UploadAnalyser(settings, limits)
+    ctx.session_rate = RateLimit(settings.session_rate_per_minute, settings.session_burst)
+    budget = JobBudget.from_settings(settings)
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -222,11 +230,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         except BlockingIOError:
             raise RuntimeError(f"another server is using the data directory {settings.data_dir}") from None
         store.initialise()
+        await run_in_threadpool(remove_orphan_files)
+        warming = asyncio.ensure_future(ctx.analyser.start())
         await run_in_threadpool(pipeline)  # import the library now, not in the first upload
         if settings.examples:
             examples = await run_in_threadpool(ensure_examples, settings.example_root, limits)
             ctx.examples = await run_in_threadpool(adopt_examples, examples, settings.data_dir / "library")
         ctx.runner.start()
+        await warming
         await run_in_threadpool(cleanup)
         task = asyncio.create_task(cleanup_loop())
         log.info("serving data directory %s (%d job workers, %d example clips)", settings.data_dir,
@@ -235,8 +246,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             task.cancel()
+            ctx.analyser.shutdown()
             ctx.runner.shutdown()
             ctx.lock_file.close()
+
+    def remove_orphan_files() -> None:
+        """Start-up recovery: files a killed server wrote without their row (nothing is in flight yet)."""
+        orphans = store.orphan_files()
+        for path in orphans:
+            path.unlink(missing_ok=True)
+        if orphans:
+            log.info("removed %d files with no row left by an earlier server process", len(orphans))
 
     def cleanup() -> None:
         """Delete expired sessions (cancelling their jobs) and folders a crash left behind."""
@@ -266,6 +286,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         generate_unique_id_function=lambda route: route.name,
     )
     app.add_middleware(BodyLimitMiddleware, limit=settings.max_upload_bytes)
+    app.add_middleware(HeaderLimitMiddleware, limit=settings.max_header_bytes)
     install_handlers(app)
     app.state.context = ctx
     bearer = HTTPBearer(auto_error=False, description="the `token` from POST /v1/sessions")
@@ -316,12 +337,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise ApiError("clip-limit", f"the session holds {count} clips, the limit is "
                            f"{settings.max_clips_per_session}: delete some first")
 
-    def store_clip(session_id: str, data: bytes, name: str, roles: dict | None, origin: str,
-                   source_job: str | None = None) -> tuple[str, bytes]:
-        """Parse, analyse and keep a clip (runs in the thread pool: analysis is CPU work)."""
+    async def store_clip(session_id: str, data: bytes, name: str, roles: dict | None, origin: str,
+                         source_job: str | None = None) -> tuple[str, bytes]:
+        """Parse and analyse a clip in the upload workers (off the event loop), then keep it."""
         check_clip_room(session_id)
-        motion = parse_bvh(data, name, limits)
-        info, analysis = describe(motion, roles)
+        info, analysis = await ctx.analyser.describe(data, name, roles)
+        return await run_in_threadpool(keep_clip, session_id, data, name, roles, origin, source_job, info, analysis)
+
+    def keep_clip(session_id: str, data: bytes, name: str, roles: dict | None, origin: str,
+                  source_job: str | None, info: dict, analysis: dict) -> tuple[str, bytes]:
         clip_id = new_id("c")
         path = store.clip_path(session_id, clip_id)
         store.write_file(path, data)
@@ -337,7 +361,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise
         return clip_id, clip_json(store.get_clip(session_id, clip_id))
 
-    def clip_from_job(session_id: str, request: ClipFromJob) -> tuple[str, bytes]:
+    def job_result(session_id: str, request: ClipFromJob) -> tuple[bytes, str, str]:
+        """A succeeded job's result BVH, the clip name it gets and the job id."""
         job = store.get_job(session_id, request.from_job)
         if job is None:
             raise ApiError("not-found", f"no job {request.from_job} in this session")
@@ -346,7 +371,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise ApiError("job-not-finished", f"job {job['id']} is {job['status']}: only a succeeded job's "
                            "result can become a clip")
         name = clean_name(request.name or job["result_name"], fallback=job["id"])
-        return store_clip(session_id, result.read_bytes(), name, None, "job", source_job=job["id"])
+        return result.read_bytes(), name, job["id"]
 
     # --- routes ---------------------------------------------------------------------------------
     @app.get("/healthz", tags=["service"], summary="Liveness check", response_model=Health, responses=ok(Health))
@@ -360,8 +385,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @api.post("/sessions", tags=["sessions"], status_code=201, summary="Create a session",
               response_model=SessionCreated, responses={**ok(SessionCreated, 201, "The session and its token"),
                                                          **problems(422)})
-    def create_session(examples: Annotated[bool, Query(description="start with the bundled example "
-                                                                   "library")] = True) -> dict:
+    def create_session(request: Request, examples: Annotated[bool, Query(description="start with the bundled "
+                                                                                     "example library")] = True
+                       ) -> dict:
+        client = request.client.host if request.client else "unknown"
+        wait = ctx.session_rate.retry_after(client)
+        if wait:
+            raise ApiError("too-many-sessions", f"this client created {settings.session_burst} sessions in a short "
+                           f"time (the limit is {settings.session_rate_per_minute:g} a minute); retry in {wait} s",
+                           headers={"Retry-After": str(wait)})
         session, token = store.create_session(settings.session_ttl_seconds)
         if examples and ctx.examples:
             now = time.time()
@@ -409,10 +441,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 payload = ClipFromJob.model_validate_json(await request.body())
             except ValidationError as error:
                 raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in error.errors()]) from None
-            clip_id, document = await run_in_threadpool(clip_from_job, session["id"], payload)
+            data, name, job_id = await run_in_threadpool(job_result, session["id"], payload)
+            clip_id, document = await store_clip(session["id"], data, name, None, "job", source_job=job_id)
         else:
             if media_type == "multipart/form-data":
                 form = await request.form(max_files=2, max_fields=16)
+                if len(form.getlist("file")) > 1:
+                    raise _invalid(["body", "file"], "the upload has more than one 'file' part; send one clip "
+                                                     "per request")
                 upload = form.get("file")
                 if not isinstance(upload, UploadFile):
                     raise _invalid(["body", "file"], "a multipart upload needs the BVH file in the field 'file'")
@@ -424,8 +460,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 if not name:
                     raise _invalid(["query", "name"], "a raw BVH body needs the clip name as ?name=")
                 name = clean_name(name)
-            clip_id, document = await run_in_threadpool(store_clip, session["id"], data, name, parse_roles(roles),
-                                                        "upload")
+            clip_id, document = await store_clip(session["id"], data, name, parse_roles(roles), "upload")
         return json_response(document, 201, headers={"Location": f"/v1/sessions/{session['id']}/clips/{clip_id}"})
 
     @api.get("/sessions/{sid}/clips", tags=["clips"], summary="List the clips", response_model=ClipList,
@@ -448,7 +483,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                description="Replace the detected stances (SS, MS, ES per foot, in frames); the phases and the "
                            "loop cycle are recomputed from them. `{\"stances\": null}` goes back to detection.",
                response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422)})
-    def patch_keytimes(session: SessionRow, cid: str, patch: Annotated[KeytimesPatch, Body()]) -> Response:
+    async def patch_keytimes(session: SessionRow, cid: str, patch: Annotated[KeytimesPatch, Body()]) -> Response:
         row = clip_row(session["id"], cid)
         stances = None if patch.stances is None else [s.model_dump(exclude_none=True) for s in patch.stances]
         frames = json.loads(row["info"]).get("frames", 0)
@@ -456,9 +491,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if stance["es"] > frames:
                 raise _invalid(["body", "stances", str(index), "es"],
                                f"frame {stance['es']} is past the end of the clip ({frames} frames)")
-        data = store.clip_path(session["id"], cid).read_bytes()
-        motion = parse_bvh(data, row["name"], limits)
-        _, analysis = describe(motion, _loads(row["roles"]), stances)
+        data = await run_in_threadpool(store.clip_path(session["id"], cid).read_bytes)
+        _, analysis = await ctx.analyser.describe(data, row["name"], _loads(row["roles"]), stances)
         store.update_clip_analysis(session["id"], cid, analysis, stances)
         return json_response(clip_json(clip_row(session["id"], cid)))
 
@@ -486,17 +520,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         elif job.kind == "synthesize":
             run["path"] = job.path
             run["schedule"] = job.schedule
-            from locomotion.path import ScheduleError, parse_schedule
-            try:
-                parse_schedule(job.schedule)  # a malformed schedule is a 422 now, not a failed job later
-                run["timing_clips"] = [str(key) for key in pipeline().schedule_clip_keys(job.schedule)]
-            except (ScheduleError, *user_errors()) as error:
-                raise _invalid(["body", "schedule"], str(error)) from None
+            run["timing_clips"] = [str(key) for key in pipeline().schedule_clip_keys(job.schedule)]
         run["options"] = {k: v for k, v in job.options().items() if v is not None}
         named = [job.input] + [s["clip"] for s in sources] + run.get("timing_clips", [])
-        for clip_id in dict.fromkeys(named):
-            clip_row(session_id, clip_id)
-        input_name = store.get_clip(session_id, job.input)["name"]
+        rows = {clip_id: clip_row(session_id, clip_id) for clip_id in dict.fromkeys(named)}
+        try:  # every parameter and the job's cost are checked now: a job past its budget is never queued
+            check_job(job, sources, rows, budget)
+        except OverBudget as error:
+            raise _invalid(error.loc, str(error)) from None
+        input_name = rows[job.input]["name"]
         job_id = new_id("j")
         with store.transaction() as db:
             in_flight = store.count_in_flight(db, session_id)

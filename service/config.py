@@ -1,6 +1,7 @@
 """Service settings: data directory and limits, from arguments or LOCOMOTION_* environment variables."""
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -30,6 +31,28 @@ class Settings:
     max_joints: int = 1000
     max_depth: int = 256
     max_frames: int = 1_000_000
+    min_frame_time: float = 1e-4     # seconds: a clip claiming a faster frame rate is a 422
+    max_frame_time: float = 10.0
+    # Job budgets, checked at submit from the job's parameters and its clips' stored analysis.
+    max_output_frames: int = 200_000
+    max_path_leg_lengths: float = 1000.0
+    max_path_points: int = 1000
+    max_schedule_segments: int = 100
+    max_schedule_cycles: float = 1000.0
+    max_stretch: float = 10.0        # each phase factor within [1/max_stretch, max_stretch]
+    max_blend_sources: int = 8
+    # Limits of one job in its worker process.
+    job_time_limit_seconds: float = 300.0
+    job_memory_limit_mb: int = 2048  # address space a job may add to its worker (RLIMIT_AS)
+    cancel_grace_seconds: float = 0.5  # a cancelled job not reaching a progress check by then is killed
+    # Upload analysis: its own processes and a bounded queue (503 past it).
+    upload_workers: int = 1
+    upload_queue: int = 16           # uploads being analysed or waiting, past which the answer is 503
+    upload_memory_limit_mb: int = 2048
+    # Requests.
+    max_header_bytes: int = 16384    # all request headers together; past it 431
+    session_rate_per_minute: float = 60.0   # new sessions per client address (token bucket)
+    session_burst: int = 30
     examples: bool = True            # bundle the example library at all
     examples_dir: Path | None = None  # where the generated examples live (default: data_dir/examples)
 
@@ -45,6 +68,13 @@ class Settings:
                 values[f.name] = Path(raw)
             elif f.name == "examples":
                 values[f.name] = raw.strip().lower() not in ("0", "false", "no", "off")
+            elif isinstance(f.default, float):
+                try:
+                    values[f.name] = float(raw)
+                except ValueError:
+                    raise ValueError(f"LOCOMOTION_{f.name.upper()} must be a number, got {raw!r}") from None
+                if not math.isfinite(values[f.name]) or values[f.name] <= 0:
+                    raise ValueError(f"LOCOMOTION_{f.name.upper()} must be a positive number, got {raw!r}")
             else:
                 try:
                     values[f.name] = int(raw)

@@ -1,19 +1,22 @@
-"""The job runner of the API process: a process pool sized to the cores, off the event loop.
+"""The job runner of the API process: a supervised pool of worker processes, one job at a time each.
 
-Workers write their own progress and final status (service.worker); this side submits,
-cancels, notices dead workers (a broken pool is replaced and its queued jobs resubmitted)
-and, at start-up, settles jobs a previous server process left behind.
+Workers write their own progress and final status (service.worker). The supervisor thread here
+hands queued job ids to idle workers and watches each one: past the job's wall-time limit, or a
+cancelled job that does not reach a progress check within the grace time, it kills that worker
+alone and starts a fresh one. A worker that dies fails only its own job: the job goes back to
+the queue once, and fails with the reason if its worker dies again. At start-up it settles the
+jobs a previous server process left behind.
 """
 from __future__ import annotations
 
+import collections
 import logging
 import multiprocessing
 import os
 import threading
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict
-from functools import partial
+import time
+from dataclasses import asdict, dataclass
+from multiprocessing.connection import Connection, wait
 
 from locomotion.bvh import BvhLimits
 
@@ -24,12 +27,31 @@ from .store import Store
 log = logging.getLogger("service.jobs")
 
 RESTART_REASON = "the server stopped while the job was running (restart or crash); submit it again"
-DEAD_WORKER_REASON = "the worker process running the job died (killed, or out of memory)"
+DEAD_TWICE_REASON = ("the worker process running the job died twice (killed, or out of memory); "
+                     "the job was run again once and not a third time")
+TICK = 0.05  # seconds between the supervisor's checks of deadlines and cancels
 
 
 def bvh_limits(settings: Settings) -> BvhLimits:
     return BvhLimits(max_joints=settings.max_joints, max_depth=settings.max_depth,
-                     max_frames=settings.max_frames, max_bytes=settings.max_upload_bytes)
+                     max_frames=settings.max_frames, max_bytes=settings.max_upload_bytes,
+                     min_frame_time=settings.min_frame_time, max_frame_time=settings.max_frame_time)
+
+
+def time_limit_message(seconds: float) -> str:
+    return f"over the time limit ({seconds:g} s)"
+
+
+@dataclass
+class Slot:
+    """One worker process and the job it runs (None while idle)."""
+
+    process: multiprocessing.Process
+    connection: Connection
+    ready: bool = False
+    job_id: str | None = None
+    deadline: float = 0.0
+    kill_at: float | None = None  # set by a cancel: the job must be gone by then
 
 
 class JobRunner:
@@ -39,95 +61,168 @@ class JobRunner:
         self.settings = settings
         self.store = store
         self._lock = threading.Lock()
-        self._pool: ProcessPoolExecutor | None = None
-        self._futures: dict[str, Future] = {}
+        self._queue: collections.deque[str] = collections.deque()
+        self._slots: list[Slot] = []
+        self._deaths: dict[str, int] = {}  # job id -> how many of its workers died
         self._limits = asdict(bvh_limits(settings))
+        self._context = multiprocessing.get_context("spawn")  # forking a threaded process is not safe
+        self._wake_read, self._wake_write = self._context.Pipe(duplex=False)
+        self._thread: threading.Thread | None = None
         self._closed = False
 
-    def _new_pool(self) -> ProcessPoolExecutor:
-        # spawn: forking a process that runs threads (uvicorn, the thread pool) is not safe.
-        return ProcessPoolExecutor(max_workers=self.settings.workers,
-                                   mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=worker.init_worker,
-                                   initargs=(os.getpid(), self.settings.worker_nice))
-
+    # --- the API side -----------------------------------------------------------------------
     def start(self) -> None:
-        """Create the pool and settle what a previous process left: running -> failed, queued -> run."""
-        with self._lock:
-            self._pool = self._new_pool()
-            for _ in range(self.settings.workers):  # start the workers now, in the background
-                self._pool.submit(worker.warm_up)
+        """Start the workers and the supervisor; settle what a previous process left: running -> failed,
+        queued -> run."""
         for row in self.store.jobs_with_status(("running",)):
             self.store.finish_job(row["id"], "failed", RESTART_REASON, from_statuses=("running",))
-        for row in self.store.jobs_with_status(("queued",)):
-            self.submit(row["id"])
+        with self._lock:
+            self._slots = [self._new_slot() for _ in range(self.settings.workers)]
+            self._queue.extend(row["id"] for row in self.store.jobs_with_status(("queued",)))
+        self._thread = threading.Thread(target=self._supervise, name="job-supervisor", daemon=True)
+        self._thread.start()
 
     def submit(self, job_id: str) -> None:
         with self._lock:
-            if self._closed or self._pool is None:
+            if self._closed:
                 return
-            pool = self._pool
-            try:
-                future = pool.submit(worker.run_job, str(self.store.db_path), str(self.store.sessions_dir),
-                                     job_id, self._limits)
-            except BrokenProcessPool:
-                self._pool = pool = self._new_pool()
-                future = pool.submit(worker.run_job, str(self.store.db_path), str(self.store.sessions_dir),
-                                     job_id, self._limits)
-            self._futures[job_id] = future
-        future.add_done_callback(partial(self._done, job_id, pool))
-
-    def _done(self, job_id: str, pool: ProcessPoolExecutor, future: Future) -> None:
-        with self._lock:
-            if self._futures.get(job_id) is future:
-                del self._futures[job_id]
-        if future.cancelled() or self._closed:
-            return
-        error = future.exception()
-        if error is None:
-            return
-        if isinstance(error, BrokenProcessPool):
-            with self._lock:
-                if self._pool is pool and not self._closed:
-                    log.warning("a job worker process died; starting a new pool")
-                    self._pool = self._new_pool()
-            row = self.store.get_job_any(job_id)
-            if row is not None and row["status"] == "queued":
-                self.submit(job_id)  # it never started: run it in the new pool
-            else:
-                self.store.finish_job(job_id, "failed", DEAD_WORKER_REASON, from_statuses=("running",))
-            return
-        log.error("job %s failed outside the pipeline: %r", job_id, error)
-        self.store.finish_job(job_id, "failed", f"the job could not run ({type(error).__name__}); "
-                              "the error is in the server log")
+            self._queue.append(job_id)
+        self._wake()
 
     def cancel(self, job_id: str) -> None:
-        """Stop a job whose row was already set to cancelled: drop it if queued (a running one
-        stops at its next progress report; its result is discarded either way)."""
+        """Stop a job whose row was already set to cancelled: drop it if queued; a running one stops at
+        its next progress check, or its worker is killed after the grace time."""
         with self._lock:
-            future = self._futures.get(job_id)
-        if future is not None:
-            future.cancel()
+            if job_id in self._queue:
+                self._queue.remove(job_id)
+            for slot in self._slots:
+                if slot.job_id == job_id and slot.kill_at is None:
+                    slot.kill_at = time.monotonic() + self.settings.cancel_grace_seconds
+        self._wake()
 
     def busy_workers(self) -> int:
         with self._lock:
-            return sum(1 for f in self._futures.values() if f.running())
+            return sum(1 for slot in self._slots if slot.job_id is not None)
+
+    def worker_pids(self) -> list[int]:
+        with self._lock:
+            return [slot.process.pid for slot in self._slots if slot.process.pid is not None]
 
     def shutdown(self) -> None:
-        """Stop taking jobs; jobs in flight are marked failed (a restart would say the same)."""
+        """Stop taking jobs and stop the workers now; jobs that were running are marked failed (a restart
+        would say the same), queued ones stay queued for the next start."""
         with self._lock:
             self._closed = True
-            pool, self._pool = self._pool, None
-            futures = list(self._futures.items())
-        for job_id, _ in futures:
-            self.store.finish_job(job_id, "failed", RESTART_REASON, from_statuses=("running",))
-        if pool is None:
-            return
-        processes = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in processes:  # a running job would otherwise hold the shutdown up
-            if process.is_alive():
-                process.terminate()
-        for process in processes:
-            process.join(timeout=5)
-        pool.shutdown(wait=True)  # joins the pool's manager thread, which frees its queues
+            slots, self._slots = self._slots, []
+        self._wake()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        for slot in slots:
+            if slot.job_id is not None:
+                self.store.finish_job(slot.job_id, "failed", RESTART_REASON, from_statuses=("running",))
+            self._stop(slot)
+
+    # --- the supervisor thread --------------------------------------------------------------
+    def _wake(self) -> None:
+        try:
+            self._wake_write.send_bytes(b"!")
+        except OSError:
+            pass
+
+    def _new_slot(self) -> Slot:
+        ours, theirs = self._context.Pipe()
+        process = self._context.Process(
+            target=worker.serve_jobs, name="locomotion-job-worker", daemon=True,
+            args=(theirs, os.getpid(), self.settings.worker_nice, str(self.store.db_path),
+                  str(self.store.sessions_dir), self._limits, self.settings.job_memory_limit_mb))
+        process.start()
+        theirs.close()
+        return Slot(process, ours)
+
+    @staticmethod
+    def _stop(slot: Slot) -> None:
+        """Kill a worker and wait for it (a job in it is gone; its row is settled by the caller)."""
+        if slot.process.is_alive():
+            slot.process.kill()
+        slot.process.join(timeout=5)
+        slot.connection.close()
+
+    def _supervise(self) -> None:
+        while True:
+            with self._lock:
+                if self._closed:
+                    return
+                waitables = [self._wake_read] + [s.connection for s in self._slots] + \
+                            [s.process.sentinel for s in self._slots]
+            try:
+                ready = wait(waitables, timeout=TICK)
+            except OSError:
+                ready = []
+            if self._wake_read in ready:
+                while self._wake_read.poll():
+                    self._wake_read.recv_bytes()
+            try:
+                self._step()
+            except Exception:  # keep supervising: one bad step must not stop every job
+                log.exception("job supervisor step failed")
+
+    def _step(self) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if self._closed:
+                return
+            for index, slot in enumerate(self._slots):
+                self._read_messages(slot)
+                if not slot.process.is_alive():
+                    self._slots[index] = self._replace(slot, died=True)
+                elif slot.job_id is not None and now >= slot.deadline:
+                    log.warning("job %s is over its time limit; killing its worker", slot.job_id)
+                    self.store.finish_job(slot.job_id, "failed", time_limit_message(
+                        self.settings.job_time_limit_seconds), from_statuses=("running", "queued"))
+                    self._slots[index] = self._replace(slot, died=False)
+                elif slot.kill_at is not None and now >= slot.kill_at:
+                    log.info("cancelled job %s did not stop in time; killing its worker", slot.job_id)
+                    self._slots[index] = self._replace(slot, died=False)
+            for slot in self._slots:
+                if slot.ready and slot.job_id is None and self._queue:
+                    job_id = self._queue.popleft()
+                    try:
+                        slot.connection.send(("run", job_id))
+                    except OSError:  # it died meanwhile: the next step replaces it
+                        self._queue.appendleft(job_id)
+                        continue
+                    slot.job_id, slot.kill_at = job_id, None
+                    slot.deadline = now + self.settings.job_time_limit_seconds
+
+    def _read_messages(self, slot: Slot) -> None:
+        try:
+            while slot.connection.poll():
+                message = slot.connection.recv()
+                if message[0] == "ready":
+                    slot.ready = True
+                elif message[0] == "done" and message[1] == slot.job_id:
+                    if message[2] == "crashed":
+                        self.store.finish_job(slot.job_id, "failed", "the job could not run; the error is in "
+                                              "the server log", from_statuses=("running",))
+                    self._deaths.pop(slot.job_id, None)
+                    slot.job_id, slot.kill_at = None, None
+        except (EOFError, OSError):
+            pass  # the process is gone: is_alive() says so next
+
+    def _replace(self, slot: Slot, died: bool) -> Slot:
+        """A fresh worker in place of `slot`; the job it ran (if any) is re-queued once when it died."""
+        job_id = slot.job_id
+        self._stop(slot)
+        if died and job_id is not None:
+            deaths = self._deaths.get(job_id, 0) + 1
+            self._deaths[job_id] = deaths
+            log.warning("the worker running job %s died (exit code %s)", job_id, slot.process.exitcode)
+            if deaths >= 2:
+                self.store.finish_job(job_id, "failed", DEAD_TWICE_REASON, from_statuses=("running", "queued"))
+                self._deaths.pop(job_id, None)
+            elif self.store.db.execute("UPDATE jobs SET status = 'queued', progress = 0, message = '' "
+                                       "WHERE id = ? AND status = 'running'", (job_id,)).rowcount:
+                self._queue.appendleft(job_id)
+        elif died:
+            log.warning("an idle job worker died (exit code %s); starting another", slot.process.exitcode)
+        return self._new_slot()

@@ -49,3 +49,26 @@ class BodyLimitMiddleware:
             return message
 
         await self.app(scope, limited_receive, send)
+
+
+class HeaderLimitMiddleware:
+    """431 when the request's headers together pass `limit` bytes, before any route reads (or hashes) them.
+
+    The server's protocol (service.server) stops reading a head far past the limit; this answers
+    the ones that arrived with a problem document."""
+
+    def __init__(self, app: ASGIApp, limit: int):
+        self.app = app
+        self.limit = limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            size = sum(len(name) + len(value) + 4 for name, value in scope["headers"])
+            if size > self.limit:
+                response = problem_response(431, PROBLEM_TYPES["headers-too-large"][1],
+                                            f"the request headers are {size} bytes, over the limit of {self.limit}",
+                                            problem_type("headers-too-large"), instance=scope.get("path"),
+                                            headers={"Connection": "close"})
+                await response(scope, receive, send)
+                return
+        await self.app(scope, receive, send)

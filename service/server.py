@@ -6,9 +6,47 @@ import logging
 import os
 
 import uvicorn
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 from .app import create_app
 from .config import Settings
+
+HEAD_SLACK = 4  # the protocol stops reading a head this many times over the header limit
+
+
+def bounded_head_protocol(max_header_bytes: int) -> type:
+    """uvicorn's httptools protocol, closing a connection whose request head (request line and
+    headers) passes HEAD_SLACK x the header limit before it is complete: a 10 MB header is not
+    read into memory. Smaller heads over the limit get the app's 431 problem document."""
+    cap = HEAD_SLACK * max_header_bytes
+
+    class BoundedHeadProtocol(HttpToolsProtocol):
+        _head_bytes = 0
+        _in_head = True
+
+        def on_message_begin(self) -> None:
+            super().on_message_begin()
+            self._in_head = True
+
+        def on_headers_complete(self) -> None:
+            self._in_head = False
+            self._head_bytes = 0
+            super().on_headers_complete()
+
+        def data_received(self, data: bytes) -> None:
+            if self._in_head:
+                # Count what was fed before this chunk: the chunk that completes a head may carry a body.
+                if self._head_bytes > cap:
+                    message = b"request head too large"
+                    self.transport.write(b"HTTP/1.1 431 Request Header Fields Too Large\r\ncontent-type: "
+                                         b"text/plain\r\nconnection: close\r\ncontent-length: "
+                                         + str(len(message)).encode() + b"\r\n\r\n" + message)
+                    self.transport.close()
+                    return
+                self._head_bytes += len(data)
+            super().data_received(data)
+
+    return BoundedHeadProtocol
 
 
 def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike | None = None) -> None:
@@ -21,7 +59,8 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike
     _check_data_dir(settings)
     # One process: the job pool, the SQLite writer and the data-directory lock belong to it.
     uvicorn.run(create_app(settings), host=host, port=int(port), workers=1, proxy_headers=False,
-                server_header=False, timeout_graceful_shutdown=5)
+                server_header=False, timeout_graceful_shutdown=3,
+                http=bounded_head_protocol(settings.max_header_bytes))
 
 
 def _check_data_dir(settings: Settings) -> None:

@@ -201,6 +201,25 @@ class Store:
         known = {r["id"] for r in self.db.execute("SELECT id FROM sessions")}
         return [p for p in folders if p.name not in known]
 
+    def orphan_files(self) -> list[Path]:
+        """Files no row stands for: clip files without a clip row, results of jobs that did not
+        succeed (or are gone), and temporary files a killed write left. Only safe while no upload
+        or job is in flight, as at start-up (a file is written before its row)."""
+        if not self.sessions_dir.is_dir():
+            return []
+        clips = {(r["session_id"], r["id"]) for r in self.db.execute("SELECT id, session_id FROM clips")}
+        results = {(r["session_id"], r["id"]) for r in self.db.execute(
+            "SELECT id, session_id FROM jobs WHERE status = 'succeeded'")}
+        orphans = []
+        for kind, known in (("clips", clips), ("results", results)):
+            for path in self.sessions_dir.glob(f"*/{kind}/*"):
+                session_id = path.parent.parent.name
+                if not path.is_file():
+                    continue
+                if path.suffix != ".bvh" or (session_id, path.stem) not in known:
+                    orphans.append(path)
+        return orphans
+
     # --- clips ----------------------------------------------------------------------------
     def count_clips(self, session_id: str) -> int:
         return int(self.db.execute("SELECT COUNT(*) FROM clips WHERE session_id = ?", (session_id,)).fetchone()[0])

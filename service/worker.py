@@ -7,9 +7,11 @@ worker expects, so a cancel (or a restart marking the job failed) always wins.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
+import resource
 import signal
 import threading
 import time
@@ -18,7 +20,8 @@ from pathlib import Path
 from locomotion.bvh import BvhLimits, read_bvh, write_bvh
 from locomotion.skeleton import Motion
 
-from .analysis import jsonable, pipeline, user_errors, with_clip_meta
+from .analysis import describe, jsonable, parse_bvh, pipeline, user_errors, with_clip_meta
+from .problems import ApiError
 from .store import Store
 
 log = logging.getLogger("service.worker")
@@ -55,6 +58,51 @@ def init_worker(parent_pid: int, nice: int) -> None:
 def warm_up() -> None:
     """Import the pipeline in a fresh worker, so the first job does not pay for it."""
     pipeline()
+
+
+def memory_limit_message(megabytes: int) -> str:
+    return f"over the memory limit ({megabytes} MB)"
+
+
+def _address_space() -> int:
+    """This process's virtual memory size in bytes (VmSize), the figure RLIMIT_AS bounds."""
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+
+
+@contextlib.contextmanager
+def address_space_limit(megabytes: int):
+    """Let the block add at most `megabytes` to the process's address space (RLIMIT_AS, soft limit):
+    past it allocations fail with MemoryError. The limit is lifted again afterwards."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    try:
+        wanted = _address_space() + megabytes * 1024 * 1024
+    except (OSError, ValueError):  # no /proc: run without the limit rather than not at all
+        yield
+        return
+    if hard != resource.RLIM_INFINITY:
+        wanted = min(wanted, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (wanted, hard))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
+def analyse_upload(data: bytes, name: str, roles: dict | None, stances: list[dict] | None, limits: BvhLimits,
+                   memory_limit_mb: int) -> tuple:
+    """Parse and analyse an uploaded clip (in an upload worker process): ("ok", info, analysis),
+    or ("error", problem slug, detail, line) for the API process to answer with."""
+    try:
+        with address_space_limit(memory_limit_mb):
+            motion = parse_bvh(data, name, limits)
+            info, analysis = describe(motion, roles, stances)
+        return ("ok", info, analysis)
+    except ApiError as error:
+        return ("error", error.slug, error.detail, error.extra.get("line"))
+    except MemoryError:
+        return ("error", "analysis-failed", f"{name}: the clip needs more memory to analyse than the limit "
+                f"({memory_limit_mb} MB)", None)
 
 
 class Progress:
@@ -126,8 +174,9 @@ def _execute(store: Store, session_id: str, kind: str, params: dict, progress: P
     raise ValueError(f"unknown job kind {kind!r}")
 
 
-def run_job(db_path: str, sessions_dir: str, job_id: str, limits: dict) -> str:
-    """Run one job to its end; returns the final status (also written to the job row)."""
+def run_job(db_path: str, sessions_dir: str, job_id: str, limits: dict, memory_limit_mb: int = 0) -> str:
+    """Run one job to its end; returns the final status (also written to the job row), "over-memory"
+    when it failed past `memory_limit_mb` (the worker should then be replaced: its heap is fragmented)."""
     store = Store(Path(db_path), Path(sessions_dir))
     db = store.db
     started = db.execute("UPDATE jobs SET status = 'running', started_at = ?, progress = 0 "
@@ -137,9 +186,12 @@ def run_job(db_path: str, sessions_dir: str, job_id: str, limits: dict) -> str:
     row = store.get_job_any(job_id)
     session_id, kind, params = row["session_id"], row["kind"], json.loads(row["params"])
     progress = Progress(store, job_id)
+    limit = address_space_limit(memory_limit_mb) if memory_limit_mb else contextlib.nullcontext()
     try:
-        motion, report = _execute(store, session_id, kind, params, progress, BvhLimits(**limits))
-        text = write_bvh(motion)
+        with limit:
+            motion, report = _execute(store, session_id, kind, params, progress, BvhLimits(**limits))
+            text = write_bvh(motion)
+            del motion
         result = store.result_path(session_id, job_id)
         store.write_file(result, text.encode("utf-8"))
         done = db.execute(
@@ -157,9 +209,37 @@ def run_job(db_path: str, sessions_dir: str, job_id: str, limits: dict) -> str:
     except user_errors() as error:
         store.finish_job(job_id, "failed", str(error), from_statuses=("running",))
     except MemoryError:
-        store.finish_job(job_id, "failed", "the job ran out of memory", from_statuses=("running",))
+        reason = memory_limit_message(memory_limit_mb) if memory_limit_mb else "the job ran out of memory"
+        store.finish_job(job_id, "failed", reason, from_statuses=("running",))
+        return "over-memory"
     except Exception as error:  # a bug: log it fully, answer without a traceback
         log.exception("job %s (%s) failed", job_id, kind)
         store.finish_job(job_id, "failed", f"the job failed unexpectedly ({type(error).__name__}); "
                          "the error is in the server log", from_statuses=("running",))
     return "failed"
+
+
+def serve_jobs(connection, parent_pid: int, nice: int, db_path: str, sessions_dir: str, limits: dict,
+               memory_limit_mb: int) -> None:
+    """Main loop of a job worker process: run the job ids the supervisor sends, one at a time,
+    and answer each with its final status. Leaves when the pipe closes or after a job went over
+    its memory limit (a fresh process then takes this one's place)."""
+    init_worker(parent_pid, nice)
+    warm_up()
+    connection.send(("ready",))
+    while True:
+        try:
+            message = connection.recv()
+        except (EOFError, OSError):
+            return
+        if message[0] != "run":
+            return
+        job_id = message[1]
+        try:
+            status = run_job(db_path, sessions_dir, job_id, limits, memory_limit_mb)
+        except Exception:  # a failure around the job (the store, say): the supervisor settles the row
+            log.exception("job %s could not run", job_id)
+            status = "crashed"
+        connection.send(("done", job_id, status))
+        if status in ("over-memory", "crashed"):
+            return

@@ -56,7 +56,15 @@ def test_a_job_that_cannot_be_done_fails_with_the_reason(server, shared_data):
     assert answer.status_code == 201, answer.text
     clip = answer.json()
     assert clip["analysis"]["cycle"] is None and clip["analysis"]["cycle_error"]
-    job = wait_job(client, session_id, start_job(client, session_id, kind="cycle", input=clip["id"]))
+    # A clip with no loop cycle cannot be cycled: that is known at submit (422), not after a 202.
+    body = assert_problem(client.post(f"/v1/sessions/{session_id}/jobs", json={"kind": "cycle",
+                                                                               "input": clip["id"]}), 422)
+    assert "no loop cycle" in body["detail"] and body["errors"][0]["loc"] == ["body", "input"]
+    # The last stance has no later stance of its foot: only the cycle search in the worker finds that out.
+    walk_clip = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+    last = len(walk_clip["analysis"]["stances"]) - 1
+    job = wait_job(client, session_id, start_job(client, session_id, kind="cycle", input=walk_clip["id"],
+                                                 start_stance=last))
     assert job["status"] == "failed"
     assert job["error"] and "Traceback" not in job["error"] and job["result"] is None
     body = assert_problem(client.get(f"/v1/sessions/{session_id}/jobs/{job['id']}/result"), 409)
@@ -177,9 +185,9 @@ def test_transfer_job_that_cannot_match_fails_with_the_reason(server, shared_dat
     standing = Motion(source.skeleton, source.frame_time, np.repeat(source.channels[:1], 60, axis=0))
     still = client.post(f"/v1/sessions/{session_id}/clips", params={"name": "standing"},
                         content=write_bvh(standing).encode()).json()
-    job = wait_job(client, session_id, start_job(client, session_id, kind="transfer", input=walk["id"],
-                                                 timing=still["id"]))
-    assert job["status"] == "failed" and job["error"] and "Traceback" not in job["error"]
+    body = assert_problem(client.post(f"/v1/sessions/{session_id}/jobs", json={
+        "kind": "transfer", "input": walk["id"], "timing": still["id"]}), 422)
+    assert "no loop cycle" in body["detail"] and body["errors"][0]["loc"] == ["body", "timing", "0"]
     body = assert_problem(client.post(f"/v1/sessions/{session_id}/jobs",
                                       json={"kind": "transfer", "input": walk["id"]}), 422)
     assert "timing" in body["detail"]
@@ -207,6 +215,6 @@ def test_synthesize_job_walks_the_path_with_the_schedule(server, shared_data):
     body = assert_problem(client.post(url, json={"kind": "synthesize", "input": walk["id"], "path": path,
                                                  "schedule": [{"timing": "c_elsewhere"}]}), 404)
     assert "c_elsewhere" in body["detail"]
-    bad_path = wait_job(client, session_id, start_job(client, session_id, kind="synthesize", input=walk["id"],
-                                                      path={"points": [[0, 0]]}, schedule=schedule))
-    assert bad_path["status"] == "failed" and "points" in bad_path["error"]
+    body = assert_problem(client.post(url, json={"kind": "synthesize", "input": walk["id"],
+                                                 "path": {"points": [[0, 0]]}, "schedule": schedule}), 422)
+    assert "points" in body["detail"] and body["errors"][0]["loc"] == ["body", "path"]
