@@ -71,15 +71,22 @@ _PROBLEM_EXAMPLES = {
     429: ("Too many jobs in flight for this session; retry after the seconds in Retry-After",
           {"type": "/problems/too-many-jobs", "title": "Too many jobs in flight", "status": 429,
            "detail": "the session has 8 jobs queued or running (the limit); wait for one to finish"}),
+    "429-sessions": ("Too many new sessions from this client; retry after the seconds in Retry-After",
+                     {"type": "/problems/too-many-sessions", "title": "Too many new sessions from this client",
+                      "status": 429, "detail": "this client created 60 sessions in a short time (the limit is "
+                                               "60 a minute); retry in 1 s"}),
+    503: ("The upload queue is full; retry after the seconds in Retry-After",
+          {"type": "/problems/service-busy", "title": "The server is busy", "status": 503,
+           "detail": "16 uploads are being analysed or waiting (the limit is 16); send it again in a moment"}),
 }
 
 
-def problems(*statuses: int) -> dict:
+def problems(*statuses: int | str) -> dict:
     """OpenAPI responses for the problem documents a route can answer with."""
     out = {}
     for status in statuses:
         description, example = _PROBLEM_EXAMPLES[status]
-        out[status] = {"description": description, "content": {PROBLEM_MEDIA_TYPE: {
+        out[example["status"]] = {"description": description, "content": {PROBLEM_MEDIA_TYPE: {
             "schema": {"$ref": "#/components/schemas/Problem"}, "example": example}}}
     return out
 
@@ -384,7 +391,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @api.post("/sessions", tags=["sessions"], status_code=201, summary="Create a session",
               response_model=SessionCreated, responses={**ok(SessionCreated, 201, "The session and its token"),
-                                                         **problems(422)})
+                                                         **problems(422, "429-sessions")})
     def create_session(request: Request, examples: Annotated[bool, Query(description="start with the bundled "
                                                                                      "example library")] = True
                        ) -> dict:
@@ -428,7 +435,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                           "metadata and analysis. Parse errors are 422 problems naming the line.",
               response_model=Clip, openapi_extra={"requestBody": _UPLOAD_BODY},
               responses={**ok(Clip, 201, "The stored clip with its analysis"),
-                         **problems(400, 401, 404, 409, 413, 422)})
+                         **problems(400, 401, 404, 409, 413, 422, 503)})
     async def add_clip(request: Request, session: SessionRow,
                        name: Annotated[str | None, Query(max_length=200, description="clip name (raw uploads "
                                                                                       "need it)")] = None,
@@ -482,7 +489,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @api.patch("/sessions/{sid}/clips/{cid}/keytimes", tags=["clips"], summary="Override a clip's key times",
                description="Replace the detected stances (SS, MS, ES per foot, in frames); the phases and the "
                            "loop cycle are recomputed from them. `{\"stances\": null}` goes back to detection.",
-               response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422)})
+               response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422, 503)})
     async def patch_keytimes(session: SessionRow, cid: str, patch: Annotated[KeytimesPatch, Body()]) -> Response:
         row = clip_row(session["id"], cid)
         stances = None if patch.stances is None else [s.model_dump(exclude_none=True) for s in patch.stances]
@@ -505,7 +512,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @api.post("/sessions/{sid}/jobs", tags=["jobs"], status_code=202, summary="Start a job",
               description="Starts a `cycle`, `transfer` or `synthesize` job on clips of the session (named by "
-                          "id). Poll the job at the URL in `Location`.",
+                          "id). Poll the job at the URL in `Location`. Every parameter and the job's budget (output "
+                          "frames, path length and points, schedule cycles, stretch factors, blend sources) are "
+                          "checked first: a job past a limit, or one its clips cannot run (no loop cycle), is a 422 "
+                          "naming the figure and the limit. A running job has a wall-time and a memory limit.",
               response_model=JobAccepted,
               responses={**ok(JobAccepted, 202, "Queued", headers={"Location": {
                   "description": "URL of the job", "schema": {"type": "string"}}}),
@@ -575,9 +585,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return _loads(finished_job(session["id"], jid)["report"]) or {}
 
     @api.delete("/sessions/{sid}/jobs/{jid}", tags=["jobs"], summary="Cancel a job",
-                description="Cancels a queued or running job (a running job stops at its next progress step; "
-                            "its result is discarded). Cancelling a cancelled job is a no-op; a finished job "
-                            "gives 409.",
+                description="Cancels a queued or running job (a running job stops at its next progress step, "
+                            "or its worker process is stopped within a second; its result is discarded). "
+                            "Cancelling a cancelled job is a no-op; a finished job gives 409.",
                 response_model=Job, responses={**ok(Job), **problems(401, 404, 409, 422)})
     def cancel_job(session: SessionRow, jid: str) -> dict:
         row = job_row(session["id"], jid)

@@ -82,7 +82,7 @@ class ClipFacts:
 
 
 def _figure(value: float) -> str:
-    return f"{value:,.0f}" if value >= 100 else f"{value:.3g}"
+    return f"{value:,.0f}" if 100 <= value < 1e12 else f"{value:.3g}"
 
 
 def _over(loc: list[str], what: str, value: float, limit: float, setting: str) -> OverBudget:

@@ -52,7 +52,7 @@ class Settings:
     # Requests.
     max_header_bytes: int = 16384    # all request headers together; past it 431
     session_rate_per_minute: float = 60.0   # new sessions per client address (token bucket)
-    session_burst: int = 30
+    session_burst: int = 60
     examples: bool = True            # bundle the example library at all
     examples_dir: Path | None = None  # where the generated examples live (default: data_dir/examples)
 

@@ -193,6 +193,7 @@ class JobRunner:
                         continue
                     slot.job_id, slot.kill_at = job_id, None
                     slot.deadline = now + self.settings.job_time_limit_seconds
+                    log.info("job %s runs in worker process %s", job_id, slot.process.pid)
 
     def _read_messages(self, slot: Slot) -> None:
         try:
@@ -221,8 +222,8 @@ class JobRunner:
                 self.store.finish_job(job_id, "failed", DEAD_TWICE_REASON, from_statuses=("running", "queued"))
                 self._deaths.pop(job_id, None)
             elif self.store.db.execute("UPDATE jobs SET status = 'queued', progress = 0, message = '' "
-                                       "WHERE id = ? AND status = 'running'", (job_id,)).rowcount:
-                self._queue.appendleft(job_id)
+                                       "WHERE id = ? AND status IN ('running', 'queued')", (job_id,)).rowcount:
+                self._queue.appendleft(job_id)  # (still queued: the worker died before it started the job)
         elif died:
             log.warning("an idle job worker died (exit code %s); starting another", slot.process.exitcode)
         return self._new_slot()

@@ -56,8 +56,13 @@ def init_worker(parent_pid: int, nice: int) -> None:
 
 
 def warm_up() -> None:
-    """Import the pipeline in a fresh worker, so the first job does not pay for it."""
+    """Import the pipeline in a fresh worker, so the first job does not pay for it, and let OpenBLAS
+    allocate its buffers now: under a job's address-space limit it would abort the process instead
+    of raising MemoryError."""
     pipeline()
+    import numpy as np
+    np.ones((256, 256)) @ np.ones((256, 256))
+    np.linalg.svd(np.ones((64, 64)))
 
 
 def memory_limit_message(megabytes: int) -> str:
