@@ -180,7 +180,8 @@ def test_a_10_mb_authorization_header_is_refused_unread(hostile):
             reply = connection.recv(4096)
         except OSError:
             reply = b""
-    assert sent < len(head) or reply.startswith(b"HTTP/1.1 431"), (sent, reply[:80])
+    # Cut off after the socket buffers' worth (256 KB here), not read to the end.
+    assert sent < len(head) // 4, f"the server read {sent} bytes of the head"
     assert reply == b"" or reply.startswith(b"HTTP/1.1 431")
     answer = httpx.get(f"{hostile.url}/v1/sessions/s_0/clips", headers={"Authorization": "Bearer " + "x" * 40000})
     body = assert_problem(answer, 431)

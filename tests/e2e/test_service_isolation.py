@@ -160,7 +160,9 @@ def test_a_job_whose_worker_dies_twice_fails_with_the_reason(pool, walk_path):
     assert after["status"] == "succeeded", after
 
 
-def test_sigterm_stops_the_server_within_seconds_with_a_job_running(start_server, walk_path):
+def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start_server, walk_path):
+    """SIGTERM stops the server within seconds though a job computes; files a killed server left
+    without their row (planted here while it is down) are gone after the restart."""
     server = start_server()
     session_id, client = new_session(server)
     clip = upload(client, session_id, walk_path)
@@ -174,33 +176,20 @@ def test_sigterm_stops_the_server_within_seconds_with_a_job_running(start_server
     took = time.monotonic() - sent
     assert took < 8, f"the server took {took:.1f} s to stop"
     assert all(state(pid) is None for pid in workers), "a worker outlived the server"
-    again = Server(server.data_dir, server.env).start()
-    try:
-        with again.client(client.headers["authorization"].split()[1]) as fresh:
-            job = fresh.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()
-            assert job["status"] == "failed" and "server stopped" in job["error"], job
-            assert fresh.get(f"/v1/sessions/{session_id}/clips/{clip['id']}/bvh").content == walk_path.read_bytes()
-    finally:
-        again.stop()
-
-
-def test_files_with_no_row_are_removed_at_start(start_server, walk_path):
-    server = start_server()
-    session_id, client = new_session(server)
-    clip = upload(client, session_id, walk_path)
-    server.stop()
     folder = server.data_dir / "sessions" / session_id
     orphans = [folder / "clips" / "c_0123456789abcdef.bvh", folder / "clips" / f"{clip['id']}.tmp-1a2b3c4d",
-               folder / "results" / "j_0123456789abcdef.bvh"]
+               folder / "results" / "j_0123456789abcdef.bvh", folder / "results" / f"{job_id}.bvh"]
     for orphan in orphans:
         orphan.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(walk_path, orphan)
     again = Server(server.data_dir, server.env).start()
     try:
         assert [orphan for orphan in orphans if orphan.exists()] == []
+        assert "removed 4 files with no row" in again.log()
         with again.client(client.headers["authorization"].split()[1]) as fresh:
+            job = fresh.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()
+            assert job["status"] == "failed" and "server stopped" in job["error"], job
             assert fresh.get(f"/v1/sessions/{session_id}/clips/{clip['id']}/bvh").content == walk_path.read_bytes()
             assert [c["id"] for c in fresh.get(f"/v1/sessions/{session_id}/clips").json()["items"]] == [clip["id"]]
-        assert "removed 3 files with no row" in again.log()
     finally:
         again.stop()
