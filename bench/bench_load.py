@@ -50,6 +50,22 @@ def percentiles(values: list[float]) -> dict:
             "max_ms": round(float(data.max()), 1)}
 
 
+def cpu_seconds(pid: int, children: bool = False) -> float:
+    """CPU time of a process (with `children`: of its live child processes instead), in seconds."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    pids = [pid]
+    if children:
+        pids = [int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit() and _field(int(p.name), 1) == pid]
+    return sum((_field(p, 11) or 0) + (_field(p, 12) or 0) for p in pids) / ticks
+
+
+def _field(pid: int, index: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[index])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def rss_mb(pid: int, field: str = "VmHWM") -> float:
     status = Path(f"/proc/{pid}/status").read_text()
     return int(re.search(rf"{field}:\s+(\d+) kB", status).group(1)) / 1024
@@ -196,11 +212,15 @@ async def run(args) -> dict:
             https.append(http)
             clients.append(Client(http, answer["id"], files, seed=k))
         cpu_before = os.times()
+        api_before = cpu_seconds(server.process.pid)
+        workers_before = cpu_seconds(server.process.pid, children=True)
         load_before = os.getloadavg()
         started = time.monotonic()
         await asyncio.gather(*(drive(client, args.seconds, args.rate, record) for client in clients))
         elapsed = time.monotonic() - started
         load_after = os.getloadavg()
+        api_cpu = cpu_seconds(server.process.pid) - api_before
+        workers_cpu = cpu_seconds(server.process.pid, children=True) - workers_before
         for http in https:
             await http.aclose()
         checked = await verify(clients, server.url, lambda c: {"Authorization": f"Bearer {tokens[c.session_id]}"})
@@ -214,6 +234,8 @@ async def run(args) -> dict:
             "api_peak_rss_mb": round(rss_mb(server.process.pid), 1),
             "load_average_before": [round(x, 2) for x in load_before],
             "load_average_after": [round(x, 2) for x in load_after],
+            "elapsed_seconds": round(elapsed, 1), "api_cpu_seconds": round(api_cpu, 1),
+            "worker_cpu_seconds": round(workers_cpu, 1),
             "bench_cpu_seconds": round(sum(os.times()[:2]) - sum(cpu_before[:2]), 1),
             "cores": len(os.sched_getaffinity(0)),
         }

@@ -443,6 +443,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                                                                          "-> joint name")] = None
                        ) -> Response:
         media_type = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+        ctx.analyser.check_room()  # a full upload queue answers 503 before the body is read
         if media_type == "application/json":
             try:
                 payload = ClipFromJob.model_validate_json(await request.body())
@@ -500,7 +501,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                f"frame {stance['es']} is past the end of the clip ({frames} frames)")
         data = await run_in_threadpool(store.clip_path(session["id"], cid).read_bytes)
         _, analysis = await ctx.analyser.describe(data, row["name"], _loads(row["roles"]), stances)
-        store.update_clip_analysis(session["id"], cid, analysis, stances)
+        await run_in_threadpool(store.update_clip_analysis, session["id"], cid, analysis, stances)
         return json_response(clip_json(clip_row(session["id"], cid)))
 
     @api.delete("/sessions/{sid}/clips/{cid}", tags=["clips"], status_code=204, summary="Delete a clip",

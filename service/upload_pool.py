@@ -47,8 +47,8 @@ class UploadAnalyser:
     def pending(self) -> int:
         return self._pending
 
-    async def describe(self, data: bytes, name: str, roles: dict | None,
-                       stances: list[dict] | None = None) -> tuple[dict, dict]:
+    def check_room(self) -> None:
+        """Raise the 503 an upload gets when the queue is full (or the workers are not there)."""
         if self._pool is None:
             raise ApiError("service-busy", "the server is starting or stopping; send the upload again",
                            headers={"Retry-After": RETRY_AFTER})
@@ -56,6 +56,10 @@ class UploadAnalyser:
             raise ApiError("service-busy", f"{self._pending} uploads are being analysed or waiting (the limit is "
                            f"{self.settings.upload_queue}); send it again in a moment",
                            headers={"Retry-After": RETRY_AFTER})
+
+    async def describe(self, data: bytes, name: str, roles: dict | None,
+                       stances: list[dict] | None = None) -> tuple[dict, dict]:
+        self.check_room()
         self._pending += 1
         pool = self._pool
         try:
