@@ -104,10 +104,6 @@ class JobRunner:
         with self._lock:
             return sum(1 for slot in self._slots if slot.job_id is not None)
 
-    def worker_pids(self) -> list[int]:
-        with self._lock:
-            return [slot.process.pid for slot in self._slots if slot.process.pid is not None]
-
     def shutdown(self) -> None:
         """Stop taking jobs and stop the workers now; jobs that were running are marked failed (a restart
         would say the same), queued ones stay queued for the next start."""
