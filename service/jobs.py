@@ -175,9 +175,11 @@ class JobRunner:
                     log.warning("job %s is over its time limit; killing its worker", slot.job_id)
                     self.store.finish_job(slot.job_id, "failed", time_limit_message(
                         self.settings.job_time_limit_seconds), from_statuses=("running", "queued"))
+                    self._deaths.pop(slot.job_id, None)
                     self._slots[index] = self._replace(slot, died=False)
                 elif slot.kill_at is not None and now >= slot.kill_at:
                     log.info("cancelled job %s did not stop in time; killing its worker", slot.job_id)
+                    self._deaths.pop(slot.job_id, None)
                     self._slots[index] = self._replace(slot, died=False)
             for slot in self._slots:
                 if slot.ready and slot.job_id is None and self._queue:
