@@ -44,7 +44,7 @@ class Settings:
     # Limits of one job in its worker process.
     job_time_limit_seconds: float = 300.0
     job_memory_limit_mb: int = 2048  # address space a job may add to its worker (RLIMIT_AS)
-    cancel_grace_seconds: float = 0.5  # a cancelled job not reaching a progress check by then is killed
+    cancel_grace_seconds: float = 0.3  # a cancelled job not reaching a progress check by then is killed
     # Upload analysis: its own processes and a bounded queue (503 past it).
     upload_workers: int = 1
     upload_queue: int = 16           # uploads being analysed or waiting, past which the answer is 503
