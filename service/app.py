@@ -73,8 +73,8 @@ _PROBLEM_EXAMPLES = {
            "detail": "the session has 8 jobs queued or running (the limit); wait for one to finish"}),
     "429-sessions": ("Too many new sessions from this client; retry after the seconds in Retry-After",
                      {"type": "/problems/too-many-sessions", "title": "Too many new sessions from this client",
-                      "status": 429, "detail": "this client created 60 sessions in a short time (the limit is "
-                                               "60 a minute); retry in 1 s"}),
+                      "status": 429, "detail": "this client is over the limit of 60 new sessions a minute "
+                                               "(bursts of 60); retry in 1 s"}),
     503: ("The upload queue is full; retry after the seconds in Retry-After",
           {"type": "/problems/service-busy", "title": "The server is busy", "status": 503,
            "detail": "16 uploads are being analysed or waiting (the limit is 16); send it again in a moment"}),
@@ -398,8 +398,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         client = request.client.host if request.client else "unknown"
         wait = ctx.session_rate.retry_after(client)
         if wait:
-            raise ApiError("too-many-sessions", f"this client created {settings.session_burst} sessions in a short "
-                           f"time (the limit is {settings.session_rate_per_minute:g} a minute); retry in {wait} s",
+            raise ApiError("too-many-sessions", f"this client is over the limit of {settings.session_rate_per_minute:g} "
+                           f"new sessions a minute (bursts of {settings.session_burst}); retry in {wait} s",
                            headers={"Retry-After": str(wait)})
         session, token = store.create_session(settings.session_ttl_seconds)
         if examples and ctx.examples:
