@@ -73,6 +73,12 @@ class UploadAnalyser:
                 pool.shutdown(wait=False)
             raise ApiError("service-busy", "the process analysing the upload stopped; send it again",
                            headers={"Retry-After": RETRY_AFTER}) from None
+        except asyncio.CancelledError:
+            # The server is stopping (uvicorn cancels requests past its graceful timeout): answer
+            # 503 rather than the 500 a cancelled request would get.
+            future.cancel()
+            raise ApiError("service-busy", "the server is stopping; send the upload again",
+                           headers={"Retry-After": RETRY_AFTER}) from None
         finally:
             self._pending -= 1
         if outcome[0] == "error":

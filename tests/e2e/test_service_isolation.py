@@ -6,9 +6,11 @@ import os
 import re
 import shutil
 import signal
+import threading
 import time
 from pathlib import Path
 
+import httpx
 import pytest
 
 from service_support import Server, new_session, upload, wait_job
@@ -73,6 +75,18 @@ def start_long(client, session_id: str, clip_id: str, repeat: int = LONG_CYCLE) 
 
 def running(client, session_id: str, job_id: str) -> dict:
     return wait_job(client, session_id, job_id, until=("running", "succeeded", "failed", "cancelled"))
+
+
+def long_clip(path: Path, size: int = 30 << 20) -> bytes:
+    """The clip's frames repeated to about `size` bytes (a valid BVH whose analysis takes seconds)."""
+    text = path.read_bytes()
+    head, body = text.split(b"Frame Time:", 1)
+    time_line, frames = body.split(b"\n", 1)
+    lines = [line for line in frames.split(b"\n") if line.strip()]
+    count = size // (len(frames) // len(lines) + 1)
+    tiled = (lines * (count // len(lines) + 1))[:count]
+    head = re.sub(rb"Frames:\s*\d+", b"Frames: %d" % count, head)
+    return head + b"Frame Time:" + time_line + b"\n" + b"\n".join(tiled) + b"\n"
 
 
 @pytest.fixture(scope="module")
@@ -161,8 +175,9 @@ def test_a_job_whose_worker_dies_twice_fails_with_the_reason(pool, walk_path):
 
 
 def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start_server, walk_path):
-    """SIGTERM stops the server within seconds though a job computes; files a killed server left
-    without their row (planted here while it is down) are gone after the restart."""
+    """SIGTERM stops the server within seconds though a job computes and an upload is being analysed
+    (it is answered 503); files a killed server left without their row (planted here while it is
+    down) are gone after the restart."""
     server = start_server()
     session_id, client = new_session(server)
     clip = upload(client, session_id, walk_path)
@@ -170,11 +185,21 @@ def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start
     assert running(client, session_id, job_id)["status"] == "running"
     workers = children(server.process.pid)
     assert worker_of(server, job_id) in workers
+    uploads: list[httpx.Response] = []
+    big = long_clip(walk_path)
+    sender = threading.Thread(target=lambda: uploads.append(client.post(
+        f"/v1/sessions/{session_id}/clips", params={"name": "long"}, content=big, timeout=60)))
+    sender.start()
+    time.sleep(1.5)  # the 30 MB upload is being analysed (several seconds) when SIGTERM comes
     sent = time.monotonic()
     server.process.send_signal(signal.SIGTERM)
     server.process.wait(timeout=30)
     took = time.monotonic() - sent
+    sender.join()
     assert took < 8, f"the server took {took:.1f} s to stop"
+    assert uploads[0].status_code in (201, 503), uploads[0].text
+    if uploads[0].status_code == 503:
+        assert uploads[0].json()["type"] == "/problems/service-busy" and "stopping" in uploads[0].json()["detail"]
     assert all(state(pid) is None for pid in workers), "a worker outlived the server"
     folder = server.data_dir / "sessions" / session_id
     orphans = [folder / "clips" / "c_0123456789abcdef.bvh", folder / "clips" / f"{clip['id']}.tmp-1a2b3c4d",
@@ -190,6 +215,7 @@ def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start
             job = fresh.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()
             assert job["status"] == "failed" and "server stopped" in job["error"], job
             assert fresh.get(f"/v1/sessions/{session_id}/clips/{clip['id']}/bvh").content == walk_path.read_bytes()
-            assert [c["id"] for c in fresh.get(f"/v1/sessions/{session_id}/clips").json()["items"]] == [clip["id"]]
+            kept = [clip["id"]] + ([uploads[0].json()["id"]] if uploads[0].status_code == 201 else [])
+            assert [c["id"] for c in fresh.get(f"/v1/sessions/{session_id}/clips").json()["items"]] == kept
     finally:
         again.stop()
