@@ -181,16 +181,20 @@ def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start
     server = start_server()
     session_id, client = new_session(server)
     clip = upload(client, session_id, walk_path)
-    job_id = start_long(client, session_id, clip["id"], repeat=LONG_CYCLE)
-    assert running(client, session_id, job_id)["status"] == "running"
-    workers = children(server.process.pid)
-    assert worker_of(server, job_id) in workers
-    uploads: list[httpx.Response] = []
     big = long_clip(walk_path)
+    # Four long jobs for two workers: one of them is surely computing when SIGTERM comes.
+    job_ids = [start_long(client, session_id, clip["id"], repeat=LONG_CYCLE) for _ in range(4)]
+    assert running(client, session_id, job_ids[0])["status"] == "running"
+    workers = children(server.process.pid)
+    assert worker_of(server, job_ids[0]) in workers
+    uploads: list[httpx.Response] = []
     sender = threading.Thread(target=lambda: uploads.append(client.post(
         f"/v1/sessions/{session_id}/clips", params={"name": "long"}, content=big, timeout=60)))
     sender.start()
-    time.sleep(1.5)  # the 30 MB upload is being analysed (several seconds) when SIGTERM comes
+    time.sleep(0.5)  # the 30 MB upload is being analysed (several seconds) when SIGTERM comes
+    statuses = {job_id: client.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()["status"]
+                for job_id in job_ids}
+    job_id = next(job_id for job_id, status in statuses.items() if status == "running")
     sent = time.monotonic()
     server.process.send_signal(signal.SIGTERM)
     server.process.wait(timeout=30)
