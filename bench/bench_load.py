@@ -74,7 +74,7 @@ def rss_mb(pid: int, field: str = "VmHWM") -> float:
 class Client:
     """One simulated user: a session, its clips and jobs, and what the server acknowledged."""
 
-    def __init__(self, http: httpx.AsyncClient, session_id: str, clips: list[Path], seed: int):
+    def __init__(self, http: httpx.AsyncClient, session_id: str, clips: dict[str, bytes], seed: int):
         self.http, self.session_id, self.files = http, session_id, clips
         self.random = random.Random(seed)
         self.clips: dict[str, str] = {}   # clip id -> sha256 of the bytes sent
@@ -87,9 +87,9 @@ class Client:
         return f"/v1/sessions/{self.session_id}"
 
     async def upload(self) -> httpx.Response:
-        path = self.random.choice(self.files)
-        data = path.read_bytes()
-        answer = await self.http.post(f"{self.base}/clips", files={"file": (path.name, data)})
+        name = self.random.choice(sorted(self.files))
+        data = self.files[name]  # read once up front: a disk read here would stall every client
+        answer = await self.http.post(f"{self.base}/clips", files={"file": (name, data)})
         if answer.status_code == 201:
             clip = answer.json()
             self.clips[clip["id"]] = hashlib.sha256(data).hexdigest()
@@ -182,7 +182,7 @@ async def verify(clients: list[Client], url: str, headers_of) -> dict:
 
 
 async def run(args) -> dict:
-    files = sorted(SHARED.glob("*.bvh"))
+    files = {path.name: path.read_bytes() for path in sorted(SHARED.glob("*.bvh"))}
     if not files:
         raise SystemExit(f"bench_load: no clips in {SHARED}")
     data_dir = Path(tempfile.mkdtemp(prefix="bench_load_"))
