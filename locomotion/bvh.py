@@ -7,12 +7,13 @@ so memory stays near the size of the file plus the frame matrix.
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .skeleton import ALL_CHANNELS, Motion, Skeleton
+from .skeleton import ALL_CHANNELS, POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
 
 
 class BvhError(ValueError):
@@ -362,8 +363,75 @@ def _format_number(value: float, precision: int) -> str:
     return "0" if text == "-0" else text
 
 
-def write_bvh(motion: Motion, path: str | os.PathLike | None = None, precision: int = 6) -> str:
-    """Write a Motion as BVH text (and to `path` when given); returns the text."""
+# Output layouts: "source" keeps the clip's own channels; "rotations" is the layout every common
+# reader agrees on (three.js's BVHLoader adds position channels to the OFFSET, Blender and bvhio
+# let them replace it): roots with 6 channels and OFFSET 0, other joints with rotations only.
+LAYOUTS = ("source", "rotations")
+_ROOT_ROTATION = ("Zrotation", "Xrotation", "Yrotation")  # for a root that has no rotation channels
+_STILL_TOLERANCE = 1e-6  # a position channel whose range is under this share of the longest bone is constant
+
+
+class BvhLayoutWarning(UserWarning):
+    """A joint keeps position channels in the "rotations" layout because they really move."""
+
+
+def rotations_layout(motion: Motion) -> tuple[Motion, list[str]]:
+    """The same motion in the "rotations" layout, and a warning per joint that keeps position channels.
+
+    Roots get Xposition Yposition Zposition plus their rotation channels and OFFSET 0; every other
+    joint gets its rotation channels only, with its constant position in the OFFSET. A non-root
+    joint whose position channels move keeps them, with OFFSET 0 so that adding and replacing
+    readers still agree. Rotation values are copied unchanged; world positions are the same.
+    """
+    sk = motion.skeleton
+    frames, joints = motion.frame_count, sk.joint_count
+    local = motion.translations if frames else sk.offsets[None]
+    bones = np.linalg.norm(local[0, sk.parents >= 0], axis=1)
+    still = _STILL_TOLERANCE * max(float(bones.max(initial=0.0)), 1e-12)
+    travel = np.ptp(local, axis=0).max(axis=1)
+    # Source columns: the clip's channels, then every joint's (x, y, z) translation, then a zero.
+    translation_column = sk.channel_count + 3 * np.arange(joints)
+    zero_column = sk.channel_count + 3 * joints
+    offsets = np.zeros((joints, 3))
+    channels: list[tuple[str, ...]] = []
+    columns: list[int] = []
+    notes: list[str] = []
+    for j, name in enumerate(sk.names):
+        start = int(sk.channel_starts[j])
+        rotation = [c for c in sk.channels[j] if c in ROTATION_CHANNELS]
+        rotation_columns = [start + sk.channels[j].index(c) for c in rotation]
+        is_root = sk.parents[j] < 0
+        if is_root and not rotation:
+            rotation, rotation_columns = list(_ROOT_ROTATION), [zero_column] * 3
+        if is_root or travel[j] > still:
+            channels.append(POSITION_CHANNELS + tuple(rotation))
+            columns.extend([translation_column[j], translation_column[j] + 1, translation_column[j] + 2])
+            if not is_root:
+                notes.append(f"joint {name!r}: its position channels move (by up to {travel[j]:.4g} clip units), "
+                             f"so it keeps them, with OFFSET 0")
+        else:
+            offsets[j] = local[0, j]
+            channels.append(tuple(rotation))
+        columns.extend(rotation_columns)
+    source = np.concatenate([motion.channels, motion.translations.reshape(frames, 3 * joints),
+                             np.zeros((frames, 1))], axis=1)
+    skeleton = Skeleton(sk.names, sk.parents, offsets, tuple(channels), sk.end_sites)
+    return Motion(skeleton, motion.frame_time, source[:, columns], name=motion.name, meta=dict(motion.meta)), notes
+
+
+def write_bvh(motion: Motion, path: str | os.PathLike | None = None, precision: int = 6,
+              layout: str = "source") -> str:
+    """Write a Motion as BVH text (and to `path` when given) in one of LAYOUTS; returns the text.
+
+    layout="rotations" rewrites the channels with `rotations_layout` and issues a BvhLayoutWarning
+    per joint that keeps moving position channels.
+    """
+    if layout not in LAYOUTS:
+        raise ValueError(f"unknown BVH layout {layout!r}; expected one of {', '.join(LAYOUTS)}")
+    if layout == "rotations":
+        motion, notes = rotations_layout(motion)
+        for note in notes:
+            warnings.warn(note, BvhLayoutWarning, stacklevel=2)
     sk = motion.skeleton
     lines = ["HIERARCHY"]
     open_blocks: list[int] = []

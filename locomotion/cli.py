@@ -7,10 +7,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 
 from . import pipeline
-from .bvh import BvhError, read_bvh, write_bvh
+from .bvh import LAYOUTS, BvhError, BvhLayoutWarning, read_bvh, write_bvh
 
 
 class CliError(Exception):
@@ -97,7 +98,11 @@ def cmd_convert(args) -> None:
         if not args.fps > 0:
             raise CliError(f"--fps must be positive, got {args.fps}")
         motion = resample(motion, args.fps)
-    write_bvh(motion, args.output, precision=args.precision)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BvhLayoutWarning)
+        write_bvh(motion, args.output, precision=args.precision, layout=args.layout)
+    for warning in caught:
+        print(f"locomotion convert: warning: {warning.message}", file=sys.stderr)
     print(f"wrote {args.output}: {motion.frame_count} frames at {motion.fps:.3f} fps")
 
 
@@ -267,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--fps", type=float)
     p.add_argument("--precision", type=int, default=6, help="significant digits (default 6)")
+    p.add_argument("--layout", default="source", choices=LAYOUTS,
+                   help="source: the clip's own channels; rotations: root 6 channels and OFFSET 0, other "
+                        "joints rotations only (what three.js, Blender and bvhio all read alike)")
     p.set_defaults(func=cmd_convert)
 
     p = sub.add_parser("synth", help="write a synthetic walk with known key times")
