@@ -1,4 +1,4 @@
-"""`locomotion` command line: info, convert, synth, analyze, cycle, table, transfer, synthesize, serve.
+"""`locomotion` command line: info, convert, synth, analyze, cycle, table, transfer, synthesize, plot, serve.
 
 Exit codes: 0 success, 1 a clear error on stderr (bad input, impossible request), 2 bad usage.
 """
@@ -192,16 +192,22 @@ def _stretch(items: list[str] | None) -> dict | None:
     return out
 
 
+def _timing_path(item: str) -> tuple[str, float]:
+    """The file and weight of a --timing PATH[:WEIGHT] argument."""
+    path, weight = item, 1.0
+    head, sep, tail = item.rpartition(":")
+    if sep and head and not Path(item).exists():
+        try:
+            path, weight = head, float(tail)
+        except ValueError:
+            path, weight = item, 1.0
+    return path, weight
+
+
 def _timing_sources(items: list[str]) -> list[tuple]:
     sources = []
     for item in items:
-        path, weight = item, 1.0
-        head, sep, tail = item.rpartition(":")
-        if sep and head and not Path(item).exists():
-            try:
-                path, weight = head, float(tail)
-            except ValueError:
-                path, weight = item, 1.0
+        path, weight = _timing_path(item)
         if weight <= 0:
             raise CliError(f"--timing weight must be positive, got {item!r}")
         sources.append((_read(path), weight))
@@ -219,8 +225,21 @@ def cmd_transfer(args) -> None:
         raise CliError(str(error)) from None
     write_bvh(out, args.output)
     if args.report:
+        report["clips"] = {"input": _absolute(args.input),
+                           "timing": [_absolute(_timing_path(item)[0]) for item in args.timing or []],
+                           "output": _absolute(args.output)}
         Path(args.report).write_text(json.dumps(report, indent=2))
     print(f"wrote {args.output}: {out.frame_count} frames")
+
+
+def _absolute(path: str) -> str:
+    return str(Path(path).resolve())
+
+
+def _beside(path: str, base: Path) -> str:
+    """`path` as given when it is absolute or exists, else relative to the folder `base`."""
+    candidate = Path(path)
+    return str(candidate if candidate.is_absolute() or candidate.exists() else base / candidate)
 
 
 def _json_file(path: str, what: str):
@@ -238,9 +257,10 @@ def cmd_synthesize(args) -> None:
     schedule = _json_file(args.schedule, "schedule")
     base = Path(args.schedule).resolve().parent
     clips = {}
+    files = {}
     for key in pipeline.schedule_clip_keys(schedule):
-        candidate = Path(key)
-        clips[key] = _read(str(candidate if candidate.is_absolute() or candidate.exists() else base / candidate))
+        files[key] = _beside(key, base)
+        clips[key] = _read(files[key])
     params = {"foot_lock": not args.no_foot_lock, "end": args.end}
     try:
         out, report = pipeline.run_synthesize(motion, path, schedule, clips, params, ProgressBar("synthesize"))
@@ -248,8 +268,57 @@ def cmd_synthesize(args) -> None:
         raise CliError(str(error)) from None
     write_bvh(out, args.output)
     if args.report:
+        report["clips"] = {"input": _absolute(args.input), "output": _absolute(args.output),
+                           "timing": {key: _absolute(path) for key, path in files.items()}}
         Path(args.report).write_text(json.dumps(report, indent=2))
     print(f"wrote {args.output}: {out.frame_count} frames")
+
+
+def _plot_size(text: str) -> tuple[int, int]:
+    width, sep, height = text.lower().partition("x")
+    try:
+        return int(width), int(height)
+    except ValueError:
+        raise CliError(f"--size must be WIDTHxHEIGHT in pixels, e.g. 1200x700, got {text!r}") from None
+
+
+def _report_clips(report: dict, args) -> dict:
+    """The report's clips by role: the paths it names (relative ones from the report's folder), or the
+    --input / --timing / --clip-output paths given instead."""
+    named = report.get("clips") if isinstance(report.get("clips"), dict) else {}
+    base = Path(args.report).resolve().parent
+    timing = named.get("timing") or []
+    paths = {"input": args.input or named.get("input"), "output": args.clip_output or named.get("output")}
+    sources = args.timing or (timing if isinstance(timing, list) else [])
+    paths.update({f"source{k}": path for k, path in enumerate(sources)})
+    clips = {}
+    for role, path in paths.items():
+        if path:
+            clips[role] = _read(_beside(path, base))
+    return clips
+
+
+def cmd_plot(args) -> None:
+    from . import plots
+    fmt = Path(args.output).suffix.lstrip(".").lower()
+    if fmt not in plots.FORMATS:
+        raise CliError(f"-o must end in .png or .svg, got {args.output!r}")
+    size = _plot_size(args.size)
+    try:
+        if args.report:
+            if args.clip:
+                raise CliError("give a clip or --report, not both")
+            report = _json_file(args.report, "report")
+            data = plots.render_report_plot(report, _report_clips(report, args), args.kind, fmt, size)
+        elif args.clip:
+            motion = _read(args.clip)
+            data = plots.render_clip_plot(motion, None, args.kind, fmt, motion.name, size)
+        else:
+            raise CliError("give a clip to plot, or --report with a transfer or synthesize report")
+    except plots.PlotError as error:
+        raise CliError(str(error)) from None
+    Path(args.output).write_bytes(data)
+    print(f"wrote {args.output}: {args.kind} plot, {size[0]}x{size[1]} px")
 
 
 def cmd_serve(args) -> None:
@@ -334,6 +403,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report")
     p.add_argument("-o", "--output", required=True)
     p.set_defaults(func=cmd_synthesize)
+
+    p = sub.add_parser("plot", help="PNG or SVG plot of a clip, or of a transfer / synthesize report")
+    p.add_argument("clip", nargs="?", help="the clip to plot (kinds gait, curves, path)")
+    p.add_argument("--report", help="a transfer or synthesize --report JSON (kinds: all)")
+    p.add_argument("--kind", required=True, choices=["gait", "curves", "phases", "upper-body", "warp", "path",
+                                                     "quality"])
+    p.add_argument("--input", help="the report's input clip (default: the path the report names)")
+    p.add_argument("--timing", action="append", help="the report's timing source clips, in order (repeat)")
+    p.add_argument("--clip-output", help="the report's output clip (default: the path the report names)")
+    p.add_argument("--size", default="1200x700", help="WIDTHxHEIGHT in pixels (default 1200x700)")
+    p.add_argument("-o", "--output", required=True, help="the plot file, .png or .svg")
+    p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("serve", help="start the REST service")
     p.add_argument("--host", default="127.0.0.1")

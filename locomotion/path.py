@@ -781,4 +781,7 @@ def _report(input_motion: Motion, motion: Motion, unlocked: Motion, foot_lock: b
                            "sources": source_skate, "units": "leg lengths per second"},
             "seam_jumps": {"max_over_median": round(float(jumps.max()) / median, 4),
                            "handovers_over_median": handover_jumps},
-            "foot_lock": foot_lock}
+            "foot_lock": foot_lock,
+            # For plots: the path asked for, in clip units (every few samples).
+            "ground_path": {"points": [[round(float(v), 5) for v in path.samples[k]]
+                                       for k in np.unique(np.linspace(0, len(path.samples) - 1, 201).astype(int))]}}

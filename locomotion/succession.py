@@ -154,6 +154,7 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
     target_roles = _role_names(target.rig)
 
     source_rows = []   # per source: (weight, {child role pair: (beta, amplitude ratio)})
+    source_names = []  # per source: {pair: [its parent, child joint names]} (for plots)
     for analysis, weight in sources:
         source_pairs = upper_pairs(analysis.rig, analysis.motion.skeleton.parents)
         roles = _role_names(analysis.rig)
@@ -162,6 +163,7 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
         same_layout = analysis.motion.skeleton.same_layout(skeleton)
         curves = {}
         measures = {}
+        names = {}
         for p, c in pairs:
             key = (target_roles.get(p), target_roles.get(c))
             if key not in by_role:
@@ -174,7 +176,9 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
                         curve = joint_curve(rotations[:, joint], -curve.axis)
                     curves[joint] = curve
             measures[(p, c)] = (_beta(curves, sp, sc, analysis.cycle.frames), _ratio(curves, sp, sc))
+            names[(p, c)] = [analysis.motion.skeleton.names[sp], analysis.motion.skeleton.names[sc]]
         source_rows.append((float(weight), measures))
+        source_names.append(names)
 
     rotations = continuous(np.array(motion.rotations), axis=0)
     changed: set[int] = set()
@@ -212,7 +216,7 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
         report.append({"parent": skeleton.names[p], "child": skeleton.names[c],
                        "beta_input": round(beta_in, 6), "beta_source": None if beta_src is None else round(beta_src, 6),
                        "shift_frames": shift_frames, "scale": round(applied_scale, 6),
-                       "delta": round(delta, 6)})
+                       "delta": round(delta, 6), "source_joints": [n.get((p, c)) for n in source_names]})
 
     out = with_rotations(motion, sorted(changed), rotations)
     return UpperBodyResult(out, replace(result.cycle, motion=out), report)

@@ -569,5 +569,14 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     report["input_cycle"] = target.cycle.to_dict()
     report["source_cycles"] = [a.cycle.to_dict() for a, _ in analysed]
     report["weights"] = [float(w) for _, w in analysed]
+    # For plots: the clips' frame rates, the input-cycle frame every output frame samples (+ the wrap),
+    # and the output cycle's ground transform (to lay copies of it end to end).
+    report["input_fps"] = round(input_motion.fps, 6)
+    report["source_fps"] = [round(a.motion.fps, 6) for a, _ in analysed]
+    report["time_warp"] = [round(float(v), 4) for v in result.warp]
+    report["loop_transform"] = {"root_joint": input_motion.skeleton.names[cycle.root_joint],
+                                "rotation_vector": [round(float(v), 8) for v in cycle.transform.rotation.as_rotvec()],
+                                "pivot": [round(float(v), 6) for v in cycle.transform.pivot],
+                                "shift": [round(float(v), 6) for v in cycle.transform.shift]}
     tell(1.0, "done")
     return output, report

@@ -1,0 +1,75 @@
+"""The look shared by every plot: role and foot colours, figures sized in pixels, PNG and SVG bytes.
+
+Figures are plain `matplotlib.figure.Figure` objects drawn by the Agg and SVG canvases: pyplot (and
+its global figure registry) is never used, so plots can be made from any thread.
+"""
+from __future__ import annotations
+
+import io
+import threading
+
+import matplotlib
+from matplotlib.figure import Figure
+
+FORMATS = ("png", "svg")
+DPI = 100
+DEFAULT_SIZE = (1000, 600)
+MIN_SIDE, MAX_SIDE = 200, 4000
+
+# The same colour for a clip's role in every plot.
+ROLE_COLOURS = {"input": "#1f77b4", "source": "#ff7f0e", "output": "#2ca02c"}
+SOURCE_STYLES = ("-", "--", ":", "-.")          # several timing sources: one line style each
+FOOT_COLOURS = {"left": "#6a3d9a", "right": "#a6611a"}
+# Foot phases inside a stance: foot strike, foot flat, push off.
+PHASE_SHADES = {"FS": "#bdbdbd", "FF": "#737373", "PO": "#252525"}
+PHASE_NAMES = {"FS": "foot strike (SS to FF)", "FF": "foot flat (FF to HO)", "PO": "push off (HO to ES)"}
+# Key times: marker and colour.
+KEY_MARKS = {"SS": ("v", "#d62728"), "MS": ("D", "#f0c000"), "ES": ("^", "#17becf")}
+CYCLE_COLOUR = "#1f77b4"
+SEGMENT_PALETTE = ("#8dd3c7", "#fb8072", "#80b1d3", "#fdb462", "#b3de69", "#fccde5", "#bebada", "#ffed6f",
+                   "#bc80bd", "#ccebc5")
+
+_SAVE_LOCK = threading.Lock()   # rc_context below changes matplotlib's process-wide settings while saving
+
+
+class PlotError(ValueError):
+    """A plot cannot be made: unknown kind or format, bad size, or data the plot needs is missing."""
+
+
+def check_format(fmt: str) -> str:
+    fmt = str(fmt).lower().lstrip(".")
+    if fmt not in FORMATS:
+        raise PlotError(f"unknown plot format {fmt!r}; use one of {', '.join(FORMATS)}")
+    return fmt
+
+
+def new_figure(size: tuple[int, int] = DEFAULT_SIZE) -> Figure:
+    """A blank figure of `size` (width, height) pixels with constrained layout."""
+    try:
+        width, height = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise PlotError(f"plot size must be (width, height) in pixels, got {size!r}") from None
+    if not (MIN_SIDE <= width <= MAX_SIDE and MIN_SIDE <= height <= MAX_SIDE):
+        raise PlotError(f"plot size {width}x{height} px is outside {MIN_SIDE}..{MAX_SIDE} px a side")
+    return Figure(figsize=(width / DPI, height / DPI), dpi=DPI, layout="constrained")
+
+
+def to_bytes(figure: Figure, fmt: str) -> bytes:
+    """The figure as PNG or SVG bytes; SVG keeps text as text (searchable) and carries no date, so the
+    same plot gives the same bytes."""
+    fmt = check_format(fmt)
+    buffer = io.BytesIO()
+    metadata = {"Date": None} if fmt == "svg" else {"Software": None}
+    with _SAVE_LOCK, matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "locomotion"}):
+        figure.savefig(buffer, format=fmt, dpi=DPI, metadata=metadata)
+    return buffer.getvalue()
+
+
+def seconds_axis(axes, label: str = "time (s)") -> None:
+    axes.set_xlabel(label)
+    axes.grid(True, axis="x", color="#e0e0e0", linewidth=0.6)
+    axes.set_axisbelow(True)
+
+
+def role_label(role: str, name: str) -> str:
+    return f"{role} {name}" if name else role

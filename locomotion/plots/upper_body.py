@@ -1,0 +1,126 @@
+"""Upper-body succession (paper Fig. 5-6): each pair's child rotation curve in the input, the timing
+source(s) and the output over one loop cycle, with the parent's peak, the shift and the scale."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..analysis import analyse
+from ..quat import continuous
+from ..skeleton import Motion
+from ..succession import joint_curve
+from .style import ROLE_COLOURS, SOURCE_STYLES, PlotError, new_figure, role_label
+
+MAX_PANELS = 12
+
+
+def _cycle_rotations(motion: Motion, row: dict) -> np.ndarray:
+    """Local rotations (N, J, 4) of the loop cycle the report names: the cycle the transfer built (it
+    blends the seam), found again by analysing the clip; the raw frames if that finds another cycle."""
+    start, end = int(row["start"]), int(row["end"])
+    if not 0 <= start < end <= motion.frame_count:
+        raise PlotError(f"clip {motion.name!r} has {motion.frame_count} frames, not the cycle {start}-{end} "
+                        f"the report names: is it the clip the report was made from?")
+    rotations = motion.rotations[start:end]
+    try:
+        cycle = analyse(motion, start_stance=row.get("stance_index"), foot=row.get("foot")).cycle
+    except (KeyError, ValueError):
+        cycle = None
+    if cycle is not None and (cycle.start, cycle.end) == (start, end):
+        rotations = cycle.motion.rotations
+    return continuous(np.array(rotations), axis=0)
+
+
+def _curves(rotations: np.ndarray, parent: int, child: int, axes: dict | None):
+    """(parent curve, child curve) in degrees; `axes` fixes the projections (else each joint's own)."""
+    out = []
+    for joint in (parent, child):
+        curve = joint_curve(rotations[:, joint], None if axes is None else axes.get(joint))
+        out.append(curve)
+    return out
+
+
+def _oriented(quaternions: np.ndarray, reference: np.ndarray | None):
+    """The joint's own curve, its sign turned to agree with `reference` (the input's axis) when given."""
+    curve = joint_curve(quaternions)
+    if reference is not None and np.dot(curve.axis, reference) < 0:
+        curve = joint_curve(quaternions, -curve.axis)
+    return curve
+
+
+def _index(motion: Motion, name: str, what: str) -> int:
+    try:
+        return motion.skeleton.index(name)
+    except KeyError:
+        raise PlotError(f"the {what} clip has no joint {name!r} the report names") from None
+
+
+def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], size):
+    """One panel per upper-body pair (at most MAX_PANELS): child rotation against cycle fraction."""
+    from . import _clip
+    rows = [r for r in report.get("upper_body") or [] if r.get("child")]
+    if not rows:
+        raise PlotError("the report has no upper-body pairs to draw")
+    rows = rows[:MAX_PANELS]
+    source_count = len(report.get("weights") or [])
+    input_motion, output = _clip(clips, "input", "upper-body"), _clip(clips, "output", "upper-body")
+    input_rot = _cycle_rotations(input_motion, report["input_cycle"])
+    output_rot = continuous(np.array(output.rotations[:int(report["output_frames"])]), axis=0)
+    sources = []
+    for k in range(source_count):
+        motion = clips.get(f"source{k}") or (clips.get("source") if k == 0 else None)
+        if motion is None:
+            continue
+        row = report["source_cycles"][k]
+        sources.append((k, motion, _cycle_rotations(motion, row)))
+
+    columns = 3 if len(rows) > 4 else 2 if len(rows) > 1 else 1
+    lines = -(-len(rows) // columns)
+    figure = new_figure(size)
+    panels = np.atleast_1d(figure.subplots(lines, columns, squeeze=False).ravel())
+    for axes, row in zip(panels, rows):
+        parent = _index(input_motion, row["parent"], "input")
+        child = _index(input_motion, row["child"], "input")
+        axes.set_gid(f"axes-pair-{row['child']}")
+        parent_in, child_in = _curves(input_rot, parent, child, None)
+        fixed = {parent: parent_in.axis, child: child_in.axis}
+        series = [("input", "-", input_rot.shape[0], parent_in, child_in)]
+        for k, motion, rotations in sources:
+            joints = (row.get("source_joints") or [None] * (k + 1))[k]
+            if not joints:
+                continue
+            sp, sc = _index(motion, joints[0], f"source {k}"), _index(motion, joints[1], f"source {k}")
+            same = motion.skeleton.same_layout(input_motion.skeleton)
+            pc = [_oriented(rotations[:, j], fixed[mine] if same else None) for j, mine in ((sp, parent), (sc, child))]
+            series.append((f"source{k}", SOURCE_STYLES[k % len(SOURCE_STYLES)], rotations.shape[0], *pc))
+        series.append(("output", "-", output_rot.shape[0], *_curves(output_rot, parent, child, fixed)))
+        for role, style, frames, parent_curve, child_curve in series:
+            colour = ROLE_COLOURS["source" if role.startswith("source") else role]
+            phase = np.arange(frames) / frames
+            axes.plot(phase, np.degrees(child_curve.curve), color=colour, linestyle=style, linewidth=1.5,
+                      label=role_label("source" if role.startswith("source") else role, names.get(role, "")))
+            peak = (child_curve.peak % frames) / frames
+            (mark,) = axes.plot([peak], [np.degrees(np.interp(child_curve.peak % frames, np.arange(frames),
+                                                              child_curve.curve))],
+                                marker="o", color=colour, markeredgecolor="black", linestyle="none", zorder=5)
+            mark.set_gid(f"peak-{role}-{row['child']}")
+            parent_peak = (parent_curve.peak % frames) / frames
+            (tick,) = axes.plot([parent_peak], [0.0], marker="|", markersize=14, markeredgewidth=2, color=colour,
+                                transform=axes.get_xaxis_transform(), clip_on=False, linestyle="none")
+            tick.set_gid(f"parent-peak-{role}-{row['child']}")
+        shift = int(row.get("shift_frames") or 0)
+        scale = float(row.get("scale") or 1.0)
+        axes.set_title(f"{row['child']} (parent {row['parent']})\nshift {shift:+d} frames "
+                       f"({shift / max(output_rot.shape[0], 1):+.2f} cycle), scale ×{scale:.2f}", fontsize="medium")
+        axes.set_xlim(0, 1)
+        axes.grid(True, color="#e8e8e8", linewidth=0.6)
+        axes.tick_params(labelsize="small")
+    for axes in panels[len(rows):]:
+        axes.set_visible(False)
+    figure.supylabel("rotation about the joint's main swing axis, from its mean (degrees)", fontsize="medium")
+    for axes in panels[(lines - 1) * columns:]:
+        axes.set_xlabel("loop cycle (fraction)")
+    handles, labels = panels[0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize="small")
+    figure.suptitle("Upper-body succession: child joint curves (dots: its peak, ticks at the bottom: the "
+                    "parent's peak)")
+    return figure
