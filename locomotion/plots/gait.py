@@ -9,8 +9,8 @@ from matplotlib.patches import Patch
 
 from ..analysis import Analysis
 from ..rig import SIDES
-from .style import (CYCLE_COLOUR, FOOT_COLOURS, KEY_MARKS, PHASE_NAMES, PHASE_SHADES, new_figure,
-                    seconds_axis)
+from .style import (CYCLE_COLOUR, FOOT_COLOURS, KEY_MARKS, PHASE_NAMES, PHASE_SHADES, fit_title, new_figure,
+                    pixel_margins, seconds_axis)
 
 KEY_KINDS = ("SS", "MS", "ES")
 
@@ -43,7 +43,8 @@ def _mark_cycle(axes, result: Analysis, gid: str | None, loop: tuple[int, int] |
 def _title(result: Analysis, name: str, what: str) -> str:
     motion = result.motion
     head = f"{what} of {name}" if name else what
-    return f"{head}  ({motion.frame_count} frames at {motion.fps:.4g} fps, {len(result.keytimes.stances)} stances)"
+    count = len(result.keytimes.stances)
+    return f"{head}  ({motion.frame_count} frames at {motion.fps:.4g} fps, {count} stance{'' if count == 1 else 's'})"
 
 
 def _cycle_note(result: Analysis, loop: tuple[int, int] | None) -> str:
@@ -60,15 +61,18 @@ def _cycle_note(result: Analysis, loop: tuple[int, int] | None) -> str:
 
 def gait_figure(result: Analysis, name: str, size, loop: tuple[int, int] | None = None):
     """Stance bars per foot over time, shaded foot strike / foot flat / push off, SS/MS/ES marks, loop cycle."""
-    figure = new_figure(size)
+    figure = new_figure(size, layout=None)
     axes = figure.add_subplot()
+    width_px = figure.get_figwidth() * figure.dpi
+    legend_columns = 4 if width_px >= 1000 else 2
+    title = fit_title(_title(result, name, "Gait diagram"), width_px)
+    pixel_margins(figure, left=110, bottom=70 + 20 * (8 // legend_columns), top=25 + 18 * title.count("\n") + 18)
     axes.set_gid("axes-gait")
     fps = result.fps
     rows = {"left": 1.0, "right": 0.0}
     height = 0.5
     # Markers shrink on long clips so that a stance's SS, MS and ES stay apart.
-    width_px = figure.get_figwidth() * figure.dpi * 0.85
-    marker_size = float(np.clip(width_px / max(result.motion.duration, 1e-9) * 0.08, 3.0, 8.0))
+    marker_size = float(np.clip(0.85 * width_px / max(result.motion.duration, 1e-9) * 0.08, 3.0, 8.0))
     for stance in result.keytimes.stances:
         y = rows[stance.foot]
         parts = (("FS", stance.ss, stance.ff), ("FF", stance.ff, stance.ho), ("PO", stance.ho, stance.es))
@@ -91,7 +95,7 @@ def gait_figure(result: Analysis, name: str, size, loop: tuple[int, int] | None 
         label.set_color(FOOT_COLOURS[foot])
     axes.set_ylabel("stance (foot on the ground)")
     seconds_axis(axes)
-    axes.set_title(_title(result, name, "Gait diagram"))
+    axes.set_title(title)
     if not result.keytimes.stances:
         axes.text(0.5, 0.5, textwrap.fill(f"no stance found: {result.keytimes.reason}", 80),
                   transform=axes.transAxes, ha="center", va="center")
@@ -99,15 +103,16 @@ def gait_figure(result: Analysis, name: str, size, loop: tuple[int, int] | None 
     handles += [Line2D([], [], linestyle="none", marker=m, markerfacecolor=c, markeredgecolor="black", label=k)
                 for k, (m, c) in KEY_MARKS.items()]
     handles.append(Patch(facecolor=CYCLE_COLOUR, alpha=0.15, label=_cycle_note(result, loop)))
-    axes.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=4, fontsize="small",
-                frameon=False)
+    figure.legend(handles=handles, loc="lower center", ncol=legend_columns, fontsize="small", frameon=False)
     return figure
 
 
 def curves_figure(result: Analysis, name: str, size, loop: tuple[int, int] | None = None):
     """Ankle and toe heights (leg lengths) and speeds (leg lengths per second) of both feet, with key times."""
-    figure = new_figure(size)
+    figure = new_figure(size, layout=None)
     heights, speeds = figure.subplots(2, 1, sharex=True)
+    title = fit_title(_title(result, name, "Foot curves"), figure.get_figwidth() * figure.dpi - 275)
+    pixel_margins(figure, left=75, right=200, top=17 + 18 * (title.count("\n") + 1), bottom=50, between=12)
     heights.set_gid("axes-heights")
     speeds.set_gid("axes-speeds")
     fps = result.fps
@@ -122,12 +127,15 @@ def curves_figure(result: Analysis, name: str, size, loop: tuple[int, int] | Non
         heights.plot(time, signal.toe_height, color=colour, linewidth=1.0, linestyle="--", label=f"{foot} toe")
         speeds.plot(time, signal.ankle_speed, color=colour, linewidth=1.3, label=f"{foot} ankle")
         speeds.plot(time, signal.toe_speed, color=colour, linewidth=1.0, linestyle="--", label=f"{foot} toe")
+    for foot in SIDES:
+        times = [frame / fps for s in result.keytimes.of_foot(foot) for frame in _stance_keys(s).values()]
+        for axes in (heights, speeds):   # one collection per foot: hundreds of axvlines are slow
+            axes.vlines(times, 0, 1, transform=axes.get_xaxis_transform(), colors=FOOT_COLOURS[foot],
+                        linewidth=0.6, alpha=0.35, zorder=1)
     for stance in result.keytimes.stances:
         signal = signals[stance.foot]
         for kind, frame in _stance_keys(stance).items():
             marker, colour = KEY_MARKS[kind]
-            for axes in (heights, speeds):
-                axes.axvline(frame / fps, color=FOOT_COLOURS[stance.foot], linewidth=0.6, alpha=0.35, zorder=1)
             (mark,) = heights.plot([frame / fps], [signal.ankle_height[frame]], linestyle="none", marker=marker,
                                    markersize=7, markerfacecolor=colour, markeredgecolor="black",
                                    markeredgewidth=0.6, zorder=4)
@@ -139,11 +147,11 @@ def curves_figure(result: Analysis, name: str, size, loop: tuple[int, int] | Non
     heights.set_ylabel("height above ground (leg lengths)")
     speeds.set_ylabel("speed (leg lengths / s)")
     seconds_axis(speeds)
-    heights.set_title(_title(result, name, "Foot curves"))
+    heights.set_title(title)
     handles = heights.get_legend_handles_labels()[0]
     handles += [Line2D([], [], linestyle="none", marker=m, markerfacecolor=c, markeredgecolor="black",
                        label=f"{k} (on the ankle curve)") for k, (m, c) in KEY_MARKS.items()]
-    figure.legend(handles=handles, loc="outside right upper", fontsize="small")
+    figure.legend(handles=handles, loc="upper right", fontsize="small", frameon=False)
     speeds.text(0.01, 0.97, _cycle_note(result, loop), transform=speeds.transAxes, va="top", fontsize="small",
                 color=CYCLE_COLOUR)
     return figure

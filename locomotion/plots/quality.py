@@ -6,7 +6,7 @@ import textwrap
 
 import numpy as np
 
-from .style import ROLE_COLOURS, PlotError, new_figure, role_label
+from .style import ROLE_COLOURS, PlotError, new_figure
 
 # (key, sub-key or None, title, y label)
 MEASURES = (
@@ -42,13 +42,19 @@ def _bars(axes, rows: list[tuple[str, str, dict]], key: str, sub: str | None, ti
                 note += f"\n(worst {float(worst):.1f}°)"
         axes.annotate(note, (x, value), xytext=(0, 2), textcoords="offset points", ha="center", va="bottom",
                       fontsize="x-small")
-    axes.set_xticks(range(len(rows)), [textwrap.shorten(role_label(r, n), 22) for r, n, _ in rows],
-                    rotation=20, ha="right", fontsize="x-small")
+    axes.set_xticks(range(len(rows)), [r for r, _n, _m in rows], fontsize="small")
     for label, (role, *_rest) in zip(axes.get_xticklabels(), rows):
         label.set_color(ROLE_COLOURS[role])
     axes.set_title(title, fontsize="medium")
     axes.set_ylabel(unit, fontsize="small")
     axes.margins(y=0.25)
+    low, high = axes.get_ylim()
+    values = [v for v in (_value(m, key, sub) for _r, _n, m in rows) if v is not None]
+    if sub == "count" and max(values, default=0.0) == 0:
+        axes.set_ylim(0.0, 1.0)
+        axes.set_yticks([0, 1])
+    else:
+        axes.set_ylim(min(low, 0.0) if min(values, default=0.0) < 0 else 0.0, high)
     axes.tick_params(axis="y", labelsize="small")
 
 
@@ -96,8 +102,9 @@ def quality_figure(report: dict, names: dict[str, str], size):
     notes.set_gid("axes-warnings")
     notes.axis("off")
     warnings = block.get("warnings") or []
-    text = "\n".join(textwrap.fill(f"• {w}", 46) for w in warnings) if warnings else "no warnings"
+    text = "\n".join(textwrap.fill(f"• {w}", 38) for w in warnings) if warnings else "no warnings"
     notes.text(0.0, 1.0, "Warnings\n" + text, va="top", ha="left", fontsize="x-small",
                color="#b00000" if warnings else "#2ca02c", transform=notes.transAxes)
-    figure.suptitle(f"Naturalness of {names.get('output') or 'the output'} against its input and timing sources")
+    listed = "   ".join(f"{role}: {name}" for role, name, _m in rows if name)
+    figure.suptitle(f"Naturalness of the output against its input and timing sources\n{listed}", fontsize="medium")
     return figure

@@ -132,7 +132,7 @@ def warp_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], s
     curve.set_gid("warp-curve")
     for label, x, y in zip(labels, knots_in, knots_out):
         (knot,) = axes.plot([x / input_fps], [y / output_fps], linestyle="none", marker="o", markersize=8,
-                            markerfacecolor="white", markeredgecolor="black", zorder=5)
+                            markerfacecolor="white", markeredgecolor="black", zorder=5, clip_on=False)
         knot.set_gid(f"knot-{label}")
         axes.annotate(label, (x / input_fps, y / output_fps), xytext=(-6, 8), textcoords="offset points",
                       ha="right", fontsize="small")

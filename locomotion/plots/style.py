@@ -6,6 +6,7 @@ its global figure registry) is never used, so plots can be made from any thread.
 from __future__ import annotations
 
 import io
+import textwrap
 import threading
 
 import matplotlib
@@ -43,15 +44,25 @@ def check_format(fmt: str) -> str:
     return fmt
 
 
-def new_figure(size: tuple[int, int] = DEFAULT_SIZE) -> Figure:
-    """A blank figure of `size` (width, height) pixels with constrained layout."""
+def new_figure(size: tuple[int, int] = DEFAULT_SIZE, layout: str | None = "constrained") -> Figure:
+    """A blank figure of `size` (width, height) pixels; constrained layout unless `layout` is None
+    (then place the axes with `pixel_margins`: constrained layout doubles the time to save a plot)."""
     try:
         width, height = (int(v) for v in size)
     except (TypeError, ValueError):
         raise PlotError(f"plot size must be (width, height) in pixels, got {size!r}") from None
     if not (MIN_SIDE <= width <= MAX_SIDE and MIN_SIDE <= height <= MAX_SIDE):
         raise PlotError(f"plot size {width}x{height} px is outside {MIN_SIDE}..{MAX_SIDE} px a side")
-    return Figure(figsize=(width / DPI, height / DPI), dpi=DPI, layout="constrained")
+    return Figure(figsize=(width / DPI, height / DPI), dpi=DPI, layout=layout)
+
+
+def pixel_margins(figure: Figure, left: float = 80, right: float = 20, top: float = 40, bottom: float = 55,
+                  between: float = 0.0) -> None:
+    """Axes placed with fixed margins in pixels (the same look at any figure size); `between` is the
+    gap between stacked axes, in pixels."""
+    width, height = figure.get_figwidth() * DPI, figure.get_figheight() * DPI
+    figure.subplots_adjust(left=left / width, right=1 - right / width, top=1 - top / height,
+                           bottom=bottom / height, hspace=between / max(height - top - bottom, 1.0) * 2)
 
 
 def to_bytes(figure: Figure, fmt: str) -> bytes:
@@ -63,6 +74,11 @@ def to_bytes(figure: Figure, fmt: str) -> bytes:
     with _SAVE_LOCK, matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "locomotion"}):
         figure.savefig(buffer, format=fmt, dpi=DPI, metadata=metadata)
     return buffer.getvalue()
+
+
+def fit_title(text: str, width_px: float, font_px: float = 9.5) -> str:
+    """A title wrapped to lines that fit `width_px` pixels."""
+    return textwrap.fill(text, max(int(width_px / font_px), 20))
 
 
 def seconds_axis(axes, label: str = "time (s)") -> None:

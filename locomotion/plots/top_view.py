@@ -8,7 +8,7 @@ from matplotlib.lines import Line2D
 
 from ..analysis import Analysis
 from ..rig import foot_positions
-from .style import FOOT_COLOURS, ROLE_COLOURS, SEGMENT_PALETTE, new_figure
+from .style import FOOT_COLOURS, ROLE_COLOURS, SEGMENT_PALETTE, fit_title, new_figure, pixel_margins
 
 AXES = "xyz"
 
@@ -62,11 +62,12 @@ def _finish(axes, result: Analysis, title: str) -> None:
 
 def clip_path_figure(result: Analysis, name: str, size):
     """A clip's root track and footprints seen from above."""
-    figure = new_figure(size)
+    figure = new_figure(size, layout=None)
     axes = figure.add_subplot()
+    pixel_margins(figure, left=75)
     axes.set_gid("axes-path")
     draw_track(axes, result, "input", name or "clip")
-    _finish(axes, result, f"Top view of {name}" if name else "Top view")
+    _finish(axes, result, fit_title(f"Top view of {name}" if name else "Top view", figure.get_figwidth() * figure.dpi))
     return figure
 
 
