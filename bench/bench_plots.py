@@ -3,14 +3,16 @@
     .venv/bin/python bench/bench_plots.py [--seconds 10] [--repeats 5]
 
 Times `render_clip_plot` with the clip's analysis given (as the service has it; the analysis is timed
-apart), after matplotlib is imported and one warm-up plot drawn; median of --repeats. Target: a plot
-of a 10 s 120 fps clip under 0.3 s. The report plots (of a real Bandai transfer, which include
+apart), after matplotlib is imported and one warm-up plot drawn; median of --repeats, wall and CPU
+seconds (with the load average: on a busy machine wall time counts the wait for a core). Target: a
+plot of a 10 s 120 fps clip under 0.3 s. The report plots (of a real Bandai transfer, which include
 re-analysing clips for gait, curves, path and upper-body) are timed for information.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -28,13 +30,15 @@ DATA = ROOT.parent / "shared" / "data" / "bandai"
 SIZE = (1200, 700)
 
 
-def timed(call, repeats: int) -> float:
-    times = []
+def timed(call, repeats: int) -> dict:
+    """Median wall and CPU seconds of `call`: on a shared machine the CPU time is the steadier figure."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        started = time.perf_counter()
+        started, started_cpu = time.perf_counter(), time.process_time()
         call()
-        times.append(time.perf_counter() - started)
-    return round(statistics.median(times), 4)
+        wall.append(time.perf_counter() - started)
+        cpu.append(time.process_time() - started_cpu)
+    return {"wall": round(statistics.median(wall), 4), "cpu": round(statistics.median(cpu), 4)}
 
 
 def main() -> None:
@@ -55,7 +59,8 @@ def main() -> None:
     summary = {"clip": {"seconds": round(motion.duration, 3), "fps": motion.fps, "frames": motion.frame_count,
                         "stances": len(result.keytimes.stances)},
                "analysis_seconds": round(analysis_seconds, 4), "clip_plot_seconds": clip,
-               "slowest_clip_plot_seconds": max(clip.values()), "target_seconds": 0.3}
+               "slowest_clip_plot_seconds": {k: max(v[k] for v in clip.values()) for k in ("wall", "cpu")},
+               "target_seconds": 0.3, "load_average": [round(v, 2) for v in os.getloadavg()]}
     if DATA.is_dir():
         clips = {"input": read_bvh(DATA / "walk_normal_001.bvh"), "source0": read_bvh(DATA / "walk_old_001.bvh")}
         clips["output"], report = pipeline.run_transfer(clips["input"], [(clips["source0"], 1.0)])
