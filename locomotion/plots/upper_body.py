@@ -104,6 +104,14 @@ def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, s
                                 marker="o", color=colour, markeredgecolor="black", linestyle="none", zorder=5)
             mark.set_gid(f"peak-{role}-{row['child']}")
             parent_peak = (parent_curve.peak % frames) / frames
+            # The succession offset (child peak after the parent's, a wrapped share of the cycle) as an
+            # arrow from the parent's peak to the child's, at the height of the child's peak.
+            offset = (peak - parent_peak + 0.5) % 1.0 - 0.5
+            level = mark.get_ydata()[0]
+            arrow = axes.annotate("", xy=(parent_peak + offset, level), xytext=(parent_peak, level),
+                                  arrowprops={"arrowstyle": "->", "color": colour, "linewidth": 1.0,
+                                              "shrinkA": 0, "shrinkB": 4})
+            arrow.set_gid(f"offset-{role}-{row['child']}")
             (tick,) = axes.plot([parent_peak], [0.0], marker="|", markersize=14, markeredgewidth=2, color=colour,
                                 transform=axes.get_xaxis_transform(), clip_on=False, linestyle="none")
             tick.set_gid(f"parent-peak-{role}-{row['child']}")
@@ -121,6 +129,6 @@ def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, s
         axes.set_xlabel("loop cycle (fraction)")
     handles, labels = panels[0].get_legend_handles_labels()
     figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize="small")
-    figure.suptitle("Upper-body succession: child joint curves (dots: its peak, ticks at the bottom: the "
-                    "parent's peak)")
+    figure.suptitle("Upper-body succession: child joint curves (dot: the child's peak; tick at the bottom: "
+                    "the parent's peak; arrow: parent's peak to child's)")
     return figure
