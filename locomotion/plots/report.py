@@ -86,7 +86,8 @@ def phases_figure(report: dict, names: dict[str, str], size):
     axes.set_xlim(0.0, 1.0)
     axes.set_xlabel("share of the loop cycle")
     axes.xaxis.set_major_formatter(lambda v, _pos: f"{100 * v:.0f}%")
-    axes.set_title(f"Phase shares of the loop cycle ({report.get('method', 'ratio')} transfer)")
+    how = f"{report.get('method', 'ratio')} transfer" if sources is not None else "phase edit of the input's own timing"
+    axes.set_title(f"Phase shares of the loop cycle ({how})")
     axes.legend(title="phase (from key time to key time)", loc="upper center", bbox_to_anchor=(0.5, -0.12),
                 ncol=min(count, 6), fontsize="small", frameon=False)
     return figure
@@ -143,7 +144,8 @@ def warp_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], s
                                 color="#d62728", zorder=6)
             mark.set_gid(f"measured-{label}")
     axes.plot([], [], linestyle="none", marker="o", markerfacecolor="white", markeredgecolor="black",
-              label="key-time knot (Eq. 1 target)")
+              label="key-time knot (Eq. 1 target)" if report.get("method", "ratio") == "ratio"
+              else "key-time knot (where the arc-length warp puts it)")
     if any(v is not None for v in measured):
         axes.plot([], [], linestyle="none", marker="x", color="#d62728", label="key time measured on the output")
     axes.set_xlim(0, n_in / input_fps)

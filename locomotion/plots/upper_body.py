@@ -8,7 +8,7 @@ from ..analysis import analyse
 from ..quat import continuous
 from ..skeleton import Motion
 from ..succession import joint_curve
-from .style import ROLE_COLOURS, SOURCE_STYLES, PlotError, new_figure, role_label
+from .style import ROLE_COLOURS, SOURCE_STYLES, PlotError, fit_title, new_figure, role_label
 
 MAX_PANELS = 12
 
@@ -129,6 +129,7 @@ def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, s
         axes.set_xlabel("loop cycle (fraction)")
     handles, labels = panels[0].get_legend_handles_labels()
     figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize="small")
-    figure.suptitle("Upper-body succession: child joint curves (dot: the child's peak; tick at the bottom: "
-                    "the parent's peak; arrow: parent's peak to child's)")
+    figure.suptitle(fit_title("Upper-body succession: child joint curves (dot: the child's peak; tick at the "
+                              "bottom: the parent's peak; arrow: parent's peak to child's)",
+                              figure.get_figwidth() * figure.dpi))
     return figure
