@@ -153,5 +153,5 @@ def curves_figure(result: Analysis, name: str, size, loop: tuple[int, int] | Non
                        label=f"{k} (on the ankle curve)") for k, (m, c) in KEY_MARKS.items()]
     figure.legend(handles=handles, loc="upper right", fontsize="small", frameon=False)
     speeds.text(0.01, 0.97, _cycle_note(result, loop), transform=speeds.transAxes, va="top", fontsize="small",
-                color=CYCLE_COLOUR)
+                color=CYCLE_COLOUR, zorder=6, bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "none"})
     return figure
