@@ -14,7 +14,6 @@ import shutil
 import sqlite3
 import time
 import unicodedata
-from urllib.parse import quote
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -23,7 +22,6 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, Depends, FastAPI, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import FileResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
@@ -32,16 +30,19 @@ from starlette.datastructures import UploadFile
 from . import __version__
 from .analysis import describe, parse_bvh, pipeline, user_errors
 from .config import Settings
+from .downloads import BINARY_MEDIA_TYPE, content_disposition, download_responses, immutable_download
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
 from .limits import BodyLimitMiddleware
+from .methods import MethodsMiddleware
+from . import problem_pages
 from .models import (Clip, ClipFromJob, ClipList, Health, Job, JobAccepted, JobList, JobReport,
                      JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
 from .problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
 from .store import IN_FLIGHT, Store, new_id
 
 log = logging.getLogger("service")
-BVH_MEDIA_TYPE = "text/plain; charset=utf-8"
+BVH_MEDIA_TYPE = BINARY_MEDIA_TYPE  # BVH has no registered media type; clients want bytes
 _BVH_EXAMPLE = ("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 90 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation "
                 "Xrotation Yrotation\n  ...\n}\nMOTION\nFrames: 120\nFrame Time: 0.0333333\n0 90 0 0 0 0 ...\n")
 
@@ -49,7 +50,7 @@ _BVH_EXAMPLE = ("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 90 0\n  CHANNELS 6 Xpositio
 # --- OpenAPI helpers ----------------------------------------------------------------------------
 _PROBLEM_EXAMPLES = {
     400: ("The request could not be read (for example a malformed multipart body)",
-          {"type": "about:blank", "title": "Bad Request", "status": 400,
+          {"type": "/problems/bad-request", "title": "The request could not be read", "status": 400,
            "detail": "There was an error parsing the body"}),
     401: ("No bearer token, or a token that is not valid (or whose session expired)",
           {"type": "/problems/unauthorized", "title": "Missing or invalid bearer token", "status": 401,
@@ -65,6 +66,9 @@ _PROBLEM_EXAMPLES = {
            "detail": "the request body is over the limit of 33554432 bytes"}),
     422: ("The request (or the BVH) is not valid; parse errors name the line",
           Problem.model_config["json_schema_extra"]["examples"][0]),
+    416: ("The Range asks for bytes outside the download (Content-Range gives its size)",
+          {"type": "/problems/range-not-satisfiable", "title": "Range not satisfiable", "status": 416,
+           "detail": "the content is 5210 bytes long; the range asked for is outside it"}),
     429: ("Too many jobs in flight for this session; retry after the seconds in Retry-After",
           {"type": "/problems/too-many-jobs", "title": "Too many jobs in flight", "status": 429,
            "detail": "the session has 8 jobs queued or running (the limit); wait for one to finish"}),
@@ -91,10 +95,7 @@ def ok(model, status: int = 200, description: str = "Success", headers: dict | N
 
 
 def bvh_response(description: str) -> dict:
-    return {200: {"description": description, "content": {"text/plain": {
-        "schema": {"type": "string"}, "example": _BVH_EXAMPLE}},
-        "headers": {"Content-Disposition": {"description": "attachment; filename=\"<name>.bvh\"",
-                                            "schema": {"type": "string"}}}}}
+    return {**download_responses(description, _BVH_EXAMPLE, BVH_MEDIA_TYPE), **problems(416)}
 
 
 _UPLOAD_BODY = {
@@ -169,24 +170,9 @@ def clip_json(row: sqlite3.Row) -> bytes:
     return f'{head[:-1]},"info":{row["info"]},"analysis":{row["analysis"]}}}'.encode()
 
 
-SMALL_FILE = 1 << 20  # read smaller files at once; stream bigger ones from a thread
-
-
-def content_disposition(filename: str) -> str:
-    quoted = quote(filename)
-    return f'attachment; filename="{filename}"' if quoted == filename else f"attachment; filename*=utf-8''{quoted}"
-
-
-def bvh_file(path: Path, filename: str) -> Response:
-    """A BVH download with a file name (Content-Disposition: attachment)."""
-    try:
-        size = path.stat().st_size
-    except FileNotFoundError:
-        raise ApiError("not-found", f"the BVH file of {filename} is missing from the data directory") from None
-    if size > SMALL_FILE:
-        return FileResponse(path, media_type=BVH_MEDIA_TYPE, filename=filename)
-    return Response(path.read_bytes(), media_type=BVH_MEDIA_TYPE,
-                    headers={"Content-Disposition": content_disposition(filename)})
+def bvh_file(request: Request, path: Path, filename: str) -> Response:
+    """A BVH download: immutable, so cacheable (ETag), conditional (304) and resumable (Range)."""
+    return immutable_download(request, path, filename=filename, media_type=BVH_MEDIA_TYPE)
 
 
 def json_response(body: bytes | dict, status: int = 200, headers: dict | None = None) -> Response:
@@ -266,6 +252,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         generate_unique_id_function=lambda route: route.name,
     )
     app.add_middleware(BodyLimitMiddleware, limit=settings.max_upload_bytes)
+    app.add_middleware(MethodsMiddleware, routes=app.router.routes)
+    app.include_router(problem_pages.router())
     install_handlers(app)
     app.state.context = ctx
     bearer = HTTPBearer(auto_error=False, description="the `token` from POST /v1/sessions")
@@ -439,10 +427,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return json_response(clip_json(clip_row(session["id"], cid)))
 
     @api.get("/sessions/{sid}/clips/{cid}/bvh", tags=["clips"], summary="Download a clip's BVH",
-             response_class=FileResponse, responses={**bvh_response("The BVH file"), **problems(401, 404, 422)})
-    async def get_clip_bvh(session: SessionRow, cid: str) -> Response:
+             response_class=Response, responses={**bvh_response("The BVH file"), **problems(401, 404, 422)})
+    async def get_clip_bvh(request: Request, session: SessionRow, cid: str) -> Response:
         row = clip_row(session["id"], cid)
-        return bvh_file(store.clip_path(session["id"], cid), f"{row['name']}.bvh")
+        return bvh_file(request, store.clip_path(session["id"], cid), f"{row['name']}.bvh")
 
     @api.patch("/sessions/{sid}/clips/{cid}/keytimes", tags=["clips"], summary="Override a clip's key times",
                description="Replace the detected stances (SS, MS, ES per foot, in frames); the phases and the "
@@ -529,13 +517,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return row
 
     @api.get("/sessions/{sid}/jobs/{jid}/result", tags=["jobs"], summary="Download a job's result BVH",
-             response_class=FileResponse, responses={**bvh_response("The result BVH"), **problems(401, 404, 409, 422)})
-    def get_job_result(session: SessionRow, jid: str) -> FileResponse:
+             response_class=Response, responses={**bvh_response("The result BVH"), **problems(401, 404, 409, 422)})
+    def get_job_result(request: Request, session: SessionRow, jid: str) -> Response:
         row = finished_job(session["id"], jid)
         path = store.result_path(session["id"], jid)
         if not path.is_file():
             raise ApiError("not-found", f"the result file of job {jid} is missing")
-        return bvh_file(path, f"{row['result_name'] or jid}.bvh")
+        return bvh_file(request, path, f"{row['result_name'] or jid}.bvh")
 
     @api.get("/sessions/{sid}/jobs/{jid}/report", tags=["jobs"], summary="Get a job's report",
              response_model=JobReport, responses={**ok(JobReport), **problems(401, 404, 409, 422)})

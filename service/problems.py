@@ -27,10 +27,21 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "job-not-finished": (409, "The job has no result"),
     "job-finished": (409, "The job has already finished"),
     "internal-error": (500, "Internal server error"),
+    "bad-request": (400, "The request could not be read"),
+    "method-not-allowed": (405, "Method not allowed"),
+    "range-not-satisfiable": (416, "Range not satisfiable"),
+    "idempotency-key-reused": (422, "The Idempotency-Key was used for another request"),
+    "idempotency-key-in-use": (409, "A request with this Idempotency-Key is in progress"),
+    "http-error": (400, "HTTP error"),
 }
+# The type of a framework error (Starlette/FastAPI HTTPException) by status; others are `http-error`.
+STATUS_TYPES = {400: "bad-request", 401: "unauthorized", 404: "not-found", 405: "method-not-allowed",
+                413: "payload-too-large", 415: "unsupported-media-type", 416: "range-not-satisfiable",
+                500: "internal-error"}
 
 
 def problem_type(slug: str) -> str:
+    """The type URI: a reference relative to the API's base URL, where GET gives the page explaining it."""
     return f"/problems/{slug}"
 
 
@@ -49,7 +60,7 @@ class ApiError(Exception):
         super().__init__(detail)
 
 
-def problem_response(status: int, title: str, detail: str, type_: str = "about:blank",
+def problem_response(status: int, title: str, detail: str, type_: str = problem_type("http-error"),
                      instance: str | None = None, headers: dict | None = None, **extra) -> JSONResponse:
     body = {"type": type_, "title": title, "status": status, "detail": detail}
     if instance:
@@ -84,14 +95,12 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, error: StarletteHTTPException):
-        slug = {401: "unauthorized", 404: "not-found", 413: "payload-too-large",
-                415: "unsupported-media-type"}.get(error.status_code)
+        slug = STATUS_TYPES.get(error.status_code)
         title = PROBLEM_TYPES[slug][1] if slug else _status_title(error.status_code)
         detail = error.detail if isinstance(error.detail, str) else title
         if error.status_code == 404 and detail == "Not Found":
             detail = f"no route {request.method} {request.url.path}"
-        return problem_response(error.status_code, title, detail,
-                                problem_type(slug) if slug else "about:blank",
+        return problem_response(error.status_code, title, detail, problem_type(slug or "http-error"),
                                 instance=request.url.path, headers=getattr(error, "headers", None))
 
     @app.exception_handler(RequestValidationError)
