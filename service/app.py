@@ -14,12 +14,13 @@ import shutil
 import sqlite3
 import time
 import unicodedata
+from functools import partial
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Depends, FastAPI, Query, Request, Response
+from fastapi import APIRouter, Body, Depends, FastAPI, Header, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -34,7 +35,10 @@ from .downloads import BINARY_MEDIA_TYPE, content_disposition, download_response
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
 from .limits import BodyLimitMiddleware
+from .idempotency import HEADER_DESCRIPTION, fingerprint, idempotent
+from .media import check_clip_body, require_json
 from .methods import MethodsMiddleware
+from .pagination import DEFAULT_PAGE_SIZE, LINK_HEADER, MAX_PAGE_SIZE, Limit, Offset, page_response
 from . import problem_pages
 from .models import (Clip, ClipFromJob, ClipList, Health, Job, JobAccepted, JobList, JobReport,
                      JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
@@ -58,7 +62,7 @@ _PROBLEM_EXAMPLES = {
     404: ("The session, clip or job is not there (or is not the caller's)",
           {"type": "/problems/not-found", "title": "Not found", "status": 404,
            "detail": "no clip c_3f9a01b2c4d5e6f7 in this session"}),
-    409: ("The request conflicts with the object's state or a limit",
+    409: ("The request conflicts with the object's state or a limit (or its Idempotency-Key is in use)",
           {"type": "/problems/job-not-finished", "title": "The job has no result", "status": 409,
            "detail": "job j_9c8b7a6f5e4d3c2b is running: its result is there once it succeeded"}),
     413: ("The request body is over the upload limit",
@@ -66,6 +70,9 @@ _PROBLEM_EXAMPLES = {
            "detail": "the request body is over the limit of 33554432 bytes"}),
     422: ("The request (or the BVH) is not valid; parse errors name the line",
           Problem.model_config["json_schema_extra"]["examples"][0]),
+    415: ("The body is of a media type the route does not read (Accept-Post / Accept-Patch list them)",
+          {"type": "/problems/unsupported-media-type", "title": "Unsupported media type", "status": 415,
+           "detail": "the body is text/csv; this route reads application/json"}),
     416: ("The Range asks for bytes outside the download (Content-Range gives its size)",
           {"type": "/problems/range-not-satisfiable", "title": "Range not satisfiable", "status": 416,
            "detail": "the content is 5210 bytes long; the range asked for is outside it"}),
@@ -98,10 +105,15 @@ def bvh_response(description: str) -> dict:
     return {**download_responses(description, _BVH_EXAMPLE, BVH_MEDIA_TYPE), **problems(416)}
 
 
+_LOCATION = {"Location": {"description": "URL of the new object", "schema": {"type": "string"}}}
+IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key", max_length=255,
+                                              description=HEADER_DESCRIPTION)]
+
 _UPLOAD_BODY = {
     "required": True,
-    "description": "The BVH file as multipart field `file`, or the raw BVH text as the body (with ?name=), "
-                   "or JSON `{\"from_job\": ...}` to add a job's result to the library.",
+    "description": "The BVH file as multipart field `file`, or the raw BVH as the body (application/octet-stream; "
+                   "text/plain, application/x-bvh and text/x-bvh are read too) with ?name=, or JSON "
+                   "`{\"from_job\": ...}` to add a job's result to the library. Other media types are a 415.",
     "content": {
         "multipart/form-data": {"schema": {
             "type": "object", "required": ["file"],
@@ -109,12 +121,15 @@ _UPLOAD_BODY = {
                            "name": {"type": "string", "maxLength": 200, "description": "clip name (default: "
                                     "the file name)"},
                            "roles": {"type": "string", "description": "JSON object: rig role -> joint name"}}}},
-        "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
-        "text/plain": {"schema": {"type": "string"}, "example": _BVH_EXAMPLE},
+        "application/octet-stream": {"schema": {"type": "string", "format": "binary"}, "example": _BVH_EXAMPLE},
         "application/json": {"schema": ClipFromJob.model_json_schema(),
                              "example": ClipFromJob.model_config["json_schema_extra"]["examples"][0]},
     },
 }
+
+
+SERVERS = [{"url": "/", "description": "the server that serves this document"},
+           {"url": "http://127.0.0.1:8000", "description": "`make run` / `locomotion serve` on this machine"}]
 
 
 # --- helpers ------------------------------------------------------------------------------------
@@ -346,10 +361,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api = APIRouter(prefix="/v1")
 
     @api.post("/sessions", tags=["sessions"], status_code=201, summary="Create a session",
-              response_model=SessionCreated, responses={**ok(SessionCreated, 201, "The session and its token"),
-                                                         **problems(422)})
-    def create_session(examples: Annotated[bool, Query(description="start with the bundled example "
-                                                                   "library")] = True) -> dict:
+              response_model=SessionCreated, responses={**ok(SessionCreated, 201, "The session and its token",
+                                                            headers=_LOCATION), **problems(422)})
+    def create_session(response: Response, examples: Annotated[bool, Query(description="start with the bundled "
+                                                                                      "example library")] = True
+                       ) -> dict:
         session, token = store.create_session(settings.session_ttl_seconds)
         if examples and ctx.examples:
             now = time.time()
@@ -360,6 +376,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     store.insert_clip(db, clip_id=clip_id, session_id=session["id"], name=example.name,
                                       origin="example", size=example.size, info=example.info,
                                       analysis=example.analysis, created_at=now)
+        response.headers["Location"] = f"/v1/sessions/{session['id']}"
         return {"id": session["id"], "token": token, "created_at": timestamp(session["created_at"]),
                 "expires_at": timestamp(session["expires_at"]), "clips": store.count_clips(session["id"])}
 
@@ -383,21 +400,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                           "finished job's result (`{\"from_job\": \"<job id>\"}`). The answer holds the clip's "
                           "metadata and analysis. Parse errors are 422 problems naming the line.",
               response_model=Clip, openapi_extra={"requestBody": _UPLOAD_BODY},
-              responses={**ok(Clip, 201, "The stored clip with its analysis"),
-                         **problems(400, 401, 404, 409, 413, 422)})
-    async def add_clip(request: Request, session: SessionRow,
+              responses={**ok(Clip, 201, "The stored clip with its analysis", headers=_LOCATION),
+                         **problems(400, 401, 404, 409, 413, 415, 422)})
+    async def add_clip(request: Request, session: SessionRow, idempotency_key: IdempotencyKey = None,
                        name: Annotated[str | None, Query(max_length=200, description="clip name (raw uploads "
                                                                                       "need it)")] = None,
                        roles: Annotated[str | None, Query(max_length=10000, description="JSON object: rig role "
                                                                                          "-> joint name")] = None
                        ) -> Response:
-        media_type = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+        media_type = check_clip_body(request)
         if media_type == "application/json":
             try:
                 payload = ClipFromJob.model_validate_json(await request.body())
             except ValidationError as error:
                 raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in error.errors()]) from None
-            clip_id, document = await run_in_threadpool(clip_from_job, session["id"], payload)
+            work, request_print = partial(clip_from_job, session["id"], payload), fingerprint(payload.model_dump())
         else:
             if media_type == "multipart/form-data":
                 form = await request.form(max_files=2, max_fields=16)
@@ -412,14 +429,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 if not name:
                     raise _invalid(["query", "name"], "a raw BVH body needs the clip name as ?name=")
                 name = clean_name(name)
-            clip_id, document = await run_in_threadpool(store_clip, session["id"], data, name, parse_roles(roles),
-                                                        "upload")
-        return json_response(document, 201, headers={"Location": f"/v1/sessions/{session['id']}/clips/{clip_id}"})
+            role_map = parse_roles(roles)
+            work = partial(store_clip, session["id"], data, name, role_map, "upload")
+            request_print = fingerprint("upload", name, role_map, data)
+        with idempotent(store, session["id"], "clips", idempotency_key, request_print) as slot:
+            if slot.replay is not None:
+                return slot.replay
+            clip_id, document = await run_in_threadpool(work)
+            return slot.keep(json_response(document, 201, headers={
+                "Location": f"/v1/sessions/{session['id']}/clips/{clip_id}"}))
 
     @api.get("/sessions/{sid}/clips", tags=["clips"], summary="List the clips", response_model=ClipList,
-             responses={**ok(ClipList), **problems(401, 404, 422)})
-    async def list_clips(session: SessionRow) -> Response:
-        return json_response({"items": [clip_summary(row) for row in store.list_clips(session["id"])]})
+             description=f"Oldest first, {DEFAULT_PAGE_SIZE} per page unless `limit` says (at most "
+                         f"{MAX_PAGE_SIZE}); `next` is the URL of the next page.",
+             responses={**ok(ClipList, headers=LINK_HEADER), **problems(401, 404, 422)})
+    async def list_clips(request: Request, session: SessionRow, limit: Limit = DEFAULT_PAGE_SIZE,
+                         offset: Offset = 0) -> Response:
+        rows = store.list_clips(session["id"], limit + 1, offset)
+        return page_response(request, [clip_summary(row) for row in rows], limit, offset)
 
     @api.get("/sessions/{sid}/clips/{cid}", tags=["clips"], summary="Get a clip with its analysis",
              response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422)})
@@ -435,8 +462,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @api.patch("/sessions/{sid}/clips/{cid}/keytimes", tags=["clips"], summary="Override a clip's key times",
                description="Replace the detected stances (SS, MS, ES per foot, in frames); the phases and the "
                            "loop cycle are recomputed from them. `{\"stances\": null}` goes back to detection.",
-               response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422)})
-    def patch_keytimes(session: SessionRow, cid: str, patch: Annotated[KeytimesPatch, Body()]) -> Response:
+               response_model=Clip, responses={**ok(Clip), **problems(401, 404, 415, 422)})
+    def patch_keytimes(session: SessionRow, _: Annotated[None, Depends(require_json)], cid: str,
+                       patch: Annotated[KeytimesPatch, Body()]) -> Response:
         row = clip_row(session["id"], cid)
         stances = None if patch.stances is None else [s.model_dump(exclude_none=True) for s in patch.stances]
         frames = json.loads(row["info"]).get("frames", 0)
@@ -463,9 +491,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
               response_model=JobAccepted,
               responses={**ok(JobAccepted, 202, "Queued", headers={"Location": {
                   "description": "URL of the job", "schema": {"type": "string"}}}),
-                  **problems(401, 404, 422, 429)})
-    def create_job(session: SessionRow, job: Annotated[JobRequest, Body()], response: Response) -> dict:
-        session_id = session["id"]
+                  **problems(401, 404, 409, 415, 422, 429)})
+    def create_job(session: SessionRow, _: Annotated[None, Depends(require_json)],
+                   job: Annotated[JobRequest, Body()], idempotency_key: IdempotencyKey = None) -> Response:
+        request_print = fingerprint(job.model_dump(mode="json", exclude_none=True))
+        with idempotent(store, session["id"], "jobs", idempotency_key, request_print) as slot:
+            return slot.replay or slot.keep(start_job(session["id"], job))
+
+    def start_job(session_id: str, job: JobRequest) -> Response:
+        """Check the job's clips and the session's limit, queue it; the 202 answer."""
         sources: list[dict] = []
         run: dict[str, Any] = {"input": job.input}
         if job.kind == "transfer":
@@ -496,13 +530,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                              params={"request": job.model_dump(mode="json", exclude_none=True), "run": run})
             db.execute("UPDATE jobs SET result_name = ? WHERE id = ?", (f"{input_name}_{job.kind}", job_id))
         ctx.runner.submit(job_id)
-        response.headers["Location"] = f"/v1/sessions/{session_id}/jobs/{job_id}"
-        return {"id": job_id, "status": "queued"}
+        return json_response({"id": job_id, "status": "queued"}, 202,
+                             headers={"Location": f"/v1/sessions/{session_id}/jobs/{job_id}"})
 
     @api.get("/sessions/{sid}/jobs", tags=["jobs"], summary="List the jobs", response_model=JobList,
-             responses={**ok(JobList), **problems(401, 404, 422)})
-    def list_jobs(session: SessionRow) -> dict:
-        return {"items": [job_document(row) for row in store.list_jobs(session["id"])]}
+             description=f"Oldest first, {DEFAULT_PAGE_SIZE} per page unless `limit` says (at most "
+                         f"{MAX_PAGE_SIZE}); `next` is the URL of the next page.",
+             responses={**ok(JobList, headers=LINK_HEADER), **problems(401, 404, 422)})
+    def list_jobs(request: Request, session: SessionRow, limit: Limit = DEFAULT_PAGE_SIZE,
+                  offset: Offset = 0) -> Response:
+        rows = store.list_jobs(session["id"], limit + 1, offset)
+        return page_response(request, [job_document(row) for row in rows], limit, offset)
 
     @api.get("/sessions/{sid}/jobs/{jid}", tags=["jobs"], summary="Get a job's status and progress",
              response_model=Job, responses={**ok(Job), **problems(401, 404, 422)})
@@ -549,7 +587,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def openapi() -> dict:
         if app.openapi_schema is None:
             schema = get_openapi(title=app.title, version=app.version, summary=app.summary,
-                                 description=app.description, routes=app.routes)
+                                 description=app.description, routes=app.routes, servers=SERVERS)
             components = schema.setdefault("components", {}).setdefault("schemas", {})
             components["Problem"] = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
             app.openapi_schema = schema

@@ -6,7 +6,14 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+NEXT_DESCRIPTION = "URL of the next page (absent on the last page; also in the `Link: rel=\"next\"` header)"
+
 ClipId = Annotated[str, Field(min_length=1, max_length=64, examples=["c_3f9a01b2c4d5e6f7"])]
+# `input` is a Python builtin, so generated Python clients (openapi-python-client) name the field `input_`;
+# the JSON name stays `input` (and `locomotion.client` takes it as `input`).
+InputClip = Annotated[str, Field(min_length=1, max_length=64, examples=["c_3f9a01b2c4d5e6f7"],
+                                 description="id of the clip to work on (generated Python clients call this "
+                                             "field `input_`: `input` is a Python builtin)")]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 Origin = Literal["upload", "example", "job"]
 
@@ -175,9 +182,11 @@ class Clip(ClipSummary):
 class ClipList(BaseModel):
     """The session's clips, oldest first."""
 
-    model_config = _examples({"items": [_CLIP_SUMMARY_EXAMPLE]})
+    model_config = _examples({"items": [_CLIP_SUMMARY_EXAMPLE],
+                              "next": "/v1/sessions/s_1a2b3c4d5e6f7a8b/clips?limit=1&offset=1"})
 
     items: list[ClipSummary]
+    next: str | None = Field(None, description=NEXT_DESCRIPTION)
 
 
 class ClipFromJob(BaseModel):
@@ -239,7 +248,7 @@ class CycleJob(BaseModel):
         {"kind": "cycle", "input": "c_3f9a01b2c4d5e6f7", "repeat": 3}]})
 
     kind: Literal["cycle"]
-    input: ClipId
+    input: InputClip
     repeat: int = Field(1, ge=1, le=1000, description="copies of the cycle laid end to end")
     start_stance: int | None = Field(None, ge=0, le=10000, description="index of the stance the cycle starts at")
 
@@ -256,7 +265,7 @@ class TransferJob(BaseModel):
          "timing": [{"clip": "c_0a1b2c3d4e5f6a7b", "weight": 0.7}, {"clip": "c_5e6f7a8b9c0d1e2f", "weight": 0.3}]}]})
 
     kind: Literal["transfer"]
-    input: ClipId
+    input: InputClip
     timing: ClipId | Annotated[list[TimingSource], Field(max_length=16)] = Field(
         default_factory=list, description="timing source clip id, or a weighted blend of several (none: `stretch` "
                                           "alone edits the input's own timing)")
@@ -298,7 +307,7 @@ class SynthesizeJob(BaseModel):
          "schedule": [{"timing": "c_0a1b2c3d4e5f6a7b", "until": 0.5}, {"timing": "c_5e6f7a8b9c0d1e2f"}]}]})
 
     kind: Literal["synthesize"]
-    input: ClipId
+    input: InputClip
     path: dict[str, Any] = Field(description="the path on the ground plane, in the clip's units")
     schedule: list[dict[str, Any]] | dict[str, Any] = Field(description="which timing source (clip id) drives "
                                                                          "which part of the path")
@@ -353,6 +362,7 @@ class JobList(BaseModel):
     model_config = _examples({"items": [Job.model_config["json_schema_extra"]["examples"][0]]})
 
     items: list[Job]
+    next: str | None = Field(None, description=NEXT_DESCRIPTION)
 
 
 class JobReport(BaseModel):

@@ -55,6 +55,17 @@ CREATE TABLE IF NOT EXISTS jobs (
     report TEXT
 );
 CREATE INDEX IF NOT EXISTS jobs_by_session ON jobs(session_id, status);
+CREATE TABLE IF NOT EXISTS idempotency_keys (
+    session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+    scope TEXT NOT NULL,
+    key TEXT NOT NULL,
+    fingerprint TEXT NOT NULL,
+    status INTEGER,
+    headers TEXT,
+    body BLOB,
+    created_at REAL NOT NULL,
+    PRIMARY KEY (session_id, scope, key)
+);
 """
 
 IN_FLIGHT = ("queued", "running")
@@ -218,10 +229,12 @@ class Store:
         return self.db.execute("SELECT * FROM clips WHERE id = ? AND session_id = ?",
                                (clip_id, session_id)).fetchone()
 
-    def list_clips(self, session_id: str) -> list[sqlite3.Row]:
+    def list_clips(self, session_id: str, limit: int = -1, offset: int = 0) -> list[sqlite3.Row]:
+        """The session's clips, oldest first; `limit` rows from `offset` (-1: all)."""
         return self.db.execute(
             "SELECT id, session_id, name, origin, created_at, size, source_job, stances IS NOT NULL AS overridden,"
-            " info FROM clips WHERE session_id = ? ORDER BY created_at, rowid", (session_id,)).fetchall()
+            " info FROM clips WHERE session_id = ? ORDER BY created_at, rowid LIMIT ? OFFSET ?",
+            (session_id, limit, offset)).fetchall()
 
     def update_clip_analysis(self, session_id: str, clip_id: str, analysis: dict, stances: list | None) -> None:
         self.db.execute("UPDATE clips SET analysis = ?, stances = ? WHERE id = ? AND session_id = ?",
@@ -250,9 +263,10 @@ class Store:
     def get_job_any(self, job_id: str) -> sqlite3.Row | None:
         return self.db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
 
-    def list_jobs(self, session_id: str) -> list[sqlite3.Row]:
-        return self.db.execute("SELECT * FROM jobs WHERE session_id = ? ORDER BY created_at, rowid",
-                               (session_id,)).fetchall()
+    def list_jobs(self, session_id: str, limit: int = -1, offset: int = 0) -> list[sqlite3.Row]:
+        """The session's jobs, oldest first; `limit` rows from `offset` (-1: all)."""
+        return self.db.execute("SELECT * FROM jobs WHERE session_id = ? ORDER BY created_at, rowid LIMIT ? OFFSET ?",
+                               (session_id, limit, offset)).fetchall()
 
     def jobs_with_status(self, statuses: tuple[str, ...]) -> list[sqlite3.Row]:
         marks = ", ".join("?" for _ in statuses)
