@@ -1,12 +1,16 @@
-"""`locomotion` command line: info, convert, synth, analyze, cycle, table, transfer, synthesize, serve.
+"""`locomotion` command line: info, convert, synth, analyze, cycle, table, transfer, synthesize, serve, remote.
 
 Exit codes: 0 success, 1 a clear error on stderr (bad input, impossible request), 2 bad usage.
+A clip argument of `-` reads standard input and `-o -` writes standard output; an existing
+output file is kept unless --force is given; --quiet silences progress and status lines.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from . import pipeline
@@ -15,6 +19,61 @@ from .bvh import BvhError, read_bvh, write_bvh
 
 class CliError(Exception):
     """A message for the user; the command exits with 1."""
+
+
+class UsageError(CliError):
+    """Options that do not go together or a value out of range: exits with 2, like argparse's own errors."""
+
+
+STDIO = "-"
+
+
+def _version() -> str:
+    try:
+        return version("locomotion")
+    except PackageNotFoundError:  # a source tree that is not installed
+        return "0.0.0"
+
+
+def _quiet(args) -> bool:
+    return bool(getattr(args, "quiet", False))
+
+
+def _say(args, message: str) -> None:
+    """A status line: on stdout, or on stderr when stdout carries the output; nothing with --quiet."""
+    if _quiet(args):
+        return
+    to_stdout = STDIO not in (getattr(args, "output", None), getattr(args, "report", None))
+    print(message, file=sys.stdout if to_stdout else sys.stderr)
+
+
+def _progress(args, label: str):
+    return (lambda fraction, message="": None) if _quiet(args) else ProgressBar(label)
+
+
+def check_output(path: str | None, force: bool, what: str = "output") -> None:
+    """Refuse, before any work, an output that cannot be written or would overwrite a file without --force."""
+    if path is None or path == STDIO:
+        return
+    target = Path(path)
+    if target.is_dir():
+        raise CliError(f"the {what} {path} is a folder; give a file name")
+    if not target.parent.is_dir():
+        raise CliError(f"the folder {target.parent} of the {what} {path} does not exist")
+    if target.is_file() and not force:
+        raise CliError(f"the {what} {path} exists; pass --force to overwrite it")
+
+
+def _write_text(path: str, text: str) -> None:
+    if path == STDIO:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    else:
+        Path(path).write_text(text)
+
+
+def _write_motion(motion, path: str, precision: int = 6) -> None:
+    _write_text(path, write_bvh(motion, precision=precision))
 
 
 class ProgressBar:
@@ -45,9 +104,12 @@ class ProgressBar:
 
 def _read(path: str):
     try:
+        if path == STDIO:
+            motion = read_bvh(sys.stdin.buffer.read())
+            return dataclasses.replace(motion, name=motion.name or "stdin")
         return read_bvh(Path(path))
     except BvhError as error:
-        raise CliError(str(error)) from None
+        raise CliError(f"standard input: {error}" if path == STDIO else str(error)) from None
 
 
 def _roles(text: str | None) -> dict | None:
@@ -58,9 +120,9 @@ def _roles(text: str | None) -> dict | None:
         raw = candidate.read_text() if candidate.is_file() else text
         roles = json.loads(raw)
     except (OSError, json.JSONDecodeError) as error:
-        raise CliError(f"--roles must be a JSON object or a JSON file: {error}") from None
+        raise UsageError(f"--roles must be a JSON object or a JSON file: {error}") from None
     if not isinstance(roles, dict):
-        raise CliError("--roles must be a JSON object mapping role to joint name")
+        raise UsageError("--roles must be a JSON object mapping role to joint name")
     return roles
 
 
@@ -92,32 +154,35 @@ def cmd_info(args) -> None:
 
 def cmd_convert(args) -> None:
     from .ops import resample
+    if args.fps is not None and not args.fps > 0:
+        raise UsageError(f"--fps must be positive, got {args.fps}")
+    check_output(args.output, args.force)
     motion = _read(args.clip)
     if args.fps is not None:
-        if not args.fps > 0:
-            raise CliError(f"--fps must be positive, got {args.fps}")
         motion = resample(motion, args.fps)
-    write_bvh(motion, args.output, precision=args.precision)
-    print(f"wrote {args.output}: {motion.frame_count} frames at {motion.fps:.3f} fps")
+    _write_motion(motion, args.output, precision=args.precision)
+    _say(args, f"wrote {args.output}: {motion.frame_count} frames at {motion.fps:.3f} fps")
 
 
 def cmd_synth(args) -> None:
     from .synth import PROFILES, synth_walk
     if args.style not in PROFILES:
-        raise CliError(f"unknown style {args.style!r}; styles: {', '.join(sorted(PROFILES))}")
+        raise UsageError(f"unknown style {args.style!r}; styles: {', '.join(sorted(PROFILES))}")
     if args.cycles <= 0 or args.fps <= 0:
-        raise CliError(f"--cycles and --fps must be positive, got {args.cycles} and {args.fps}")
+        raise UsageError(f"--cycles and --fps must be positive, got {args.cycles} and {args.fps}")
+    check_output(args.output, args.force)
+    check_output(args.truth, args.force, "--truth file")
     try:
         walk = synth_walk(args.style, cycles=args.cycles, fps=args.fps, units=args.units, up=args.up,
                           naming=args.naming, noise=args.noise, seed=args.seed, arm_swing=args.arm_swing,
                           arm_lag=args.arm_lag, in_place=args.in_place)
     except ValueError as error:
         raise CliError(str(error)) from None
-    write_bvh(walk.motion, args.output)
+    _write_motion(walk.motion, args.output)
     if args.truth:
         truth = [{"foot": s.foot, "ss": s.ss, "ff": s.ff, "ms": s.ms, "ho": s.ho, "es": s.es} for s in walk.stances]
         Path(args.truth).write_text(json.dumps({"fps": walk.fps, "stances": truth}, indent=2))
-    print(f"wrote {args.output}: {walk.motion.frame_count} frames, {len(walk.stances)} stances")
+    _say(args, f"wrote {args.output}: {walk.motion.frame_count} frames, {len(walk.stances)} stances")
 
 
 def cmd_analyze(args) -> None:
@@ -142,15 +207,16 @@ def cmd_analyze(args) -> None:
 
 
 def cmd_cycle(args) -> None:
+    check_output(args.output, args.force)
     motion = _read(args.clip)
     try:
         out, report = pipeline.run_cycle(motion, {"repeat": args.repeat, "start_stance": args.start_stance,
                                                   "roles": _roles(args.roles)})
     except pipeline.PipelineError as error:
         raise CliError(str(error)) from None
-    write_bvh(out, args.output)
+    _write_motion(out, args.output)
     cycle = report["cycle"]
-    print(f"wrote {args.output}: cycle of the {cycle['foot']} foot from frame {cycle['start']} to {cycle['end']}, "
+    _say(args, f"wrote {args.output}: cycle of the {cycle['foot']} foot from frame {cycle['start']} to {cycle['end']}, "
           f"repeated {args.repeat} times ({out.frame_count} frames)")
 
 
@@ -181,13 +247,14 @@ def _stretch(items: list[str] | None) -> dict | None:
         try:
             out[phase.strip()] = float(factor)
         except ValueError:
-            raise CliError(f"--stretch takes PHASE=FACTOR (e.g. MS-ES=1.5), got {item!r}") from None
+            raise UsageError(f"--stretch takes PHASE=FACTOR (e.g. MS-ES=1.5), got {item!r}") from None
         if not sep or out[phase.strip()] <= 0:
-            raise CliError(f"--stretch takes PHASE=FACTOR with a positive factor, got {item!r}")
+            raise UsageError(f"--stretch takes PHASE=FACTOR with a positive factor, got {item!r}")
     return out
 
 
-def _timing_sources(items: list[str]) -> list[tuple]:
+def timing_items(items: list[str]) -> list[tuple[str, float]]:
+    """--timing values as (path or clip id, weight): PATH:WEIGHT, or PATH alone (weight 1)."""
     sources = []
     for item in items:
         path, weight = item, 1.0
@@ -198,24 +265,71 @@ def _timing_sources(items: list[str]) -> list[tuple]:
             except ValueError:
                 path, weight = item, 1.0
         if weight <= 0:
-            raise CliError(f"--timing weight must be positive, got {item!r}")
-        sources.append((_read(path), weight))
+            raise UsageError(f"--timing weight must be positive, got {item!r}")
+        sources.append((path, weight))
     return sources
 
 
+def _timing_sources(items: list[str]) -> list[tuple]:
+    return [(_read(path), weight) for path, weight in timing_items(items)]
+
+
+def _transfer_params(args) -> dict:
+    """The transfer options shared by `transfer` and `remote transfer` (usage errors exit 2)."""
+    stretch = _stretch(args.stretch)
+    if not args.timing and not stretch:
+        raise UsageError("give a timing source (--timing, repeatable) or a --stretch to edit the input's own "
+                         "timing")
+    if args.cycles < 1:
+        raise UsageError(f"--cycles must be at least 1, got {args.cycles}")
+    if args.fps is not None and not args.fps > 0:
+        raise UsageError(f"--fps must be positive, got {args.fps}")
+    inputs = [args.input] + [path for path, _ in timing_items(args.timing or [])]
+    if inputs.count(STDIO) > 1:
+        raise UsageError("standard input can be read once: give `-` to one clip only")
+    if STDIO == args.output and STDIO == args.report:
+        raise UsageError("-o - and --report - cannot both write standard output")
+    check_output(args.output, args.force)
+    check_output(args.report, args.force, "--report file")
+    return {"method": args.method, "shift": not args.no_shift, "scale": not args.no_scale, "cycles": args.cycles,
+            "stretch": stretch, "fps": args.fps}
+
+
 def cmd_transfer(args) -> None:
+    params = _transfer_params(args)
     motion = _read(args.input)
     sources = _timing_sources(args.timing or [])
-    params = {"method": args.method, "shift": not args.no_shift, "scale": not args.no_scale, "cycles": args.cycles,
-              "stretch": _stretch(args.stretch), "fps": args.fps}
     try:
-        out, report = pipeline.run_transfer(motion, sources, params, ProgressBar("transfer"))
+        out, report = pipeline.run_transfer(motion, sources, params, _progress(args, "transfer"))
     except pipeline.PipelineError as error:
         raise CliError(str(error)) from None
-    write_bvh(out, args.output)
+    _write_motion(out, args.output)
     if args.report:
-        Path(args.report).write_text(json.dumps(report, indent=2))
-    print(f"wrote {args.output}: {out.frame_count} frames")
+        _write_text(args.report, json.dumps(report, indent=2) + "\n")
+    _say(args, f"wrote {args.output}: {out.frame_count} frames")
+
+
+def cmd_remote_transfer(args) -> None:
+    from .remote import RemoteError, remote_transfer
+    params = _transfer_params(args)
+    try:
+        data, report = remote_transfer(args.server, args.input, timing_items(args.timing or []), params,
+                                       session_id=args.session, token=args.token, keep_session=args.keep_session,
+                                       progress=_progress(args, "transfer"), say=lambda line: _say(args, line))
+    except RemoteError as error:
+        raise CliError(str(error)) from None
+    _write_bytes(args.output, data)
+    if args.report:
+        _write_text(args.report, json.dumps(report, indent=2) + "\n")
+    _say(args, f"wrote {args.output}: {len(data)} bytes from {args.server}")
+
+
+def _write_bytes(path: str, data: bytes) -> None:
+    if path == STDIO:
+        sys.stdout.buffer.write(data)
+        sys.stdout.flush()
+    else:
+        Path(path).write_bytes(data)
 
 
 def _json_file(path: str, what: str):
@@ -228,6 +342,8 @@ def _json_file(path: str, what: str):
 
 
 def cmd_synthesize(args) -> None:
+    check_output(args.output, args.force)
+    check_output(args.report, args.force, "--report file")
     motion = _read(args.input)
     path = _json_file(args.path, "path")
     schedule = _json_file(args.schedule, "schedule")
@@ -238,13 +354,13 @@ def cmd_synthesize(args) -> None:
         clips[key] = _read(str(candidate if candidate.is_absolute() or candidate.exists() else base / candidate))
     params = {"foot_lock": not args.no_foot_lock, "end": args.end}
     try:
-        out, report = pipeline.run_synthesize(motion, path, schedule, clips, params, ProgressBar("synthesize"))
+        out, report = pipeline.run_synthesize(motion, path, schedule, clips, params, _progress(args, "synthesize"))
     except pipeline.PipelineError as error:
         raise CliError(str(error)) from None
-    write_bvh(out, args.output)
+    _write_motion(out, args.output)
     if args.report:
-        Path(args.report).write_text(json.dumps(report, indent=2))
-    print(f"wrote {args.output}: {out.frame_count} frames")
+        _write_text(args.report, json.dumps(report, indent=2) + "\n")
+    _say(args, f"wrote {args.output}: {out.frame_count} frames")
 
 
 def cmd_serve(args) -> None:
@@ -252,93 +368,141 @@ def cmd_serve(args) -> None:
     serve(args.host, args.port, args.data_dir)
 
 
+CLIP_HELP = "BVH file (- reads standard input)"
+OUTPUT_HELP = "output BVH file (- writes standard output)"
+ROLES_HELP = "JSON object (or file) mapping roles to joint names; wins over detection"
+
+
+def _common() -> argparse.ArgumentParser:
+    """Options every command takes."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no status lines")
+    return common
+
+
+def _writes(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    parser.add_argument("-f", "--force", action="store_true", help="overwrite output files that exist")
+    return parser
+
+
+def _transfer_options(p: argparse.ArgumentParser, clip_help: str) -> None:
+    """The options of `transfer`, shared with `remote transfer`."""
+    p.add_argument("--input", required=True, help=clip_help + ": the clip to re-time")
+    p.add_argument("--timing", action="append", help="timing source BVH, optionally PATH:WEIGHT; repeat to blend")
+    p.add_argument("--method", default="ratio", choices=["ratio", "arclength"],
+                   help="global timing transfer by phase ratios (default) or the arc-length baseline")
+    p.add_argument("--no-shift", action="store_true", help="no upper-body peak shift")
+    p.add_argument("--no-scale", action="store_true", help="no upper-body amplitude scale")
+    p.add_argument("--cycles", type=int, default=1, help="output cycles (default 1)")
+    p.add_argument("--stretch", action="append", help="PHASE=FACTOR, e.g. MS-ES=1.5 (repeatable)")
+    p.add_argument("--fps", type=float, help="output frame rate (default: the input's)")
+    p.add_argument("--report", help="also write the JSON report here (- for standard output)")
+    p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="locomotion", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}",
+                        help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True)
+    common = [_common()]
 
-    p = sub.add_parser("info", help="frames, fps, units, up axis, leg length and rig roles of a clip")
-    p.add_argument("clip")
+    p = sub.add_parser("info", parents=common, help="frames, fps, units, up axis, leg length and rig roles of a clip")
+    p.add_argument("clip", help=CLIP_HELP)
     p.add_argument("--json", action="store_true", help="machine-readable output")
-    p.add_argument("--roles", help="JSON object (or file) mapping roles to joint names; wins over detection")
+    p.add_argument("--roles", help=ROLES_HELP)
     p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("convert", help="rewrite a clip, optionally resampled to another fps")
-    p.add_argument("clip")
-    p.add_argument("-o", "--output", required=True)
-    p.add_argument("--fps", type=float)
+    p = _writes(sub.add_parser("convert", parents=common, help="rewrite a clip, optionally resampled to another fps"))
+    p.add_argument("clip", help=CLIP_HELP)
+    p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
+    p.add_argument("--fps", type=float, help="resample to this frame rate (default: keep the clip's)")
     p.add_argument("--precision", type=int, default=6, help="significant digits (default 6)")
     p.set_defaults(func=cmd_convert)
 
-    p = sub.add_parser("synth", help="write a synthetic walk with known key times")
-    p.add_argument("--style", default="basic")
-    p.add_argument("--cycles", type=float, default=4)
-    p.add_argument("--fps", type=float, default=120)
-    p.add_argument("--units", default="cm", choices=["cm", "m", "inches", "cmu"])
-    p.add_argument("--up", default="y", choices=["y", "z"])
-    p.add_argument("--naming", default="bandai", choices=["bandai", "cmu", "mixamo"])
+    p = _writes(sub.add_parser("synth", parents=common, help="write a synthetic walk with known key times"))
+    p.add_argument("--style", default="basic", help="timing profile: basic, bouncy, confident, energetic, "
+                                                   "female, jogging, sneaky or tired (default basic)")
+    p.add_argument("--cycles", type=float, default=4, help="complete stances per foot (default 4)")
+    p.add_argument("--fps", type=float, default=120, help="frame rate (default 120)")
+    p.add_argument("--units", default="cm", choices=["cm", "m", "inches", "cmu"], help="length units (default cm)")
+    p.add_argument("--up", default="y", choices=["y", "z"], help="up axis (default y)")
+    p.add_argument("--naming", default="bandai", choices=["bandai", "cmu", "mixamo"],
+                   help="joint naming scheme (default bandai)")
     p.add_argument("--noise", type=float, default=0.0, help="joint jitter, fraction of leg length")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the jitter (default 0)")
     p.add_argument("--arm-swing", type=float, help="shoulder swing amplitude, degrees (default: the style's)")
     p.add_argument("--arm-lag", type=float, help="shoulder-to-hand lag, fraction of a cycle (default: the style's)")
     p.add_argument("--in-place", action="store_true", help="walk on the spot (no root travel)")
     p.add_argument("--truth", help="also write the ground-truth key times as JSON here")
-    p.add_argument("-o", "--output", required=True)
+    p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
     p.set_defaults(func=cmd_synth)
 
-    p = sub.add_parser("analyze", help="key times, foot phases and loop cycle of a clip")
-    p.add_argument("clip")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--roles")
+    p = sub.add_parser("analyze", parents=common, help="key times, foot phases and loop cycle of a clip")
+    p.add_argument("clip", help=CLIP_HELP)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--roles", help=ROLES_HELP)
     p.set_defaults(func=cmd_analyze)
 
-    p = sub.add_parser("cycle", help="write the clip's seamless loop cycle")
-    p.add_argument("clip")
-    p.add_argument("-o", "--output", required=True)
-    p.add_argument("--repeat", type=int, default=1)
+    p = _writes(sub.add_parser("cycle", parents=common, help="write the clip's seamless loop cycle"))
+    p.add_argument("clip", help=CLIP_HELP)
+    p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
+    p.add_argument("--repeat", type=int, default=1, help="copies of the cycle laid end to end (default 1)")
     p.add_argument("--start-stance", type=int, help="index of the stance to start from (see analyze)")
-    p.add_argument("--roles")
+    p.add_argument("--roles", help=ROLES_HELP)
     p.set_defaults(func=cmd_cycle)
 
-    p = sub.add_parser("table", help="Table-2 style foot phases (FS/FF/PO) of many clips")
-    p.add_argument("clips", nargs="+")
-    p.add_argument("--json", action="store_true")
+    p = sub.add_parser("table", parents=common, help="Table-2 style foot phases (FS/FF/PO) of many clips")
+    p.add_argument("clips", nargs="+", help="BVH files")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_table)
 
-    p = sub.add_parser("transfer", help="re-time a clip with the timing of one or more sources")
-    p.add_argument("--input", required=True)
-    p.add_argument("--timing", action="append", help="timing source BVH, optionally PATH:WEIGHT; repeat to blend")
-    p.add_argument("--method", default="ratio", choices=["ratio", "arclength"])
-    p.add_argument("--no-shift", action="store_true", help="no upper-body peak shift")
-    p.add_argument("--no-scale", action="store_true", help="no upper-body amplitude scale")
-    p.add_argument("--cycles", type=int, default=1)
-    p.add_argument("--stretch", action="append", help="PHASE=FACTOR, e.g. MS-ES=1.5 (repeatable)")
-    p.add_argument("--fps", type=float)
-    p.add_argument("--report")
-    p.add_argument("-o", "--output", required=True)
+    p = _writes(sub.add_parser("transfer", parents=common,
+                               help="re-time a clip with the timing of one or more sources"))
+    _transfer_options(p, CLIP_HELP)
     p.set_defaults(func=cmd_transfer)
 
-    p = sub.add_parser("synthesize", help="walk along a path with a schedule of timing sources")
-    p.add_argument("--input", required=True)
-    p.add_argument("--path", required=True)
-    p.add_argument("--schedule", required=True)
-    p.add_argument("--no-foot-lock", action="store_true")
-    p.add_argument("--end", default="finish", choices=["finish", "trim"])
-    p.add_argument("--report")
-    p.add_argument("-o", "--output", required=True)
+    p = _writes(sub.add_parser("synthesize", parents=common,
+                               help="walk along a path with a schedule of timing sources"))
+    p.add_argument("--input", required=True, help=CLIP_HELP + ": the walk to place on the path")
+    p.add_argument("--path", required=True, help="JSON file of the path (points on the ground plane)")
+    p.add_argument("--schedule", required=True, help="JSON file: which timing source drives which part of the path")
+    p.add_argument("--no-foot-lock", action="store_true", help="do not lock planted feet with leg IK")
+    p.add_argument("--end", default="finish", choices=["finish", "trim"],
+                   help="finish the last cycle (default) or trim at the path's end")
+    p.add_argument("--report", help="also write the JSON report here (- for standard output)")
+    p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
     p.set_defaults(func=cmd_synthesize)
 
-    p = sub.add_parser("serve", help="start the REST service")
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8000)
+    p = sub.add_parser("serve", parents=common, help="start the REST service")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8000, help="port to listen on (default 8000)")
     p.add_argument("--data-dir", default=None, help="default: $LOCOMOTION_DATA_DIR or ./var")
     p.set_defaults(func=cmd_serve)
+
+    remote = sub.add_parser("remote", help="run a command on a locomotion server (see `remote transfer -h`)")
+    remote_sub = remote.add_subparsers(dest="remote_command", required=True)
+    p = _writes(remote_sub.add_parser("transfer", parents=common, help="`transfer` on a server: uploads the clips, "
+                                      "runs the job, downloads the result"))
+    p.add_argument("--server", required=True, help="the service's base URL, e.g. http://127.0.0.1:8000")
+    p.add_argument("--session", help="id of the session to use (default: a new one, deleted at the end)")
+    p.add_argument("--token", help="the session's bearer token (default: $LOCOMOTION_TOKEN)")
+    p.add_argument("--keep-session", action="store_true",
+                   help="keep a new session (its id and token are printed on stderr)")
+    _transfer_options(p, "BVH file to upload (- reads standard input) or the id of a clip in the session")
+    p.set_defaults(func=cmd_remote_transfer)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     try:
         args.func(args)
+    except UsageError as error:
+        command = " ".join(filter(None, [args.command, getattr(args, "remote_command", None)]))
+        print(f"usage error: locomotion {command}: {error} (see locomotion {command} --help)", file=sys.stderr)
+        return 2
     except (CliError, pipeline.PipelineError, BvhError) as error:
         print(f"locomotion {args.command}: {error}", file=sys.stderr)
         return 1

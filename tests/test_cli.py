@@ -88,7 +88,7 @@ def test_table_lists_every_clip(shared_data, capsys):
 def test_zero_fps_and_empty_clips_are_clear_errors(shared_data, tmp_path):
     clip = shared_data / "bandai" / "walk_normal_001.bvh"
     result = run("convert", str(clip), "--fps", "0", "-o", str(tmp_path / "out.bvh"))
-    assert result.returncode == 1 and "--fps must be positive" in result.stderr
+    assert result.returncode == 2 and "--fps must be positive" in result.stderr
     text = clip.read_text()
     header, motion = text.split("MOTION", 1)
     empty = tmp_path / "empty.bvh"
