@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 PORT   ?= 8000
 HOST   ?= 127.0.0.1
 
-.PHONY: run test install install-test bench openapi clean
+.PHONY: run test install install-test bench openapi lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -40,5 +40,13 @@ bench: $(VENV)/.installed-bench
 openapi: install
 	$(BIN)/python -m service.openapi_export openapi/openapi.json
 
+# requirements.lock: every runtime dependency pinned with its hashes (what docker/Dockerfile installs).
+# Rewrite it after changing the dependencies in pyproject.toml; pip-tools runs from a venv of its own.
+LOCK_VENV := .venv-lock
+lock:
+	test -x $(LOCK_VENV)/bin/pip-compile || ($(PYTHON) -m venv $(LOCK_VENV) && $(LOCK_VENV)/bin/pip install -q "pip-tools>=7.4")
+	$(LOCK_VENV)/bin/pip-compile --quiet --generate-hashes --allow-unsafe --strip-extras --build-deps-for wheel \
+	    --no-emit-index-url --no-emit-find-links --output-file requirements.lock pyproject.toml
+
 clean:
-	rm -rf $(VENV) var .pytest_cache
+	rm -rf $(VENV) $(LOCK_VENV) var .pytest_cache

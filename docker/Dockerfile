@@ -1,6 +1,7 @@
 # The locomotion REST service. Build from the repository root:
 #   docker build -f docker/Dockerfile -t locomotion .
 #   docker run -p 8000:8000 -v locomotion-data:/data locomotion
+#   docker run -p 8000:8000 -v "$PWD/data:/data" --cpus 2 locomotion   # a bind mount: owned by uid 10001
 # Same start-up as `make run` (locomotion serve), listening on all interfaces inside the container.
 FROM python:3.11-slim
 
@@ -11,11 +12,18 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     LOCOMOTION_DATA_DIR=/data
 
 WORKDIR /app
+# The dependencies first, exactly as pinned (and hashed) in requirements.lock (`make lock` rewrites it from
+# pyproject.toml): the same image from the same commit, and a cached layer while only the code changes.
+COPY requirements.lock ./
+RUN pip install --require-hashes --no-deps -r requirements.lock
 COPY pyproject.toml README.md ./
 COPY locomotion ./locomotion
 COPY service ./service
-RUN pip install . \
-    && useradd --create-home --uid 10001 --shell /usr/sbin/nologin locomotion \
+# The service runs as uid 10001 (user and group `locomotion`): a bind-mounted data directory must be
+# writable by that uid (`sudo chown -R 10001:10001 ./data`, or `docker run --user "$(id -u):$(id -g)"`).
+RUN pip install --no-deps --no-build-isolation . \
+    && groupadd --gid 10001 locomotion \
+    && useradd --create-home --uid 10001 --gid 10001 --shell /usr/sbin/nologin locomotion \
     && mkdir -p /data \
     && chown locomotion:locomotion /data
 

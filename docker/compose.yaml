@@ -16,6 +16,7 @@ services:
       # LOCOMOTION_MAX_JOBS_IN_FLIGHT: "8"
       # LOCOMOTION_SESSION_TTL_SECONDS: "604800"
       # LOCOMOTION_WORKERS: "2"
+    # A bind mount instead (./data:/data) must be writable by the image's uid 10001 (see the README).
     volumes:
       - locomotion-data:/data
     restart: unless-stopped

@@ -364,6 +364,14 @@ def cmd_synthesize(args) -> None:
 
 
 def cmd_serve(args) -> None:
+    try:
+        import service
+    except ModuleNotFoundError:
+        raise CliError("the `service` package of locomotion is not installed (pip install locomotion)") from None
+    if getattr(service, "DISTRIBUTION", None) != "locomotion":
+        where = getattr(service, "__file__", None) or list(getattr(service, "__path__", []))
+        raise CliError(f"the `service` package found at {where} is not locomotion's (another distribution "
+                       "uses the name): install locomotion in a virtual environment of its own")
     from service.server import serve
     serve(args.host, args.port, args.data_dir)
 

@@ -9,10 +9,9 @@ DEFAULT_DATA_DIR = "./var"
 
 
 def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
+    """The affinity mask capped by a cgroup CPU quota (`docker run --cpus`): see service/cpus.py."""
+    from .cpus import usable_cpus
+    return usable_cpus()
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ def test_dockerfile_installs_the_package_and_runs_the_service_as_a_user():
     for source in re.findall(r"^COPY (.+) \S+$", text, re.M):
         for name in source.split():
             assert (ROOT / name).exists(), f"the Dockerfile copies {name}, which is not in the repository"
-    assert "pip install ." in text
+    assert re.search(r"^RUN pip install (--[\w-]+ )*\.", text, re.M)
     user = re.search(r"^USER (\S+)", text, re.M)
     assert user and user.group(1) not in ("root", "0")
     assert 'VOLUME ["/data"]' in text and "LOCOMOTION_DATA_DIR=/data" in text
@@ -26,3 +26,77 @@ def test_compose_builds_that_image_with_a_data_volume():
     assert "dockerfile: docker/Dockerfile" in text and "context: .." in text
     assert re.search(r"^\s+- locomotion-data:/data$", text, re.M)
     assert "8000:8000" in text
+
+
+def _lock() -> dict[str, tuple[str, list[str]]]:
+    """requirements.lock as name -> (pinned version, hashes)."""
+    pins: dict[str, tuple[str, list[str]]] = {}
+    name = None
+    for line in (ROOT / "requirements.lock").read_text().splitlines():
+        pinned = re.match(r"^([A-Za-z0-9_.-]+)==([^ ;\\]+)", line)
+        if pinned:
+            name = pinned.group(1).lower().replace("_", "-")
+            pins[name] = (pinned.group(2), [])
+        elif name and "--hash=sha256:" in line:
+            pins[name][1].append(line.split("--hash=sha256:")[1].strip(" \\"))
+    return pins
+
+
+def test_the_lock_pins_every_dependency_with_hashes_within_the_declared_bounds():
+    import tomllib
+
+    from packaging.requirements import Requirement
+    from packaging.version import Version
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    pins = _lock()
+    declared = [Requirement(text) for text in project["project"]["dependencies"]]
+    declared += [Requirement(text) for text in project["build-system"]["requires"]]
+    for requirement in declared:
+        name = requirement.name.lower().replace("_", "-")
+        assert name in pins, f"{name} is a dependency but is not in requirements.lock: run `make lock`"
+        assert requirement.specifier.contains(Version(pins[name][0]), prereleases=True), \
+            f"requirements.lock pins {name}=={pins[name][0]}, outside {requirement}: run `make lock`"
+    for name, (pinned, hashes) in pins.items():
+        assert hashes and all(re.fullmatch(r"[0-9a-f]{64}", h) for h in hashes), f"{name}=={pinned} has no hashes"
+
+
+def test_the_image_installs_the_lock_then_the_project_without_resolving_again():
+    text = (ROOT / "docker" / "Dockerfile").read_text()
+    lock = re.search(r"^RUN pip install --require-hashes --no-deps -r requirements\.lock$", text, re.M)
+    project = re.search(r"^RUN pip install --no-deps --no-build-isolation \.", text, re.M)
+    assert lock and project and lock.start() < project.start()
+    assert text.index("COPY requirements.lock") < lock.start() < text.index("COPY locomotion")
+    assert "!requirements.lock" in (ROOT / "docker" / "Dockerfile.dockerignore").read_text()
+
+
+def test_the_uid_of_the_image_is_documented_for_bind_mounts():
+    text = (ROOT / "docker" / "Dockerfile").read_text()
+    uid = re.search(r"useradd .*--uid (\d+)", text).group(1)
+    gid = re.search(r"groupadd .*--gid (\d+)", text).group(1)
+    readme = (ROOT / "README.md").read_text()
+    assert f"uid {uid}" in readme and f"chown -R {uid}:{gid}" in readme
+    assert f"uid {uid}" in text
+
+
+def test_a_foreign_service_package_is_refused_by_serve(tmp_path):
+    import subprocess
+    import sys
+    fake = tmp_path / "service"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("")
+    result = subprocess.run([sys.executable, "-c", "import sys; from locomotion.cli import main; "
+                             "sys.exit(main(['serve', '--port', '1']))"], capture_output=True, text=True,
+                            timeout=60, env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)}, cwd=tmp_path)
+    assert result.returncode == 1
+    assert "is not locomotion's" in result.stderr and str(fake) in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_the_wheel_installs_locomotion_and_service_only():
+    import tomllib
+    from setuptools import find_packages
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
+    top_level = {name.split(".")[0] for name in find_packages(str(ROOT), include=config["include"])}
+    assert top_level == {"locomotion", "service"}
+    import service
+    assert service.DISTRIBUTION == "locomotion"
