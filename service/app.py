@@ -31,7 +31,7 @@ from starlette.datastructures import UploadFile
 from . import __version__
 from .analysis import describe, parse_bvh, pipeline, user_errors
 from .config import Settings
-from .downloads import BINARY_MEDIA_TYPE, content_disposition, download_responses, immutable_download
+from .downloads import BINARY_MEDIA_TYPE, download_responses, immutable_download
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
 from .limits import BodyLimitMiddleware

@@ -3,16 +3,16 @@ input and output, --quiet, --force, clear errors for outputs, and exit 2 for eve
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from locomotion.bvh import read_bvh, write_bvh
-from locomotion.cli import build_parser
+from locomotion.cli import build_parser, main
 from locomotion.synth import synth_walk
 
 
@@ -56,56 +56,86 @@ def test_version_and_a_help_text_for_every_option():
     assert "locomotion remote transfer" in names
 
 
-def test_stdin_and_stdout(clips):
+def _main(monkeypatch, capsysbinary, *args: str, stdin: bytes = b"") -> tuple[int, bytes, bytes]:
+    """`locomotion ARGS` in this process (the subprocess tests above cover the real command)."""
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(stdin)))
+    try:
+        code = main(list(args))
+    except SystemExit as exit_:  # argparse's own usage errors
+        code = exit_.code
+    captured = capsysbinary.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_stdin_and_stdout_pipe(clips, tmp_path):
     data = clips["basic"].read_bytes()
     info = run("info", "-", "--json", stdin=data)
     assert info.returncode == 0, info.stderr
     assert json.loads(info.stdout)["frames"] == read_bvh(clips["basic"]).frame_count
     converted = run("convert", "-", "-o", "-", "--fps", "15", stdin=data)
     assert converted.returncode == 0, converted.stderr
-    motion = read_bvh(converted.stdout)
-    assert motion.fps == pytest.approx(15) and b"wrote -" in converted.stderr  # status on stderr, BVH on stdout
+    assert read_bvh(converted.stdout).fps == pytest.approx(15)
+    assert b"wrote -" in converted.stderr  # the status line goes to stderr, the BVH to stdout
     transferred = run("transfer", "--input", "-", "--timing", str(clips["tired"]), "-o", "-", stdin=data)
     assert transferred.returncode == 0, transferred.stderr
-    assert read_bvh(transferred.stdout).frame_count > 0
-    report = run("transfer", "--input", str(clips["basic"]), "--timing", str(clips["tired"]), "-o", "-",
-                 "--report", "-")
-    assert report.returncode == 2 and b"cannot both write standard output" in report.stderr
-    twice = run("transfer", "--input", "-", "--timing", "-", "-o", "-", stdin=data)
-    assert twice.returncode == 2 and b"standard input can be read once" in twice.stderr
-    broken = run("info", "-", stdin=b"HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Xposition Yposition "
-                                    b"Wrotation\n}\nMOTION\nFrames: 1\nFrame Time: 0.0333\n0 0 0\n")
-    assert broken.returncode == 1 and b"Traceback" not in broken.stderr
-    assert b"standard input: line 5: unknown channel 'Wrotation'" in broken.stderr
-
-
-def test_quiet_force_and_output_errors(clips, tmp_path):
+    assert b"transfer [" in transferred.stderr and transferred.stdout.startswith(b"HIERARCHY")
     out = tmp_path / "out.bvh"
-    first = run("transfer", "--input", str(clips["basic"]), "--timing", str(clips["tired"]), "-o", str(out))
-    assert first.returncode == 0 and b"wrote" in first.stdout and b"transfer [" in first.stderr
-    written = out.read_bytes()
+    assert main(["transfer", "--input", str(clips["basic"]), "--timing", str(clips["tired"]), "-o", str(out),
+                 "-q"]) == 0
+    assert transferred.stdout == out.read_bytes()  # the same BVH as the file
+
+
+def test_stdin_and_stdout_in_process(clips, monkeypatch, capsysbinary):
+    code, out, err = _main(monkeypatch, capsysbinary, "cycle", "-", "-o", "-", stdin=clips["basic"].read_bytes())
+    assert code == 0 and read_bvh(out).frame_count > 0 and b"wrote -" in err
+    code, _, err = _main(monkeypatch, capsysbinary, "transfer", "--input", str(clips["basic"]), "--timing",
+                         str(clips["tired"]), "-o", "-", "--report", "-")
+    assert code == 2 and b"cannot both write standard output" in err
+    code, _, err = _main(monkeypatch, capsysbinary, "transfer", "--input", "-", "--timing", "-", "-o", "-")
+    assert code == 2 and b"standard input can be read once" in err
+    broken = (b"HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Xposition Yposition Wrotation\n}\n"
+              b"MOTION\nFrames: 1\nFrame Time: 0.0333\n0 0 0\n")
+    code, _, err = _main(monkeypatch, capsysbinary, "info", "-", stdin=broken)
+    assert code == 1 and b"standard input: line 5: unknown channel 'Wrotation'" in err
+
+
+def test_force_and_quiet(clips, tmp_path):
+    out = tmp_path / "out.bvh"
     out.write_bytes(b"keep me")
-    again = run("transfer", "--input", str(clips["basic"]), "--timing", str(clips["tired"]), "-o", str(out))
-    assert again.returncode == 1 and b"exists; pass --force to overwrite it" in again.stderr
-    assert out.read_bytes() == b"keep me"
-    forced = run("transfer", "--input", str(clips["basic"]), "--timing", str(clips["tired"]), "-o", str(out),
-                 "--force", "--quiet")
+    refused = run("transfer", "--input", str(clips["basic"]), "--timing", str(clips["tired"]), "-o", str(out))
+    assert refused.returncode == 1 and b"the output " + str(out).encode() + b" exists; pass --force" in refused.stderr
+    assert out.read_bytes() == b"keep me" and b"transfer [" not in refused.stderr  # refused before any work
+    forced = run("convert", str(clips["basic"]), "-o", str(out), "--force", "--quiet")
     assert forced.returncode == 0 and forced.stdout == b"" and forced.stderr == b""
-    assert out.read_bytes() == written
+    assert read_bvh(out).frame_count == read_bvh(clips["basic"]).frame_count
+
+
+def test_every_writing_command_keeps_existing_outputs(clips, tmp_path, monkeypatch, capsysbinary):
+    out = tmp_path / "out.bvh"
+    out.write_bytes(b"keep me")
     for command in (["convert", str(clips["basic"])], ["cycle", str(clips["basic"])], ["synth"]):
-        refused = run(*command, "-o", str(out))
-        assert refused.returncode == 1 and b"--force" in refused.stderr, command
-        assert run(*command, "-o", str(out), "-f", "-q").returncode == 0, command
+        code, _, err = _main(monkeypatch, capsysbinary, *command, "-o", str(out))
+        assert code == 1 and b"--force" in err and out.read_bytes() == b"keep me", command
+        code, stdout, err = _main(monkeypatch, capsysbinary, *command, "-o", str(out), "-f", "-q")
+        assert code == 0 and stdout == err == b"" and out.read_bytes().startswith(b"HIERARCHY"), command
+        out.write_bytes(b"keep me")
     report = tmp_path / "report.json"
     report.write_text("{}")
-    kept = run("transfer", "--input", str(clips["basic"]), "--timing", str(clips["tired"]), "-o",
-               str(tmp_path / "new.bvh"), "--report", str(report))
-    assert kept.returncode == 1 and b"--report file" in kept.stderr and not (tmp_path / "new.bvh").exists()
-    missing = run("convert", str(clips["basic"]), "-o", str(tmp_path / "no" / "such" / "out.bvh"))
-    assert missing.returncode == 1 and b"does not exist" in missing.stderr and b"Errno" not in missing.stderr
-    folder = run("convert", str(clips["basic"]), "-o", str(tmp_path))
-    assert folder.returncode == 1 and b"is a folder" in folder.stderr
-    assert run("cycle", str(clips["basic"]), "-o", "/dev/null").returncode == 0  # devices are not files
+    code, _, err = _main(monkeypatch, capsysbinary, "transfer", "--input", str(clips["basic"]), "--timing",
+                         str(clips["tired"]), "-o", str(tmp_path / "new.bvh"), "--report", str(report))
+    assert code == 1 and b"--report file" in err and not (tmp_path / "new.bvh").exists()
+    code, _, err = _main(monkeypatch, capsysbinary, "convert", str(clips["basic"]), "-o",
+                         str(tmp_path / "no" / "such" / "out.bvh"))
+    assert code == 1 and b"the folder " in err and b"does not exist" in err and b"Errno" not in err
+    code, _, err = _main(monkeypatch, capsysbinary, "convert", str(clips["basic"]), "-o", str(tmp_path))
+    assert code == 1 and b"is a folder" in err
+    code, _, _ = _main(monkeypatch, capsysbinary, "cycle", str(clips["basic"]), "-o", "/dev/null")
+    assert code == 0  # a device is not a file to keep
+
+
+def test_a_usage_error_exits_2(tmp_path):
+    result = run("transfer", "--input", "in.bvh", "-o", "out.bvh", cwd=tmp_path)  # the issue's case: no --timing
+    assert result.returncode == 2 and b"usage error" in result.stderr and b"--timing" in result.stderr
 
 
 @pytest.mark.parametrize("args", [
@@ -122,17 +152,10 @@ def test_quiet_force_and_output_errors(clips, tmp_path):
     ["remote", "transfer", "--input", "IN", "--timing", "IN", "-o", "out.bvh"],  # no --server
     ["nonsense"],
 ])
-def test_every_usage_error_exits_2(args, clips, tmp_path):
+def test_every_usage_error_exits_2(args, clips, tmp_path, monkeypatch, capsysbinary):
+    monkeypatch.chdir(tmp_path)
     args = [str(clips["basic"]) if a == "IN" else a.replace("IN", str(clips["basic"])) for a in args]
-    result = run(*args, cwd=tmp_path)
-    assert result.returncode == 2, (args, result.stderr)
-    assert b"usage" in result.stderr and b"Traceback" not in result.stderr
+    code, _, err = _main(monkeypatch, capsysbinary, *args)
+    assert code == 2, (args, err)
+    assert b"usage" in err and b"Traceback" not in err
     assert not (tmp_path / "out.bvh").exists()
-
-
-def test_stdout_output_is_the_same_bvh_as_a_file(clips, tmp_path):
-    out = tmp_path / "cycle.bvh"
-    assert run("cycle", str(clips["basic"]), "-o", str(out)).returncode == 0
-    piped = run("cycle", str(clips["basic"]), "-o", "-")
-    assert piped.returncode == 0 and piped.stdout == out.read_bytes()
-    np.testing.assert_array_equal(read_bvh(piped.stdout).channels, read_bvh(out).channels)

@@ -3,13 +3,14 @@ from __future__ import annotations
 
 import asyncio
 import io
+import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from locomotion.bvh import read_bvh, write_bvh
+from locomotion.cli import main
 from locomotion.client import AsyncClient, Client, JobFailed, ProblemError
 from locomotion.synth import synth_walk
 
@@ -107,42 +108,41 @@ def test_async_client_runs_a_transfer(server, walks):
     assert read_bvh(data).frame_count > 0 and fractions[-1] == 1.0
 
 
-def test_remote_transfer_gives_what_the_local_transfer_gives(server, walks, tmp_path):
+def test_remote_transfer_gives_what_the_local_transfer_gives(server, walks, tmp_path, capsys):
     common = ["--input", str(walks["basic"]), "--timing", str(walks["tired"]), "--cycles", "2", "--no-scale"]
-    local = _cli("transfer", *common, "-o", str(tmp_path / "local.bvh"), "--report", str(tmp_path / "local.json"))
-    assert local.returncode == 0, local.stderr
+    assert main(["transfer", *common, "-o", str(tmp_path / "local.bvh"), "-q"]) == 0
     remote = _cli("remote", "transfer", "--server", server.url, *common, "-o", str(tmp_path / "remote.bvh"),
                   "--report", str(tmp_path / "remote.json"))
     assert remote.returncode == 0, remote.stderr
     assert b"transfer [" in remote.stderr  # the progress bar
-    np.testing.assert_allclose(read_bvh(tmp_path / "remote.bvh").channels, read_bvh(tmp_path / "local.bvh").channels,
-                               atol=1e-4)
-    again = _cli("remote", "transfer", "--server", server.url, *common, "-o", str(tmp_path / "remote.bvh"))
-    assert again.returncode == 1 and b"--force" in again.stderr
+    assert (tmp_path / "remote.bvh").read_bytes() == (tmp_path / "local.bvh").read_bytes()
+    assert json.loads((tmp_path / "remote.json").read_text())["cycles"] == 2
+    capsys.readouterr()
+    assert main(["remote", "transfer", "--server", server.url, *common, "-o", str(tmp_path / "remote.bvh")]) == 1
+    assert "--force" in capsys.readouterr().err
     piped = _cli("remote", "transfer", "--server", server.url, "--input", "-", "--timing", str(walks["tired"]),
                  "--cycles", "2", "--no-scale", "-o", "-", "-q", stdin=walks["basic"].read_bytes())
     assert piped.returncode == 0 and piped.stderr == b""
-    assert piped.stdout == (tmp_path / "remote.bvh").read_bytes()
+    assert piped.stdout == (tmp_path / "local.bvh").read_bytes()
 
 
-def test_remote_transfer_in_a_kept_session_with_clip_ids(server, walks, tmp_path):
+def test_remote_transfer_in_a_kept_session_with_clip_ids(server, walks, tmp_path, capsys):
     with Client.create_session(server.url) as api:
         tired = api.upload(walks["tired"])["id"]
-        result = _cli("remote", "transfer", "--server", server.url, "--session", api.session_id, "--token",
-                      api.token, "--input", str(walks["basic"]), "--timing", f"{tired}:1", "-o",
-                      str(tmp_path / "out.bvh"))
-        assert result.returncode == 0, result.stderr
+        assert main(["remote", "transfer", "--server", server.url, "--session", api.session_id, "--token", api.token,
+                     "--input", str(walks["basic"]), "--timing", f"{tired}:1", "-o", str(tmp_path / "out.bvh")]) == 0
         assert len(api.clips()) == 2 and len(api.jobs()) == 1  # the session is kept, with the uploaded input
         broken = tmp_path / "broken.bvh"
         broken.write_bytes(BROKEN)
-        failed = _cli("remote", "transfer", "--server", server.url, "--session", api.session_id, "--token",
-                      api.token, "--input", str(broken), "--timing", tired, "-o", str(tmp_path / "x.bvh"))
-        assert failed.returncode == 1 and b"422" in failed.stderr and b"(line 5)" in failed.stderr
-        assert b"Traceback" not in failed.stderr
-        half = _cli("remote", "transfer", "--server", server.url, "--session", api.session_id, "--input",
-                    str(walks["basic"]), "--timing", tired, "-o", str(tmp_path / "y.bvh"))
-        assert half.returncode == 1 and b"give both --session and --token" in half.stderr
+        capsys.readouterr()
+        assert main(["remote", "transfer", "--server", server.url, "--session", api.session_id, "--token",
+                     api.token, "--input", str(broken), "--timing", tired, "-o", str(tmp_path / "x.bvh")]) == 1
+        err = capsys.readouterr().err
+        assert "422" in err and "(line 5)" in err and "Traceback" not in err
+        assert main(["remote", "transfer", "--server", server.url, "--session", api.session_id, "--input",
+                     str(walks["basic"]), "--timing", tired, "-o", str(tmp_path / "y.bvh")]) == 1
+        assert "give both --session and --token" in capsys.readouterr().err
         api.delete_session()
-    unreachable = _cli("remote", "transfer", "--server", "http://127.0.0.1:9", "--input", str(walks["basic"]),
-                       "--timing", str(walks["tired"]), "-o", str(tmp_path / "z.bvh"))
-    assert unreachable.returncode == 1 and b"cannot reach the server" in unreachable.stderr
+    assert main(["remote", "transfer", "--server", "http://127.0.0.1:9", "--input", str(walks["basic"]),
+                 "--timing", str(walks["tired"]), "-o", str(tmp_path / "z.bvh")]) == 1
+    assert "cannot reach the server" in capsys.readouterr().err

@@ -15,6 +15,7 @@ import pytest
 from openapi_spec_validator import validate
 
 from locomotion.bvh import write_bvh
+from locomotion.cli import main
 from locomotion.synth import synth_walk
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -93,7 +94,6 @@ def test_a_generated_client_runs_a_transfer(server, generated, tmp_path):
     downloaded = result.payload.read()
 
     local = tmp_path / "local.bvh"
-    cli = subprocess.run([sys.executable, "-m", "locomotion.cli", "transfer", "--input", str(walk), "--timing",
-                          str(tired), "--cycles", "2", "-o", str(local), "-q"], capture_output=True, timeout=300)
-    assert cli.returncode == 0, cli.stderr
+    assert main(["transfer", "--input", str(walk), "--timing", str(tired), "--cycles", "2", "-o", str(local),
+                 "-q"]) == 0
     assert downloaded == local.read_bytes()
