@@ -90,6 +90,12 @@ def _problem(response: httpx.Response) -> ProblemError:
     return ProblemError(response.status_code, document)
 
 
+def _retryable(error: Exception) -> bool:
+    """A broken connection, or a retry that found its first try still being processed (409 in-use)."""
+    return isinstance(error, httpx.TransportError) or (
+        isinstance(error, ProblemError) and error.status == 409 and error.name == "idempotency-key-in-use")
+
+
 def _checked(response: httpx.Response) -> httpx.Response:
     if response.status_code >= 400:
         raise _problem(response)
@@ -237,8 +243,8 @@ class Client(_Operations):
         for attempt in range(RETRIES + 1):
             try:
                 return _checked(self.http.request(call.method, call.url, **call.options))
-            except httpx.TransportError:
-                if attempt == RETRIES:
+            except (httpx.TransportError, ProblemError) as error:
+                if attempt == RETRIES or not _retryable(error):
                     raise
                 time.sleep(0.5 * (attempt + 1))
         raise AssertionError("unreachable")
@@ -342,8 +348,8 @@ class AsyncClient(_Operations):
         for attempt in range(RETRIES + 1):
             try:
                 return _checked(await self.http.request(call.method, call.url, **call.options))
-            except httpx.TransportError:
-                if attempt == RETRIES:
+            except (httpx.TransportError, ProblemError) as error:
+                if attempt == RETRIES or not _retryable(error):
                     raise
                 await asyncio.sleep(0.5 * (attempt + 1))
         raise AssertionError("unreachable")
