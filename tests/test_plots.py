@@ -230,8 +230,8 @@ def test_cli_plots_a_clip(tmp_path, capsys):
     assert_png(target.read_bytes(), (700, 420))
     assert main(["plot", str(clip), "--kind", "warp", "-o", str(tmp_path / "w.png")]) == 1
     assert "unknown clip plot 'warp'" in capsys.readouterr().err
-    assert main(["plot", str(clip), "--kind", "gait", "-o", str(tmp_path / "g.jpg")]) == 1
-    assert main(["plot", "--kind", "gait", "-o", str(tmp_path / "g.png")]) == 1
+    assert main(["plot", str(clip), "--kind", "gait", "-o", str(tmp_path / "g.jpg")]) == 2  # usage errors exit 2
+    assert main(["plot", "--kind", "gait", "-o", str(tmp_path / "g.png")]) == 2
 
 
 @pytest.mark.realdata
@@ -251,5 +251,5 @@ def test_cli_plots_a_transfer_report_from_the_paths_it_names(shared_data, tmp_pa
     assert main(["synth", "--cycles", "1", "--fps", "30", "-o", str(short)]) == 0
     capsys.readouterr()
     assert main(["plot", "--report", str(report), "--kind", "upper-body", "--input", str(short),
-                 "-o", str(target)]) == 1
+                 "--force", "-o", str(target)]) == 1
     assert "is it the clip the report was made from?" in capsys.readouterr().err
