@@ -18,7 +18,7 @@ from urllib.parse import quote
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Body, Depends, FastAPI, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
@@ -32,9 +32,12 @@ from starlette.datastructures import UploadFile
 from . import __version__
 from .analysis import describe, parse_bvh, pipeline, user_errors
 from .config import Settings
+from .derived import DerivedFiles
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
 from .limits import BodyLimitMiddleware
+from .plots import plot_routes
+from .preview import install_cors, install_pages
 from .models import (Clip, ClipFromJob, ClipList, Health, Job, JobAccepted, JobList, JobReport,
                      JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
 from .problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
@@ -42,6 +45,9 @@ from .store import IN_FLIGHT, Store, new_id
 
 log = logging.getLogger("service")
 BVH_MEDIA_TYPE = "text/plain; charset=utf-8"
+BvhLayout = Annotated[Literal["source", "rotations"], Query(
+    description="source: the channels as stored; rotations: the root with 6 channels and OFFSET 0, the other joints "
+                "with rotations only (what three.js's BVHLoader, Blender and bvhio all read alike)")]
 _BVH_EXAMPLE = ("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 90 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation "
                 "Xrotation Yrotation\n  ...\n}\nMOTION\nFrames: 120\nFrame Time: 0.0333333\n0 90 0 0 0 0 ...\n")
 
@@ -204,6 +210,7 @@ class Context:
     runner: JobRunner
     examples: list[ExampleClip] = field(default_factory=list)
     lock_file: Any = None
+    derived: Any = None  # DerivedFiles: plots and BVH layouts, made once in the render process
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -211,6 +218,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     store = Store(settings.db_path, settings.sessions_dir)
     ctx = Context(settings, store, JobRunner(settings, store))
+    ctx.derived = DerivedFiles(settings, store)
     limits = bvh_limits(settings)
 
     @contextlib.asynccontextmanager
@@ -236,6 +244,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             task.cancel()
             ctx.runner.shutdown()
+            ctx.derived.shutdown()
             ctx.lock_file.close()
 
     def cleanup() -> None:
@@ -264,9 +273,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     "Every error is an RFC 9457 problem document (application/problem+json).",
         lifespan=lifespan,
         generate_unique_id_function=lambda route: route.name,
+        docs_url=None, redoc_url=None,  # served from the package by install_pages (offline)
     )
     app.add_middleware(BodyLimitMiddleware, limit=settings.max_upload_bytes)
+    install_cors(app, settings.cors_origins)
     install_handlers(app)
+    install_pages(app)
     app.state.context = ctx
     bearer = HTTPBearer(auto_error=False, description="the `token` from POST /v1/sessions")
 
@@ -440,9 +452,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @api.get("/sessions/{sid}/clips/{cid}/bvh", tags=["clips"], summary="Download a clip's BVH",
              response_class=FileResponse, responses={**bvh_response("The BVH file"), **problems(401, 404, 422)})
-    async def get_clip_bvh(session: SessionRow, cid: str) -> Response:
+    async def get_clip_bvh(session: SessionRow, cid: str, layout: BvhLayout = "source") -> Response:
         row = clip_row(session["id"], cid)
-        return bvh_file(store.clip_path(session["id"], cid), f"{row['name']}.bvh")
+        path = await ctx.derived.bvh_in_layout(store.clip_path(session["id"], cid), session["id"], cid, row["name"],
+                                               layout)
+        return bvh_file(path, f"{row['name']}.bvh")
 
     @api.patch("/sessions/{sid}/clips/{cid}/keytimes", tags=["clips"], summary="Override a clip's key times",
                description="Replace the detected stances (SS, MS, ES per foot, in frames); the phases and the "
@@ -467,6 +481,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def delete_clip(session: SessionRow, cid: str) -> Response:
         clip_row(session["id"], cid)
         store.delete_clip(session["id"], cid)
+        ctx.derived.forget(session["id"], cid)
         return Response(status_code=204)
 
     @api.post("/sessions/{sid}/jobs", tags=["jobs"], status_code=202, summary="Start a job",
@@ -493,6 +508,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             except (ScheduleError, *user_errors()) as error:
                 raise _invalid(["body", "schedule"], str(error)) from None
         run["options"] = {k: v for k, v in job.options().items() if v is not None}
+        run["layout"] = job.layout or "source"
         named = [job.input] + [s["clip"] for s in sources] + run.get("timing_clips", [])
         for clip_id in dict.fromkeys(named):
             clip_row(session_id, clip_id)
@@ -530,11 +546,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @api.get("/sessions/{sid}/jobs/{jid}/result", tags=["jobs"], summary="Download a job's result BVH",
              response_class=FileResponse, responses={**bvh_response("The result BVH"), **problems(401, 404, 409, 422)})
-    def get_job_result(session: SessionRow, jid: str) -> FileResponse:
+    async def get_job_result(session: SessionRow, jid: str, layout: BvhLayout = "source") -> FileResponse:
         row = finished_job(session["id"], jid)
         path = store.result_path(session["id"], jid)
         if not path.is_file():
             raise ApiError("not-found", f"the result file of job {jid} is missing")
+        path = await ctx.derived.bvh_in_layout(path, session["id"], jid, row["result_name"] or jid, layout)
         return bvh_file(path, f"{row['result_name'] or jid}.bvh")
 
     @api.get("/sessions/{sid}/jobs/{jid}/report", tags=["jobs"], summary="Get a job's report",
@@ -557,6 +574,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return job_document(row)
 
     app.include_router(api)
+    app.include_router(plot_routes(ctx, SessionRow, problems))
 
     def openapi() -> dict:
         if app.openapi_schema is None:

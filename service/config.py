@@ -32,6 +32,7 @@ class Settings:
     max_frames: int = 1_000_000
     examples: bool = True            # bundle the example library at all
     examples_dir: Path | None = None  # where the generated examples live (default: data_dir/examples)
+    cors_origins: str = ""           # comma-separated origins (or *) allowed to call the API; empty: CORS off
 
     @classmethod
     def from_env(cls, data_dir: str | os.PathLike | None = None, **overrides) -> "Settings":
@@ -43,6 +44,8 @@ class Settings:
                 continue
             if f.name in ("data_dir", "examples_dir"):
                 values[f.name] = Path(raw)
+            elif f.name == "cors_origins":
+                values[f.name] = raw
             elif f.name == "examples":
                 values[f.name] = raw.strip().lower() not in ("0", "false", "no", "off")
             else:

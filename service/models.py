@@ -7,6 +7,11 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 ClipId = Annotated[str, Field(min_length=1, max_length=64, examples=["c_3f9a01b2c4d5e6f7"])]
+BvhLayout = Literal["source", "rotations"]
+ResultLayout = Annotated[BvhLayout | None, Field(description="BVH layout of the result: source (the input's channels, "
+                                                             "the default) or rotations (root 6 channels, OFFSET 0; "
+                                                             "other joints rotations only: three.js, Blender and "
+                                                             "bvhio read it alike)")]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 Origin = Literal["upload", "example", "job"]
 
@@ -242,6 +247,7 @@ class CycleJob(BaseModel):
     input: ClipId
     repeat: int = Field(1, ge=1, le=1000, description="copies of the cycle laid end to end")
     start_stance: int | None = Field(None, ge=0, le=10000, description="index of the stance the cycle starts at")
+    layout: ResultLayout = None
 
     def options(self) -> dict:
         return {"repeat": self.repeat, "start_stance": self.start_stance}
@@ -268,6 +274,7 @@ class TransferJob(BaseModel):
     stretch: dict[str, Annotated[float, Field(gt=0, le=100)]] | None = Field(
         None, description="phase edits: phase -> duration factor, e.g. {\"MS-ES\": 1.5}")
     fps: float | None = Field(None, gt=0, le=1000, description="output frame rate (default: the input's)")
+    layout: ResultLayout = None
 
     @model_validator(mode="after")
     def _something_to_do(self) -> "TransferJob":
@@ -306,6 +313,7 @@ class SynthesizeJob(BaseModel):
     end: Literal["finish", "trim"] = Field("finish", description="finish the last cycle, or trim at the path end")
     handover: float | None = Field(None, ge=0, le=10, description="blend window between timing sources, seconds "
                                                                  "(default 0.25)")
+    layout: ResultLayout = None
 
     def options(self) -> dict:
         return {"foot_lock": self.foot_lock, "end": self.end, "handover": self.handover}

@@ -26,6 +26,9 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "clip-limit": (409, "The session holds the maximum number of clips"),
     "job-not-finished": (409, "The job has no result"),
     "job-finished": (409, "The job has already finished"),
+    "unknown-plot": (404, "No such plot kind"),
+    "plot-needs-report": (422, "This plot needs a job's report"),
+    "plot-unavailable": (422, "The plot cannot be made"),
     "internal-error": (500, "Internal server error"),
 }
 

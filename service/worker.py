@@ -13,9 +13,10 @@ import os
 import signal
 import threading
 import time
+import warnings
 from pathlib import Path
 
-from locomotion.bvh import BvhLimits, read_bvh, write_bvh
+from locomotion.bvh import BvhLayoutWarning, BvhLimits, read_bvh, write_bvh
 from locomotion.skeleton import Motion
 
 from .analysis import jsonable, pipeline, user_errors, with_clip_meta
@@ -139,7 +140,11 @@ def run_job(db_path: str, sessions_dir: str, job_id: str, limits: dict) -> str:
     progress = Progress(store, job_id)
     try:
         motion, report = _execute(store, session_id, kind, params, progress, BvhLimits(**limits))
-        text = write_bvh(motion)
+        with warnings.catch_warnings(record=True) as layout_notes:
+            warnings.simplefilter("always", BvhLayoutWarning)
+            text = write_bvh(motion, layout=params["run"].get("layout", "source"))
+        if layout_notes:  # joints that keep moving position channels in the rotations layout
+            report = {**report, "layout_warnings": [str(note.message) for note in layout_notes]}
         result = store.result_path(session_id, job_id)
         store.write_file(result, text.encode("utf-8"))
         done = db.execute(

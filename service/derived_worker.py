@@ -1,0 +1,74 @@
+"""Code that runs in the service's render process: plots and BVH in another layout, written to files.
+
+The API process hands over file paths and plain data; the answer is the written file's path, or
+the message of a user-facing error (a plot that cannot be made for this clip or report).
+"""
+from __future__ import annotations
+
+import os
+import secrets
+import warnings
+from pathlib import Path
+
+from locomotion.bvh import BvhLimits, read_bvh, write_bvh
+from locomotion.skeleton import Motion
+
+from .analysis import pipeline, user_errors, with_clip_meta
+
+
+def _write(target: Path, data: bytes) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    temporary = target.with_suffix(f".tmp-{secrets.token_hex(4)}")
+    temporary.write_bytes(data)
+    os.replace(temporary, target)
+
+
+def _motion(spec: dict, limits: dict) -> Motion:
+    """The clip a spec names: {"path", "name", "roles" (or None), "stances" (or None)}."""
+    motion = read_bvh(spec["path"], BvhLimits(**limits))
+    motion = Motion(motion.skeleton, motion.frame_time, motion.channels, name=spec["name"])
+    return with_clip_meta(motion, spec.get("roles"), spec.get("stances"))
+
+
+def _user_error_types() -> tuple[type[BaseException], ...]:
+    return (*user_errors(), ValueError)
+
+
+def render_clip_plot(clip: dict, kind: str, fmt: str, size: tuple[int, int], target: str,
+                     limits: dict) -> str | None:
+    """Plot `kind` of one clip (its analysis made here) into `target`; None, or why it cannot be made."""
+    from locomotion import plots
+    try:
+        motion = _motion(clip, limits)
+        analysis = pipeline().analyse(motion)
+        data = plots.render_clip_plot(motion, analysis, kind, fmt, clip["name"], size=tuple(size))
+    except _user_error_types() as error:
+        return str(error)
+    _write(Path(target), data)
+    return None
+
+
+def render_report_plot(report: dict, clips: dict[str, dict], kind: str, fmt: str, size: tuple[int, int],
+                       target: str, limits: dict) -> str | None:
+    """Plot `kind` of a job's report with its clips (input, source(s), output) into `target`."""
+    from locomotion import plots
+    try:
+        motions = {role: _motion(spec, limits) for role, spec in clips.items()}
+        data = plots.render_report_plot(report, motions, kind, fmt, size=tuple(size))
+    except _user_error_types() as error:
+        return str(error)
+    _write(Path(target), data)
+    return None
+
+
+def convert_layout(source: str, name: str, layout: str, target: str, limits: dict) -> str | None:
+    """Rewrite a BVH file in `layout` (see locomotion.bvh.LAYOUTS) into `target`."""
+    try:
+        motion = read_bvh(source, BvhLimits(**limits))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # joints that keep position channels are still right
+            text = write_bvh(Motion(motion.skeleton, motion.frame_time, motion.channels, name=name), layout=layout)
+    except _user_error_types() as error:
+        return str(error)
+    _write(Path(target), text.encode("utf-8"))
+    return None

@@ -1,0 +1,128 @@
+"""Plot routes: GET .../clips/{cid}/plots/{kind}.{png,svg} and .../jobs/{jid}/plots/{kind}.{png,svg}.
+
+A plot is rendered once in the render process (service.derived), kept with the clip or job and
+served with an ETag; `If-None-Match` gets a 304. `locomotion.plots` (matplotlib) is imported by
+the render process only, so the kinds are listed here and checked against the library by a test.
+"""
+
+import json
+import sqlite3
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Query, Request, Response
+
+from . import __version__ as library_version
+from . import derived_worker
+from .derived import etag_matches, version_of
+from .problems import ApiError
+
+CLIP_KINDS = ("gait", "curves")
+REPORT_KINDS = ("phases", "upper-body", "warp", "path", "quality")
+MEDIA_TYPES = {"png": "image/png", "svg": "image/svg+xml"}
+Format = Literal["png", "svg"]
+Width = Annotated[int, Query(ge=240, le=4000, description="image width in pixels")]
+Height = Annotated[int, Query(ge=160, le=4000, description="image height in pixels")]
+
+
+def _image_responses() -> dict:
+    svg = '<svg xmlns="http://www.w3.org/2000/svg" width="960" height="540" viewBox="0 0 720 405">...</svg>'
+    return {200: {"description": "The plot", "content": {
+                      "image/png": {"schema": {"type": "string", "format": "binary"}, "example": "(PNG image bytes)"},
+                      "image/svg+xml": {"schema": {"type": "string"}, "example": svg}},
+                  "headers": {"ETag": {"description": "the plot's entity tag", "schema": {"type": "string"}}}},
+            304: {"description": "Not modified (the If-None-Match tag is current)"}}
+
+
+def _image(path, etag: str, fmt: str) -> Response:
+    return Response(path.read_bytes(), media_type=MEDIA_TYPES[fmt],
+                    headers={"ETag": etag, "Cache-Control": "private, no-cache"})
+
+
+def plot_routes(ctx: Any, session: Any, problems: Any) -> APIRouter:
+    """The plot routes, on the app's context (store, settings, derived files) and its session dependency."""
+    router = APIRouter(prefix="/v1", tags=["plots"])
+    store = ctx.store
+
+    def clip_spec(session_id: str, clip_id: str) -> dict | None:
+        row = store.get_clip(session_id, clip_id)
+        path = store.clip_path(session_id, clip_id)
+        if row is None or not path.is_file():
+            return None
+        return {"path": str(path), "name": row["name"], "roles": json.loads(row["roles"]) if row["roles"] else None,
+                "stances": json.loads(row["stances"]) if row["stances"] else None}
+
+    async def serve(request: Request, session_id: str, owner_id: str, kind: str, fmt: str, size: tuple[int, int],
+                    depends_on: tuple, render: tuple) -> Response:
+        version = version_of(library_version, kind, fmt, size, *depends_on)
+        etag = f'"{owner_id}-{kind}-{version}"'
+        target = ctx.derived.folder(session_id, owner_id) / f"plot-{kind}-{size[0]}x{size[1]}-{version}.{fmt}"
+        if etag_matches(request.headers.get("if-none-match"), etag) and target.is_file():
+            return Response(status_code=304, headers={"ETag": etag, "Cache-Control": "private, no-cache"})
+        path = await ctx.derived.make(target, *render)
+        return _image(path, etag, fmt)
+
+    @router.get("/sessions/{sid}/clips/{cid}/plots/{kind}.{fmt}", summary="A plot of a clip's analysis",
+                description=f"Kinds: {', '.join(CLIP_KINDS)} (gait diagram; ankle and toe heights and speeds "
+                            f"with the key times). A job's report kinds ({', '.join(REPORT_KINDS)}) are under "
+                            ".../jobs/{jid}/plots/. Rendered once and kept; send the ETag back as If-None-Match "
+                            "for a 304.",
+                response_class=Response, responses={**_image_responses(), **problems(401, 404, 422)})
+    async def clip_plot(request: Request, row: session, cid: str, kind: str, fmt: Format,
+                        width: Width = 960, height: Height = 540) -> Response:
+        session_id = row["id"]
+        if kind in REPORT_KINDS:
+            raise ApiError("plot-needs-report", f"the {kind!r} plot is drawn from a transfer or synthesize report: "
+                           f"ask for /v1/sessions/{session_id}/jobs/<job id>/plots/{kind}.{fmt}")
+        if kind not in CLIP_KINDS:
+            raise ApiError("unknown-plot", f"no plot kind {kind!r} for a clip; the kinds are {', '.join(CLIP_KINDS)}")
+        clip = store.get_clip(session_id, cid)
+        spec = clip_spec(session_id, cid)
+        if clip is None or spec is None:
+            raise ApiError("not-found", f"no clip {cid} in this session")
+        return await serve(request, session_id, cid, kind, fmt, (width, height),
+                           (clip["analysis"], clip["roles"], clip["stances"]),
+                           (derived_worker.render_clip_plot, spec, kind, fmt, (width, height)))
+
+    @router.get("/sessions/{sid}/jobs/{jid}/plots/{kind}.{fmt}", summary="A plot of a job's result",
+                description=f"Kinds: {', '.join(REPORT_KINDS)} (from the job's report and its clips: phase shares "
+                            "of input, source and output; upper-body rotation curves with shift and scale; output "
+                            "time against input time; the path from above; the naturalness measures), and "
+                            f"{', '.join(CLIP_KINDS)} of the output. Rendered once and kept; ETag'd.",
+                response_class=Response, responses={**_image_responses(), **problems(401, 404, 409, 422)})
+    async def job_plot(request: Request, row: session, jid: str, kind: str, fmt: Format,
+                       width: Width = 960, height: Height = 540) -> Response:
+        session_id = row["id"]
+        if kind not in CLIP_KINDS + REPORT_KINDS:
+            raise ApiError("unknown-plot", f"no plot kind {kind!r}; the kinds are "
+                           f"{', '.join(CLIP_KINDS + REPORT_KINDS)}")
+        job = finished(session_id, jid)
+        output = {"path": str(store.result_path(session_id, jid)), "name": job["result_name"] or jid,
+                  "roles": None, "stances": None}
+        if not store.result_path(session_id, jid).is_file():
+            raise ApiError("not-found", f"the result file of job {jid} is missing")
+        if kind in CLIP_KINDS:
+            render = (derived_worker.render_clip_plot, output, kind, fmt, (width, height))
+        else:
+            report = json.loads(job["report"] or "{}")
+            render = (derived_worker.render_report_plot, report, job_clips(session_id, job, output), kind, fmt,
+                      (width, height))
+        return await serve(request, session_id, jid, kind, fmt, (width, height), (jid,), render)
+
+    def finished(session_id: str, job_id: str) -> sqlite3.Row:
+        job = store.get_job(session_id, job_id)
+        if job is None:
+            raise ApiError("not-found", f"no job {job_id} in this session")
+        if job["status"] != "succeeded":
+            raise ApiError("job-not-finished", f"job {job_id} is {job['status']}; its plots are there once it "
+                           "succeeded")
+        return job
+
+    def job_clips(session_id: str, job: sqlite3.Row, output: dict) -> dict[str, dict]:
+        """The clips of a job's report: input, source (the first timing source), output; deleted ones left out."""
+        run = json.loads(job["params"])["run"]
+        sources = [entry["clip"] for entry in run.get("timing", [])] + list(run.get("timing_clips", []))
+        clips = {"input": clip_spec(session_id, run["input"]),
+                 "source": clip_spec(session_id, sources[0]) if sources else None, "output": output}
+        return {role: spec for role, spec in clips.items() if spec is not None}
+
+    return router

@@ -1,0 +1,210 @@
+"""The preview page in a real browser (Debian's headless Chromium via selenium), with the outside network cut.
+
+Skips without chromium, chromium-driver or selenium; fails instead under LOCOMOTION_REQUIRE_BROWSER=1
+(.ci/run sets it once the browser works). Screenshots go to the test's tmp dir and, when
+LOCOMOTION_SCREENSHOTS names a folder, there too.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import importlib.util
+
+import httpx
+import pytest
+
+from browser_support import console_errors, missing_browser, require_browser, start_chromium, wait_for
+
+pytestmark = pytest.mark.realdata
+HAS_PLOTS = importlib.util.find_spec("locomotion.plots") is not None  # until the plots land from issue-12a
+
+
+def _console_errors(driver) -> list[str]:
+    errors = console_errors(driver)
+    return errors if HAS_PLOTS else [e for e in errors if "/plots/" not in e]
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    reason = missing_browser()
+    if reason:
+        if require_browser():
+            pytest.fail(reason + " (LOCOMOTION_REQUIRE_BROWSER is set)")
+        pytest.skip(reason)
+    driver = start_chromium(tmp_path_factory.mktemp("chromium-profile"))
+    driver.set_script_timeout(30)
+    yield driver
+    driver.quit()
+
+
+@pytest.fixture(scope="module")
+def screens(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("screens")
+    copies = os.environ.get("LOCOMOTION_SCREENSHOTS")
+
+    def shoot(driver, name: str) -> Path:
+        path = folder / f"{name}.png"
+        driver.save_screenshot(str(path))
+        if copies:
+            Path(copies).mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, Path(copies) / path.name)
+        return path
+
+    return shoot
+
+
+@pytest.fixture(scope="module")
+def page(browser, start_server, shared_data):
+    """The page open on a fresh server, with a session created from the page."""
+    server = start_server()
+    browser.get(server.url + "/")
+    wait_for(browser, "return window.preview && window.preview.state.ready")
+    return browser, server
+
+
+def _state(driver, expression: str):
+    return driver.execute_script(f"return window.preview.state.{expression}")
+
+
+def _api(driver, server):
+    session = driver.execute_script("return JSON.parse(sessionStorage.getItem('locomotion.session'))")
+    return session["id"], httpx.Client(base_url=server.url, headers={"Authorization": f"Bearer {session['token']}"},
+                                       timeout=30)
+
+
+def _upload(driver, path: Path) -> None:
+    before = _state(driver, "clips.length")
+    driver.find_element("id", "file-input").send_keys(str(path))
+    wait_for(driver, f"return window.preview.state.clips.length > {before}")
+
+
+def _play_clip(driver, name: str) -> None:
+    driver.execute_script("""const clip = window.preview.state.clips.find((c) => c.name === arguments[0]);
+        document.querySelector(`li[data-clip="${clip.id}"] .play-clip`).click();""", name)
+    wait_for(driver, f"const v = window.preview.state.view; return v && v.name === {json.dumps(name)} "
+                     "&& window.preview.state.player.jointCount > 0")
+
+
+def test_page_loads_without_console_errors_and_creates_a_session(page, screens):
+    driver, server = page
+    assert _console_errors(driver) == []
+    assert driver.find_element("id", "session-panel").is_displayed()
+    screens(driver, "preview-start")
+    driver.find_element("id", "with-examples").click()  # a session without the example library
+    driver.find_element("id", "create-session").click()
+    session_id = wait_for(driver, "return window.preview.state.session && window.preview.state.session.id")
+    saved = driver.execute_script("return JSON.parse(sessionStorage.getItem('locomotion.session'))")
+    assert saved["id"] == session_id and len(saved["token"]) > 20
+    assert saved["token"] not in driver.current_url
+    assert httpx.get(f"{server.url}/v1/sessions/{session_id}",
+                     headers={"Authorization": f"Bearer {saved['token']}"}).json()["clips"] == 0
+    assert _console_errors(driver) == []
+
+
+def test_an_uploaded_clip_plays_with_its_joints_frames_and_key_times(page, shared_data, screens):
+    driver, server = page
+    _upload(driver, shared_data / "bandai" / "walk_tired_001.bvh")
+    session_id, client = _api(driver, server)
+    clips = client.get(f"/v1/sessions/{session_id}/clips").json()["items"]
+    assert [c["name"] for c in clips] == ["walk_tired_001"]
+    clip = client.get(f"/v1/sessions/{session_id}/clips/{clips[0]['id']}").json()
+    _play_clip(driver, "walk_tired_001")
+    player = _state(driver, "player")
+    assert player["jointCount"] == clip["joints"] == 22
+    assert player["frames"] == clip["frames"] and abs(player["fps"] - clip["fps"]) < 1e-3
+    assert player["actors"][0]["footprints"] == len(clip["analysis"]["stances"])
+    first = _state(driver, "player.frame")
+    wait_for(driver, f"return window.preview.state.player.frame !== {first}", timeout=10)
+    renders = _state(driver, "player.renders")
+    wait_for(driver, f"return window.preview.state.player.renders > {renders}", timeout=10)
+
+    marks = driver.execute_script("""return [...document.querySelectorAll('#timeline .keymark')].map(
+        (m) => [m.dataset.foot, m.dataset.key, Number(m.dataset.frame)]);""")
+    expected = [[s["foot"], key.upper(), s[key]] for s in clip["analysis"]["stances"] for key in ("ss", "ms", "es")]
+    assert sorted(marks) == sorted(expected)
+    phases = driver.execute_script("return document.querySelectorAll('#timeline .phase').length")
+    assert phases >= len(clip["analysis"]["stances"])
+
+    driver.find_element("id", "play").click()  # pause, then scrub to a key time
+    target = clip["analysis"]["stances"][2]["ms"]
+    box = driver.execute_script("const b = document.querySelector('#timeline').getBoundingClientRect(); "
+                                "return [b.width, b.height];")
+    driver.execute_script("window.preview.stage.seekFrame(arguments[0]);", target)
+    assert _state(driver, "player.frame") == target
+    assert box[0] > 500
+    wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 2", timeout=60)
+    assert _state(driver, "plots") == {"gait": "ok", "curves": "ok"} or not HAS_PLOTS
+    screens(driver, "preview-clip")
+    assert _state(driver, "errors") == []
+    assert _console_errors(driver) == []
+
+
+def test_a_transfer_started_from_the_page_finishes_and_its_output_plays(page, shared_data, screens):
+    driver, server = page
+    _upload(driver, shared_data / "bandai" / "walk_normal_001.bvh")
+    ids = {c["name"]: c["id"] for c in _state(driver, "clips")}
+    driver.execute_script("""
+        document.querySelector('#transfer-form select[name=input]').value = arguments[0];
+        document.querySelector('#sources select').value = arguments[1];
+        const slider = document.querySelector('#stretch input[data-phase="MS-ES"]');
+        slider.value = "1.2"; slider.dispatchEvent(new Event('input'));""", ids["walk_normal_001"], ids["walk_tired_001"])
+    request = driver.execute_script("return window.preview.transferRequest()")
+    assert request["timing"] == [{"clip": ids["walk_tired_001"], "weight": 1}]
+    assert request["stretch"] == {"MS-ES": 1.2} and request["method"] == "ratio"
+    driver.find_element("css selector", "#transfer-form button[type=submit]").click()
+    wait_for(driver, "const j = window.preview.state.job; return j && j.status === 'succeeded' "
+                     "&& window.preview.state.view.kind === 'job'", timeout=120)
+    player = _state(driver, "player")
+    assert [a["role"] for a in player["actors"]] == ["input", "source", "output"]
+    assert all(a["jointCount"] == 22 for a in player["actors"])
+    session_id, client = _api(driver, server)
+    job_id = _state(driver, "job.id")
+    report = client.get(f"/v1/sessions/{session_id}/jobs/{job_id}/report").json()
+    assert player["actors"][2]["frames"] == report["output_frames"]
+    first = _state(driver, "player.actors[2].frame")
+    wait_for(driver, f"return window.preview.state.player.actors[2].frame !== {first}", timeout=10)
+    marks = driver.execute_script("return document.querySelectorAll('#timeline .keymark').length")
+    assert marks == len(report["output_keytimes"])
+    wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 5", timeout=120)
+    plots = _state(driver, "plots")
+    assert {"gait", "phases", "upper-body", "warp", "path"} <= set(plots), plots
+    assert set(plots.values()) == {"ok"} or not HAS_PLOTS, plots
+    driver.execute_script("document.querySelector('#layout').value = 'overlay'; "
+                          "document.querySelector('#layout').dispatchEvent(new Event('change'));")
+    screens(driver, "preview-transfer")
+    if report.get("quality"):
+        assert driver.find_elements("css selector", "#quality table tr")
+    assert _state(driver, "errors") == []
+    assert _console_errors(driver) == []
+
+
+def test_the_page_used_nothing_but_the_server_and_the_outside_is_cut(page):
+    driver, server = page
+    resources = driver.execute_script("return performance.getEntriesByType('resource').map((r) => r.name)")
+    assert resources and all(url.startswith(server.url) or url.startswith(("blob:", "data:")) for url in resources), \
+        [u for u in resources if not u.startswith(server.url)]
+    outcome = driver.execute_async_script("""const done = arguments[arguments.length - 1];
+        fetch('http://example.com/').then(() => done('reached'), (e) => done('blocked'));""")
+    assert outcome == "blocked"
+
+
+@pytest.mark.parametrize("path, ready", [
+    ("/docs", "return document.querySelectorAll('.opblock').length"),
+    ("/redoc", "return document.querySelectorAll('[data-section-id]').length"),
+])
+def test_the_api_docs_render_offline(page, screens, path, ready):
+    driver, server = page
+    console_errors(driver)
+    driver.get(server.url + path)
+    count = wait_for(driver, ready, timeout=60)
+    assert count >= 10
+    time.sleep(0.2)
+    screens(driver, f"docs{path.replace('/', '-')}")
+    # ReDoc's bundle always asks for its "API docs by Redocly" logo from its CDN (no option turns it off);
+    # cut off, the image fails and ReDoc hides it. Nothing else may fail.
+    errors = [e for e in console_errors(driver) if not e.startswith("https://cdn.redoc.ly/redoc/logo-mini.svg ")]
+    assert errors == []
