@@ -1,8 +1,10 @@
 """Files the service derives from a clip or a job (plots, BVH in another layout), made once and kept.
 
-They are made in a small process pool of their own (never on the event loop, and not in the job
-pool, so a long transfer does not hold up a plot), written under `sessions/<sid>/derived/<id>/`
-and served from there afterwards. Two requests for the same missing file share one render.
+Plots are made in a small process pool of their own (never on the event loop, and not in the job
+pool, so a long transfer does not hold up a plot); a BVH layout conversion (parse and write, some
+15 ms for a 200-frame clip) runs in the thread pool, which starts no process. Files are written under
+`sessions/<sid>/derived/<id>/` and served from there afterwards. Two requests for the same missing
+file share one render.
 """
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
+
+from starlette.concurrency import run_in_threadpool
 
 from . import derived_worker, worker
 from .config import Settings
@@ -73,7 +77,7 @@ class DerivedFiles:
             return self._pool
 
     async def make(self, target: Path, function: Callable[..., str | None], *args,
-                   problem: str = "plot-unavailable") -> Path:
+                   problem: str = "plot-unavailable", in_thread: bool = False) -> Path:
         """`target`, rendering it first with function(*args, str(target), limits) when it is missing.
 
         A returned message is a user-facing reason the file cannot be made: a 422 `problem`.
@@ -82,7 +86,9 @@ class DerivedFiles:
             return target
         pending = self._pending.get(target)
         if pending is None:
-            pending = asyncio.ensure_future(self._render(target, function, args))
+            job = (run_in_threadpool(function, *args, str(target), self.limits) if in_thread
+                   else self._render(target, function, args))
+            pending = asyncio.ensure_future(job)
             self._pending[target] = pending
             pending.add_done_callback(lambda _: self._pending.pop(target, None))
         message = await asyncio.shield(pending)
@@ -111,7 +117,7 @@ class DerivedFiles:
             raise ApiError("not-found", f"the BVH file of {name} is missing from the data directory")
         target = self.folder(session_id, owner_id) / f"{layout}.bvh"
         return await self.make(target, derived_worker.convert_layout, str(source), name, layout,
-                               problem="invalid-bvh")
+                               problem="invalid-bvh", in_thread=True)
 
     def shutdown(self) -> None:
         with self._lock:

@@ -1,4 +1,5 @@
-"""Code that runs in the service's render process: plots and BVH in another layout, written to files.
+"""Code that makes the service's derived files: plots (in the render process) and BVH in another layout
+(in the thread pool), written to files.
 
 The API process hands over file paths and plain data; the answer is the written file's path, or
 the message of a user-facing error (a plot that cannot be made for this clip or report).

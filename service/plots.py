@@ -16,16 +16,17 @@ from . import derived_worker
 from .derived import etag_matches, version_of
 from .problems import ApiError
 
-CLIP_KINDS = ("gait", "curves")
-REPORT_KINDS = ("phases", "upper-body", "warp", "path", "quality")
+CLIP_KINDS = ("gait", "curves", "path")
+REPORT_KINDS = ("gait", "curves", "phases", "upper-body", "warp", "path", "quality")
+REPORT_ONLY = tuple(kind for kind in REPORT_KINDS if kind not in CLIP_KINDS)
 MEDIA_TYPES = {"png": "image/png", "svg": "image/svg+xml"}
 Format = Literal["png", "svg"]
-Width = Annotated[int, Query(ge=240, le=4000, description="image width in pixels")]
-Height = Annotated[int, Query(ge=160, le=4000, description="image height in pixels")]
+Width = Annotated[int, Query(ge=200, le=4000, description="image width in pixels")]
+Height = Annotated[int, Query(ge=200, le=4000, description="image height in pixels")]
 
 
 def _image_responses() -> dict:
-    svg = '<svg xmlns="http://www.w3.org/2000/svg" width="960" height="540" viewBox="0 0 720 405">...</svg>'
+    svg = '<svg xmlns="http://www.w3.org/2000/svg" width="1000" height="600" viewBox="0 0 720 432">...</svg>'
     return {200: {"description": "The plot", "content": {
                       "image/png": {"schema": {"type": "string", "format": "binary"}, "example": "(PNG image bytes)"},
                       "image/svg+xml": {"schema": {"type": "string"}, "example": svg}},
@@ -63,14 +64,14 @@ def plot_routes(ctx: Any, session: Any, problems: Any) -> APIRouter:
 
     @router.get("/sessions/{sid}/clips/{cid}/plots/{kind}.{fmt}", summary="A plot of a clip's analysis",
                 description=f"Kinds: {', '.join(CLIP_KINDS)} (gait diagram; ankle and toe heights and speeds "
-                            f"with the key times). A job's report kinds ({', '.join(REPORT_KINDS)}) are under "
-                            ".../jobs/{jid}/plots/. Rendered once and kept; send the ETag back as If-None-Match "
-                            "for a 304.",
+                            "with the key times; the path from above with the footprints). The kinds drawn from a "
+                            f"job's report ({', '.join(REPORT_ONLY)}) are under .../jobs/{{jid}}/plots/. Rendered "
+                            "once and kept; send the ETag back as If-None-Match for a 304.",
                 response_class=Response, responses={**_image_responses(), **problems(401, 404, 422)})
     async def clip_plot(request: Request, row: session, cid: str, kind: str, fmt: Format,
-                        width: Width = 960, height: Height = 540) -> Response:
+                        width: Width = 1000, height: Height = 600) -> Response:
         session_id = row["id"]
-        if kind in REPORT_KINDS:
+        if kind in REPORT_ONLY:
             raise ApiError("plot-needs-report", f"the {kind!r} plot is drawn from a transfer or synthesize report: "
                            f"ask for /v1/sessions/{session_id}/jobs/<job id>/plots/{kind}.{fmt}")
         if kind not in CLIP_KINDS:
@@ -84,28 +85,25 @@ def plot_routes(ctx: Any, session: Any, problems: Any) -> APIRouter:
                            (derived_worker.render_clip_plot, spec, kind, fmt, (width, height)))
 
     @router.get("/sessions/{sid}/jobs/{jid}/plots/{kind}.{fmt}", summary="A plot of a job's result",
-                description=f"Kinds: {', '.join(REPORT_KINDS)} (from the job's report and its clips: phase shares "
-                            "of input, source and output; upper-body rotation curves with shift and scale; output "
-                            "time against input time; the path from above; the naturalness measures), and "
-                            f"{', '.join(CLIP_KINDS)} of the output. Rendered once and kept; ETag'd.",
+                description=f"Kinds: {', '.join(REPORT_KINDS)}, from the job's report and its clips: the output's "
+                            "gait diagram and foot curves over its loop; phase shares of input, source and output; "
+                            "upper-body rotation curves with shift and scale; output time against input time; the "
+                            "path from above; the naturalness measures. A kind the report cannot draw (phases of a "
+                            "synthesis, quality of a report without it) is a 422. Rendered once and kept; ETag'd.",
                 response_class=Response, responses={**_image_responses(), **problems(401, 404, 409, 422)})
     async def job_plot(request: Request, row: session, jid: str, kind: str, fmt: Format,
-                       width: Width = 960, height: Height = 540) -> Response:
+                       width: Width = 1000, height: Height = 600) -> Response:
         session_id = row["id"]
-        if kind not in CLIP_KINDS + REPORT_KINDS:
-            raise ApiError("unknown-plot", f"no plot kind {kind!r}; the kinds are "
-                           f"{', '.join(CLIP_KINDS + REPORT_KINDS)}")
+        if kind not in REPORT_KINDS:
+            raise ApiError("unknown-plot", f"no plot kind {kind!r} for a job; the kinds are {', '.join(REPORT_KINDS)}")
         job = finished(session_id, jid)
         output = {"path": str(store.result_path(session_id, jid)), "name": job["result_name"] or jid,
                   "roles": None, "stances": None}
         if not store.result_path(session_id, jid).is_file():
             raise ApiError("not-found", f"the result file of job {jid} is missing")
-        if kind in CLIP_KINDS:
-            render = (derived_worker.render_clip_plot, output, kind, fmt, (width, height))
-        else:
-            report = json.loads(job["report"] or "{}")
-            render = (derived_worker.render_report_plot, report, job_clips(session_id, job, output), kind, fmt,
-                      (width, height))
+        report = json.loads(job["report"] or "{}")
+        render = (derived_worker.render_report_plot, report, job_clips(session_id, job, output), kind, fmt,
+                  (width, height))
         return await serve(request, session_id, jid, kind, fmt, (width, height), (jid,), render)
 
     def finished(session_id: str, job_id: str) -> sqlite3.Row:
@@ -118,11 +116,12 @@ def plot_routes(ctx: Any, session: Any, problems: Any) -> APIRouter:
         return job
 
     def job_clips(session_id: str, job: sqlite3.Row, output: dict) -> dict[str, dict]:
-        """The clips of a job's report: input, source (the first timing source), output; deleted ones left out."""
+        """The clips of a job's report by role: input, source0, source1, ... (its timing sources), output;
+        clips deleted since are left out (a plot that needs one says so)."""
         run = json.loads(job["params"])["run"]
         sources = [entry["clip"] for entry in run.get("timing", [])] + list(run.get("timing_clips", []))
-        clips = {"input": clip_spec(session_id, run["input"]),
-                 "source": clip_spec(session_id, sources[0]) if sources else None, "output": output}
+        clips = {"input": clip_spec(session_id, run["input"]), "output": output}
+        clips.update({f"source{k}": clip_spec(session_id, clip_id) for k, clip_id in enumerate(sources)})
         return {role: spec for role, spec in clips.items() if spec is not None}
 
     return router

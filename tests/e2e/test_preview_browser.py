@@ -12,20 +12,12 @@ import shutil
 import time
 from pathlib import Path
 
-import importlib.util
-
 import httpx
 import pytest
 
 from browser_support import console_errors, missing_browser, require_browser, start_chromium, wait_for
 
 pytestmark = pytest.mark.realdata
-HAS_PLOTS = importlib.util.find_spec("locomotion.plots") is not None  # until the plots land from issue-12a
-
-
-def _console_errors(driver) -> list[str]:
-    errors = console_errors(driver)
-    return errors if HAS_PLOTS else [e for e in errors if "/plots/" not in e]
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +74,19 @@ def _upload(driver, path: Path) -> None:
     wait_for(driver, f"return window.preview.state.clips.length > {before}")
 
 
+def _drop(driver, path: Path) -> None:
+    """Drop a file on the drop zone, as a drag and drop from the desktop does."""
+    before = _state(driver, "clips.length")
+    driver.execute_script("""const [text, name] = arguments;
+        const transfer = new DataTransfer();
+        transfer.items.add(new File([text], name, { type: "application/octet-stream" }));
+        const zone = document.querySelector('#drop-zone');
+        zone.dispatchEvent(new DragEvent('dragover', { dataTransfer: transfer, bubbles: true, cancelable: true }));
+        zone.dispatchEvent(new DragEvent('drop', { dataTransfer: transfer, bubbles: true, cancelable: true }));""",
+                          path.read_text(), path.name)
+    wait_for(driver, f"return window.preview.state.clips.length > {before}")
+
+
 def _play_clip(driver, name: str) -> None:
     driver.execute_script("""const clip = window.preview.state.clips.find((c) => c.name === arguments[0]);
         document.querySelector(`li[data-clip="${clip.id}"] .play-clip`).click();""", name)
@@ -91,7 +96,7 @@ def _play_clip(driver, name: str) -> None:
 
 def test_page_loads_without_console_errors_and_creates_a_session(page, screens):
     driver, server = page
-    assert _console_errors(driver) == []
+    assert console_errors(driver) == []
     assert driver.find_element("id", "session-panel").is_displayed()
     screens(driver, "preview-start")
     driver.find_element("id", "with-examples").click()  # a session without the example library
@@ -102,7 +107,7 @@ def test_page_loads_without_console_errors_and_creates_a_session(page, screens):
     assert saved["token"] not in driver.current_url
     assert httpx.get(f"{server.url}/v1/sessions/{session_id}",
                      headers={"Authorization": f"Bearer {saved['token']}"}).json()["clips"] == 0
-    assert _console_errors(driver) == []
+    assert console_errors(driver) == []
 
 
 def test_an_uploaded_clip_plays_with_its_joints_frames_and_key_times(page, shared_data, screens):
@@ -136,16 +141,16 @@ def test_an_uploaded_clip_plays_with_its_joints_frames_and_key_times(page, share
     driver.execute_script("window.preview.stage.seekFrame(arguments[0]);", target)
     assert _state(driver, "player.frame") == target
     assert box[0] > 500
-    wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 2", timeout=60)
-    assert _state(driver, "plots") == {"gait": "ok", "curves": "ok"} or not HAS_PLOTS
+    wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 3", timeout=60)
+    assert _state(driver, "plots") == {"gait": "ok", "curves": "ok", "path": "ok"}
     screens(driver, "preview-clip")
     assert _state(driver, "errors") == []
-    assert _console_errors(driver) == []
+    assert console_errors(driver) == []
 
 
 def test_a_transfer_started_from_the_page_finishes_and_its_output_plays(page, shared_data, screens):
     driver, server = page
-    _upload(driver, shared_data / "bandai" / "walk_normal_001.bvh")
+    _drop(driver, shared_data / "bandai" / "walk_normal_001.bvh")
     ids = {c["name"]: c["id"] for c in _state(driver, "clips")}
     driver.execute_script("""
         document.querySelector('#transfer-form select[name=input]').value = arguments[0];
@@ -169,17 +174,71 @@ def test_a_transfer_started_from_the_page_finishes_and_its_output_plays(page, sh
     wait_for(driver, f"return window.preview.state.player.actors[2].frame !== {first}", timeout=10)
     marks = driver.execute_script("return document.querySelectorAll('#timeline .keymark').length")
     assert marks == len(report["output_keytimes"])
-    wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 5", timeout=120)
+    wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 6", timeout=120)
     plots = _state(driver, "plots")
-    assert {"gait", "phases", "upper-body", "warp", "path"} <= set(plots), plots
-    assert set(plots.values()) == {"ok"} or not HAS_PLOTS, plots
+    assert {"gait", "curves", "phases", "upper-body", "warp", "path"} <= set(plots), plots
+    assert set(plots.values()) == {"ok"}, plots
     driver.execute_script("document.querySelector('#layout').value = 'overlay'; "
                           "document.querySelector('#layout').dispatchEvent(new Event('change'));")
     screens(driver, "preview-transfer")
+    driver.execute_script("document.querySelector('#plots').scrollIntoView()")
+    screens(driver, "preview-transfer-plots")
+    driver.execute_script("window.scrollTo(0, 0)")
     if report.get("quality"):
         assert driver.find_elements("css selector", "#quality table tr")
     assert _state(driver, "errors") == []
-    assert _console_errors(driver) == []
+    assert console_errors(driver) == []
+
+
+def test_a_synthesis_along_a_path_clicked_on_the_ground(page, screens):
+    driver, server = page
+    from selenium.webdriver.common.action_chains import ActionChains
+    ids = {c["name"]: c["id"] for c in _state(driver, "clips")}
+    driver.find_element("css selector", '.tab[data-tab="synthesize-form"]').click()
+    driver.execute_script("""const select = document.querySelector('#synthesize-form select[name=input]');
+        select.value = arguments[0]; select.dispatchEvent(new Event('change'));""", ids["walk_normal_001"])
+    wait_for(driver, "const v = window.preview.state.view; return v && v.name === 'walk_normal_001'")
+    if _state(driver, "player.playing"):
+        driver.find_element("id", "play").click()
+    canvas = driver.find_element("id", "viewport")
+    for dx, dy in ((-60, 150), (90, 60), (240, 90)):
+        ActionChains(driver).move_to_element_with_offset(canvas, dx, dy).click().perform()
+    assert _state(driver, "path.length") == 3
+    points = [p["clip"] for p in _state(driver, "path")]
+    leg = next(c for c in _state(driver, "clips") if c["name"] == "walk_normal_001")
+    assert all(len(p) == 2 for p in points)
+    screens(driver, "preview-path")
+    driver.execute_script("document.querySelector('#schedule select').value = arguments[0];", ids["walk_tired_001"])
+    request = driver.execute_script("return window.preview.synthesizeRequest()")
+    assert request["path"] == {"points": points} and request["schedule"] == [{"timing": ids["walk_tired_001"]}]
+    assert leg
+    driver.find_element("css selector", "#synthesize-form button[type=submit]").click()
+    wait_for(driver, "const j = window.preview.state.job; return j && ['succeeded', 'failed'].includes(j.status) "
+                     "&& (j.status === 'failed' || window.preview.state.view.kind === 'job')", timeout=180)
+    assert _state(driver, "job.status") == "succeeded", _state(driver, "errors")
+    if not _state(driver, "player.playing"):
+        driver.find_element("id", "play").click()
+    player = _state(driver, "player")
+    assert [a["role"] for a in player["actors"]] == ["input", "source", "output"]
+    first = _state(driver, "player.actors[2].frame")
+    wait_for(driver, f"return window.preview.state.player.actors[2].frame !== {first}", timeout=10)
+    wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 3", timeout=120)
+    assert set(_state(driver, "plots")) == {"gait", "curves", "path"}
+    assert set(_state(driver, "plots").values()) == {"ok"}
+    screens(driver, "preview-synthesis")
+    assert console_errors(driver) == []
+
+
+def test_deleting_a_clip_from_the_page(page):
+    driver, server = page
+    session_id, client = _api(driver, server)
+    before = [c["id"] for c in client.get(f"/v1/sessions/{session_id}/clips").json()["items"]]
+    victim = before[0]
+    driver.find_element("css selector", f'li[data-clip="{victim}"] .delete-clip').click()
+    driver.switch_to.alert.accept()
+    wait_for(driver, f"return !window.preview.state.clips.some((c) => c.id === {victim!r})")
+    after = [c["id"] for c in client.get(f"/v1/sessions/{session_id}/clips").json()["items"]]
+    assert after == before[1:]
 
 
 def test_the_page_used_nothing_but_the_server_and_the_outside_is_cut(page):

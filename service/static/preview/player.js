@@ -68,12 +68,14 @@ export class Actor {
     // The bone that carries the walk (the camera follows it): the rig's pelvis, else a freely moving joint.
     const pelvisName = analysis && analysis.rig && analysis.rig.pelvis;
     this.pelvis = this.bones.find((bone) => bone.name === pelvisName) || [...free][0] || this.bones[0];
+    // Joints drawn as dots: all but a root that stands still on the ground while the pelvis walks away.
+    this.dots = this.joints.filter((bone) => bone !== this.bones[0] || !free.size);
+    this.pointGeometry = new THREE.BufferGeometry();
+    this.pointGeometry.setAttribute("position", new THREE.BufferAttribute(new Float32Array(this.dots.length * 3), 3));
+    this.group.add(new THREE.Points(this.pointGeometry, new THREE.PointsMaterial({ color: colour, size: 0.06 })));
     this.lineGeometry = new THREE.BufferGeometry();
     this.lineGeometry.setAttribute("position", new THREE.BufferAttribute(new Float32Array(this.links.length * 6), 3));
     this.group.add(new THREE.LineSegments(this.lineGeometry, new THREE.LineBasicMaterial({ color: colour })));
-    this.pointGeometry = new THREE.BufferGeometry();
-    this.pointGeometry.setAttribute("position", new THREE.BufferAttribute(new Float32Array(this.joints.length * 3), 3));
-    this.group.add(new THREE.Points(this.pointGeometry, new THREE.PointsMaterial({ color: colour, size: 0.06 })));
     this.settleOnGround();
     this.footprints = this.makeFootprints(colour);
     this.group.add(this.footprints);
@@ -158,7 +160,7 @@ export class Actor {
     });
     lines.needsUpdate = true;
     const points = this.pointGeometry.attributes.position;
-    this.joints.forEach((bone, index) => {
+    this.dots.forEach((bone, index) => {
       const p = this.worldPosition(bone);
       points.setXYZ(index, p.x, p.y, p.z);
     });
@@ -191,6 +193,16 @@ export class Actor {
     const local = this.holder.worldToLocal(world.clone());
     const [a, b] = GROUND_AXES[this.upAxis];
     return [local.getComponent(a), local.getComponent(b)];
+  }
+
+  // The clip's ground-plane point [a, b] (clip units) in scene coordinates (the inverse of groundPoint).
+  scenePoint([a, b]) {
+    const [ia, ib] = GROUND_AXES[this.upAxis];
+    const local = new THREE.Vector3();
+    local.setComponent(ia, a);
+    local.setComponent(ib, b);
+    this.group.updateMatrixWorld(true);
+    return this.holder.localToWorld(local);
   }
 
   dispose() {
@@ -234,7 +246,7 @@ export class Stage {
     this.scene.add(this.pathGroup);
     this.actors = [];
     this.state = { playing: false, time: 0, frame: 0, frames: 0, fps: 0, duration: 0, jointCount: 0,
-      actors: [], layout: "side", follow: true, renders: 0 };
+      actors: [], layout: "side", follow: true, renders: 0, shownAt: null, firstFrameAt: null };
     this.path = [];
     this.pathListener = null;
     this.raycaster = new THREE.Raycaster();
@@ -242,7 +254,6 @@ export class Stage {
     this.last = performance.now();
     new ResizeObserver(() => this.resize()).observe(canvas);
     this.resize();
-    this.renderer.setAnimationLoop(() => this.tick());
   }
 
   resize() {
@@ -266,8 +277,12 @@ export class Stage {
     }
     this.actors = actors;
     for (const actor of actors) this.scene.add(actor.group);
+    this.last = performance.now();
+    this.renderer.setAnimationLoop(() => this.tick());  // from the first show on: nothing to draw before
     this.state.time = 0;
     this.state.playing = actors.length > 0;
+    this.state.shownAt = performance.now();  // ms since navigation start, like firstFrameAt
+    this.state.firstFrameAt = null;
     const primary = this.primary;
     Object.assign(this.state, {
       frames: primary ? primary.frames : 0, fps: primary ? 1 / primary.frameTime : 0,
@@ -351,6 +366,7 @@ export class Stage {
     this.controls.update();
     this.renderer.render(this.scene, this.camera);
     this.state.renders += 1;
+    if (this.state.firstFrameAt === null && this.actors.length) this.state.firstFrameAt = performance.now();
   }
 
   // Path drawing for a synthesize job: a click (not a drag) on the ground adds a point.

@@ -4,8 +4,7 @@ import { Api, saveSession, savedSession } from "./api.js";
 import { Actor, ROLE_COLOURS, Stage } from "./player.js";
 import { Timeline, fromAnalysis, fromReport } from "./timeline.js";
 
-const CLIP_PLOTS = ["gait", "curves"];
-const JOB_PLOTS = ["phases", "upper-body", "warp", "path", "quality"];
+const CLIP_PLOTS = ["gait", "curves", "path"];
 const STRETCH_PHASES = ["SS-MS", "MS-ES", "ES-SS"];
 const $ = (selector) => document.querySelector(selector);
 
@@ -14,6 +13,7 @@ const state = { session: null, clips: [], jobs: [], view: null, job: null, plots
 let api = null;
 let stage = null;
 let timeline = null;
+let redrawPath = () => {};
 
 function message(text, isError = true) {
   $("#message").textContent = text || "";
@@ -61,7 +61,8 @@ async function useSession(session) {
     state.player = stage.state;
   }
   message("");
-  await Promise.all([refreshClips(), refreshJobs()]);
+  const linked = openLinkedView();  // alongside the library listing
+  await Promise.all([refreshClips(), refreshJobs(), linked]);
 }
 
 function showSessionPanel() {
@@ -129,10 +130,14 @@ async function deleteClip(clip) {
 
 async function playClip(id) {
   message("");
-  const [clip, text] = await Promise.all([api.clip(id), api.clipBvh(id)]);
+  const early = prefetched.get(id);
+  prefetched.delete(id);
+  const [clip, text] = await (early || Promise.all([api.clip(id), api.clipBvh(id)]));
   const actor = new Actor(text, { role: "clip", name: clip.name, analysis: clip.analysis });
   state.view = { kind: "clip", id, name: clip.name };
   state.job = null;
+  redrawPath = () => {};
+  stage.drawPath([]);
   $("#viewer-title").textContent = `${clip.name} — ${clip.frames} frames at ${clip.fps.toFixed(2)} fps, ${clip.joints} joints`;
   $("#layout-choice").hidden = true;
   stage.show([actor]);
@@ -323,11 +328,26 @@ async function playJob(id) {
   $("#layout-choice").hidden = actors.length < 2;
   stage.state.layout = $("#layout").value;
   stage.show(actors);
+  stage.pathListener = null;
+  // A synthesis's path, drawn where the output walks it (again whenever the layout moves the output).
+  const pathPoints = job.kind === "synthesize" && job.params.path && job.params.path.points;
+  const scale = job.params.path && job.params.path.units === "leg" ? output.legLength : 1;
+  redrawPath = () => stage.drawPath(pathPoints ? pathPoints.map(([a, b]) => output.scenePoint([a * scale, b * scale])) : []);
+  redrawPath();
   state.timeline = fromReport(report, output.frames, 1 / output.frameTime);
   timeline.render(state.timeline);
   legend(actors);
   showQuality(report.quality);
-  await showPlots("jobs", id, ["gait", ...JOB_PLOTS.filter((kind) => kind !== "quality" || report.quality)]);
+  await showPlots("jobs", id, reportPlots(report));
+}
+
+// The plots a report can draw (as locomotion.plots.report_kinds says): the phase plots need a transfer report.
+function reportPlots(report) {
+  const kinds = ["gait", "curves"];
+  if (report.labels && report.input_phases) kinds.push("phases", "upper-body", "warp");
+  kinds.push("path");
+  if (report.quality && typeof report.quality === "object") kinds.push("quality");
+  return kinds;
 }
 
 function legend(actors) {
@@ -454,7 +474,10 @@ function wire() {
     stage.setPlaying(!stage.state.playing);
     $("#play").textContent = stage.state.playing ? "Pause" : "Play";
   });
-  $("#layout").addEventListener("change", (event) => stage.arrange(event.target.value));
+  $("#layout").addEventListener("change", (event) => {
+    stage.arrange(event.target.value);
+    redrawPath();
+  });
   $("#follow").addEventListener("change", (event) => { stage.state.follow = event.target.checked; });
   $("#add-source").addEventListener("click", addSourceRow);
   $("#add-segment").addEventListener("click", addSegmentRow);
@@ -488,6 +511,29 @@ window.addEventListener("unhandledrejection", (event) => {
   message(text);
 });
 
+// A link to a view: /#clip=<id> or /#job=<id> opens it once the session (from sessionStorage) is there;
+// a linked clip's documents are asked for at once, alongside the session check and the library.
+const prefetched = new Map();
+
+function prefetchLinkedClip(session) {
+  const match = /^#clip=([\w-]+)$/.exec(window.location.hash);
+  if (!match || !session) return;
+  const early = new Api(session);
+  const both = Promise.all([early.clip(match[1]), early.clipBvh(match[1])]);
+  both.catch(() => prefetched.delete(match[1]));  // playClip asks again and reports the error
+  prefetched.set(match[1], both);
+}
+
+async function openLinkedView() {
+  const match = /^#(clip|job)=([\w-]+)$/.exec(window.location.hash);
+  if (!match || !api) return;
+  if (match[1] === "clip") await playClip(match[2]);
+  else await playJob(match[2]);
+}
+
 wire();
 const saved = savedSession();
-(saved ? useSession(saved) : Promise.resolve()).finally(() => { state.ready = true; });
+prefetchLinkedClip(saved);
+(saved ? useSession(saved) : Promise.resolve())
+  .catch((error) => message(error.message))
+  .finally(() => { state.ready = true; state.readyAt = performance.now(); });
