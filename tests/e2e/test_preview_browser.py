@@ -224,6 +224,11 @@ def test_a_synthesis_along_a_path_clicked_on_the_ground(page, screens):
     wait_for(driver, f"return window.preview.state.player.actors[2].frame !== {first}", timeout=10)
     wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 3", timeout=120)
     assert set(_state(driver, "plots")) == {"gait", "curves", "path"}
+    session_id, client = _api(driver, server)
+    report = client.get(f"/v1/sessions/{session_id}/jobs/{_state(driver, 'job.id')}/report").json()
+    segments = driver.execute_script("return document.querySelectorAll('#timeline .segment').length")
+    assert segments == len(report["segments"]) >= 1
+    assert len(driver.find_elements("css selector", "#quality table tr")) >= 4
     assert set(_state(driver, "plots").values()) == {"ok"}
     screens(driver, "preview-synthesis")
     assert console_errors(driver) == []

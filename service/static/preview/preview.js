@@ -2,7 +2,7 @@
 // State a test (or a curious user) can read is on window.preview.state.
 import { Api, saveSession, savedSession } from "./api.js";
 import { Actor, ROLE_COLOURS, Stage } from "./player.js";
-import { Timeline, fromAnalysis, fromReport } from "./timeline.js";
+import { Timeline, fromAnalysis, fromReport, fromSynthesis } from "./timeline.js";
 
 const CLIP_PLOTS = ["gait", "curves", "path"];
 const STRETCH_PHASES = ["SS-MS", "MS-ES", "ES-SS"];
@@ -334,10 +334,13 @@ async function playJob(id) {
   const scale = job.params.path && job.params.path.units === "leg" ? output.legLength : 1;
   redrawPath = () => stage.drawPath(pathPoints ? pathPoints.map(([a, b]) => output.scenePoint([a * scale, b * scale])) : []);
   redrawPath();
-  state.timeline = fromReport(report, output.frames, 1 / output.frameTime);
+  state.timeline = job.kind === "synthesize" ? fromSynthesis(report, output.frames, 1 / output.frameTime)
+    : fromReport(report, output.frames, 1 / output.frameTime);
+  for (const segment of state.timeline.segments || []) segment.label = clipName(segment.label);
   timeline.render(state.timeline);
   legend(actors);
-  showQuality(report.quality);
+  if (report.quality) showQuality(report.quality, "Quality of the result");
+  else showQuality(synthesisFigures(report), "What the synthesis measured (leg lengths, seconds)");
   await showPlots("jobs", id, reportPlots(report));
 }
 
@@ -372,12 +375,19 @@ function flatten(value, prefix = "", rows = []) {
   return rows;
 }
 
-function showQuality(quality) {
+// What a synthesis report measured, for the figures table when the report has no quality block.
+function synthesisFigures(report) {
+  if (!("path_error" in report)) return null;
+  const keys = ["walked_legs", "path_length_legs", "path_error", "end_distance_legs", "foot_skate", "seam_jumps"];
+  return Object.fromEntries(keys.filter((key) => key in report).map((key) => [key, report[key]]));
+}
+
+function showQuality(quality, caption = "") {
   const box = $("#quality");
   box.replaceChildren();
   if (!quality) return;
   const table = document.createElement("table");
-  table.innerHTML = "<caption>Quality of the result</caption>";
+  table.createCaption().textContent = caption;
   for (const [name, value] of flatten(quality)) {
     const row = table.insertRow();
     row.insertCell().textContent = name;

@@ -48,6 +48,13 @@ export function fromReport(report, frames, fps) {
   return { frames, fps, stances, marks, cycle: null };
 }
 
+// Timeline data from a synthesis report: its schedule segments (frame ranges of the output), no key times.
+export function fromSynthesis(report, frames, fps) {
+  const segments = (report.segments || []).filter((s) => Array.isArray(s.frames)).map((s) => ({
+    label: String(s.timing), from: s.frames[0], to: s.frames[1] }));
+  return { frames, fps, stances: [], marks: [], cycle: null, segments };
+}
+
 export class Timeline {
   constructor(svg, onScrub) {
     this.svg = svg;
@@ -94,6 +101,12 @@ export class Timeline {
         svg.append(element("rect", { x: this.x(from), y, width: this.x(to) - this.x(from), height: ROW_HEIGHT - 8,
           class: `phase ${phase}`, "data-foot": s.foot }));
       }
+    }
+    for (const segment of data.segments || []) {
+      const x0 = this.x(segment.from);
+      const x1 = this.x(segment.to);
+      svg.append(element("rect", { x: x0, y: 2, width: Math.max(x1 - x0, 1), height: 12, class: "segment" }));
+      svg.append(element("text", { x: x0 + 3, y: 11, class: "segment-label" }, segment.label));
     }
     if (data.cycle) {
       const x0 = this.x(data.cycle.start);
