@@ -98,10 +98,13 @@ def test_page_loads_without_console_errors_and_creates_a_session(page, screens):
     driver, server = page
     assert console_errors(driver) == []
     assert driver.find_element("id", "session-panel").is_displayed()
+    assert not driver.find_element("id", "workspace").is_displayed()  # nothing to work on without a session
     screens(driver, "preview-start")
     driver.find_element("id", "with-examples").click()  # a session without the example library
     driver.find_element("id", "create-session").click()
     session_id = wait_for(driver, "return window.preview.state.session && window.preview.state.session.id")
+    assert driver.find_element("id", "workspace").is_displayed()
+    assert not driver.find_element("id", "session-panel").is_displayed()
     saved = driver.execute_script("return JSON.parse(sessionStorage.getItem('locomotion.session'))")
     assert saved["id"] == session_id and len(saved["token"]) > 20
     assert saved["token"] not in driver.current_url
@@ -244,6 +247,26 @@ def test_deleting_a_clip_from_the_page(page):
     wait_for(driver, f"return !window.preview.state.clips.some((c) => c.id === {victim!r})")
     after = [c["id"] for c in client.get(f"/v1/sessions/{session_id}/clips").json()["items"]]
     assert after == before[1:]
+
+
+def test_leaving_and_pasting_a_session_id_and_token(page):
+    driver, server = page
+    saved = driver.execute_script("return JSON.parse(sessionStorage.getItem('locomotion.session'))")
+    driver.find_element("id", "forget-session").click()
+    assert driver.execute_script("return sessionStorage.getItem('locomotion.session')") is None
+    assert driver.find_element("id", "session-panel").is_displayed()
+    driver.find_element("id", "join-id").send_keys(saved["id"])
+    driver.find_element("id", "join-token").send_keys("not-the-token")
+    driver.find_element("css selector", "#join-session button[type=submit]").click()
+    wait_for(driver, "return document.querySelector('#message').textContent.includes('cannot be used')")
+    assert driver.find_element("id", "session-panel").is_displayed()
+    driver.find_element("id", "join-token").clear()
+    driver.find_element("id", "join-token").send_keys(saved["token"])
+    driver.find_element("css selector", "#join-session button[type=submit]").click()
+    wait_for(driver, f"return (window.preview.state.session || {{}}).id === {saved['id']!r}")
+    assert driver.execute_script("return JSON.parse(sessionStorage.getItem('locomotion.session'))") == saved
+    assert saved["token"] not in driver.current_url
+    driver.get_log("browser")  # the refused token's 401 is expected; later checks start clean here
 
 
 def test_the_page_used_nothing_but_the_server_and_the_outside_is_cut(page):

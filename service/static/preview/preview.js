@@ -141,6 +141,7 @@ async function playClip(id) {
   $("#viewer-title").textContent = `${clip.name} — ${clip.frames} frames at ${clip.fps.toFixed(2)} fps, ${clip.joints} joints`;
   $("#layout-choice").hidden = true;
   stage.show([actor]);
+  syncPlayButton();
   state.timeline = fromAnalysis(clip.analysis);
   timeline.render(state.timeline);
   legend([actor]);
@@ -328,6 +329,7 @@ async function playJob(id) {
   $("#layout-choice").hidden = actors.length < 2;
   stage.state.layout = $("#layout").value;
   stage.show(actors);
+  syncPlayButton();
   stage.pathListener = null;
   // A synthesis's path, drawn where the output walks it (again whenever the layout moves the output).
   const pathPoints = job.kind === "synthesize" && job.params.path && job.params.path.points;
@@ -430,6 +432,10 @@ function onFrame(frame) {
   if (timeline) timeline.setFrame(frame);
 }
 
+function syncPlayButton() {
+  $("#play").textContent = stage.state.playing ? "Pause" : "Play";
+}
+
 function isSynthesizeTab() {
   return !$("#synthesize-form").hidden;
 }
@@ -482,7 +488,7 @@ function wire() {
   $("#file-input").addEventListener("change", (event) => uploadFiles([...event.target.files]));
   $("#play").addEventListener("click", () => {
     stage.setPlaying(!stage.state.playing);
-    $("#play").textContent = stage.state.playing ? "Pause" : "Play";
+    syncPlayButton();
   });
   $("#layout").addEventListener("change", (event) => {
     stage.arrange(event.target.value);
