@@ -177,6 +177,7 @@ def test_a_transfer_started_from_the_page_finishes_and_its_output_plays(page, sh
     wait_for(driver, f"return window.preview.state.player.actors[2].frame !== {first}", timeout=10)
     marks = driver.execute_script("return document.querySelectorAll('#timeline .keymark').length")
     assert marks == len(report["output_keytimes"])
+    assert player["actors"][2]["footprints"] == len(report["output_keytimes"]) // 3  # one per output stance
     wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 6", timeout=120)
     plots = _state(driver, "plots")
     assert {"gait", "curves", "phases", "upper-body", "warp", "path"} <= set(plots), plots

@@ -313,9 +313,14 @@ async function playJob(id) {
       message(`the ${role} clip ${clipId} cannot be shown: ${error.message}`);
     }
   }
+  // The output's key times come from the report (a transfer's), which also places its footprints.
+  const frames = Number((/Frames:\s*(\d+)/.exec(text) || [0, 0])[1]);
+  const frameTime = Number((/Frame Time:\s*([0-9.eE+-]+)/.exec(text) || [0, 1 / 30])[1]);
+  const outputTimeline = job.kind === "synthesize" ? fromSynthesis(report, frames, 1 / frameTime)
+    : fromReport(report, frames, 1 / frameTime);
   const output = new Actor(text, { role: "output", name: `${job.kind} result`,
     analysis: actors[0] ? { up_axis: actors[0].upAxis, leg_length: actors[0].legLength,
-      rig: actors[0].analysis && actors[0].analysis.rig } : null });
+      rig: actors[0].analysis && actors[0].analysis.rig, stances: outputTimeline.stances } : null });
   actors.push(output);
   // A transfer's input and source loop over their cycles, restarting with the output: in step.
   const cycles = { input: report.input_cycle, source: (report.source_cycles || [])[0] };
@@ -336,8 +341,7 @@ async function playJob(id) {
   const scale = job.params.path && job.params.path.units === "leg" ? output.legLength : 1;
   redrawPath = () => stage.drawPath(pathPoints ? pathPoints.map(([a, b]) => output.scenePoint([a * scale, b * scale])) : []);
   redrawPath();
-  state.timeline = job.kind === "synthesize" ? fromSynthesis(report, output.frames, 1 / output.frameTime)
-    : fromReport(report, output.frames, 1 / output.frameTime);
+  state.timeline = outputTimeline;
   for (const segment of state.timeline.segments || []) segment.label = clipName(segment.label);
   timeline.render(state.timeline);
   legend(actors);
