@@ -190,6 +190,23 @@ def test_a_transfer_started_from_the_page_finishes_and_its_output_plays(page, sh
     driver.execute_script("window.scrollTo(0, 0)")
     if report.get("quality"):
         assert driver.find_elements("css selector", "#quality table tr")
+    # The quality block's layout (as the naturalness measures write it): a column per clip, then warnings.
+    measures = {"max_frame_change_ratio": 1.2, "arm_leg_correlation": {"left": 0.9, "right": 0.8},
+                "head_orientation_range_deg": 11.5, "hinge_violations": {"count": 0}}
+    driver.execute_script("window.preview.showQuality(arguments[0])", {
+        "input": {"name": "input walk", **measures}, "sources": [{"name": "source tired", **measures}],
+        "output": {"name": "output walk", **measures}, "phase_factors": {"SS_L-MS_L": 1.1},
+        "most_compressed": {"phase": "SS_L-MS_L", "factor": 1.1}, "most_stretched": None,
+        "warnings": ["arms: the left arm's swing correlates 0.52 with the opposite leg"]})
+    headers = [h.text for h in driver.find_elements("css selector", "#quality thead th")]
+    assert headers == ["measure", "input walk", "source tired", "output walk"]
+    rows = {row.find_element("css selector", "td").text: [td.text for td in row.find_elements("css selector", "td")[1:]]
+            for row in driver.find_elements("css selector", "#quality tbody tr")}
+    assert rows["max frame change ratio"] == ["1.200"] * 3 and rows["arm leg correlation left"] == ["0.900"] * 3
+    assert rows["hinge violations count"] == ["0"] * 3 and rows["most compressed factor"] == ["1.100"]
+    assert [li.text for li in driver.find_elements("css selector", "#quality .quality-warnings li")] == [
+        "arms: the left arm's swing correlates 0.52 with the opposite leg"]
+    driver.execute_script("window.preview.showQuality(arguments[0], 'quality')", report.get("quality"))
     assert _state(driver, "errors") == []
     assert console_errors(driver) == []
 

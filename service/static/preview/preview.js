@@ -388,10 +388,54 @@ function synthesisFigures(report) {
   return Object.fromEntries(keys.filter((key) => key in report).map((key) => [key, report[key]]));
 }
 
+// A report's quality block ({input, sources, output, phase_factors, most_compressed, most_stretched,
+// warnings}): the measures side by side, input / sources / output, then the phase factors and the warnings.
+function qualityTable(quality) {
+  const columns = [["input", quality.input], ...(quality.sources || []).map((m, k) => [`source ${k + 1}`, m]),
+    ["output", quality.output]].filter(([, m]) => m && typeof m === "object");
+  const table = document.createElement("table");
+  table.className = "quality-measures";
+  table.createCaption().textContent = "Quality of the result";
+  const head = table.createTHead().insertRow();
+  for (const label of ["measure", ...columns.map(([name, m]) => m.name || name)]) {
+    const cell = document.createElement("th");
+    cell.textContent = label;
+    head.append(cell);
+  }
+  const body = table.createTBody();
+  const values = columns.map(([, m]) => Object.fromEntries(flatten(m)));
+  const names = [...new Set(values.flatMap((v) => Object.keys(v)))].filter((name) => name !== "name");
+  for (const name of names) {
+    const row = body.insertRow();
+    row.insertCell().textContent = name.replaceAll("_", " ");
+    for (const v of values) row.insertCell().textContent = v[name] ?? "";
+  }
+  for (const [label, value] of flatten({ "phase factor": quality.phase_factors || {},
+    "most compressed": quality.most_compressed || {}, "most stretched": quality.most_stretched || {} })) {
+    const row = body.insertRow();
+    row.insertCell().textContent = label.replaceAll("_", " ");
+    const cell = row.insertCell();
+    cell.colSpan = columns.length;
+    cell.textContent = value;
+  }
+  return table;
+}
+
 function showQuality(quality, caption = "") {
   const box = $("#quality");
   box.replaceChildren();
   if (!quality) return;
+  if (quality.input && quality.output) {
+    box.append(qualityTable(quality));
+    const warnings = document.createElement("ul");
+    warnings.className = "quality-warnings";
+    for (const warning of quality.warnings || []) warnings.append(Object.assign(document.createElement("li"),
+      { textContent: warning }));
+    if (!(quality.warnings || []).length) warnings.append(Object.assign(document.createElement("li"),
+      { textContent: "no naturalness warnings" }));
+    box.append(warnings);
+    return;
+  }
   const table = document.createElement("table");
   table.createCaption().textContent = caption;
   for (const [name, value] of flatten(quality)) {
@@ -523,7 +567,7 @@ function wire() {
   });
 }
 
-window.preview = { state, startJob, playClip, playJob, transferRequest, synthesizeRequest };
+window.preview = { state, startJob, playClip, playJob, transferRequest, synthesizeRequest, showQuality };
 window.addEventListener("error", (event) => state.errors.push(String(event.message)));
 window.addEventListener("unhandledrejection", (event) => {
   const text = event.reason && event.reason.message ? event.reason.message : String(event.reason);
