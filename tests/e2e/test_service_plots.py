@@ -127,3 +127,27 @@ def test_deleting_a_clip_drops_its_plots(server, shared_data):
     assert client.delete(f"/v1/sessions/{session_id}/clips/{clip['id']}").status_code == 204
     assert not folder.exists()
     assert_problem(client.get(f"/v1/sessions/{session_id}/clips/{clip['id']}/plots/curves.svg"), 404)
+
+
+def test_a_plot_renders_off_the_event_loop(start_server, shared_data):
+    """While the first plot of a fresh server is being made (the render process starts, matplotlib loads),
+    the API keeps answering: the plot is not drawn on the event loop."""
+    import threading
+
+    server = start_server()
+    session_id, client = new_session(server)
+    clip = upload(client, session_id, shared_data / "bandai" / "walk_happy_001.bvh")
+    answers = {}
+
+    def ask_for_plot():
+        answers["plot"] = client.get(f"/v1/sessions/{session_id}/clips/{clip['id']}/plots/curves.png")
+
+    plotting = threading.Thread(target=ask_for_plot)
+    plotting.start()
+    health = [server.client().get("/healthz").status_code for _ in range(3)]
+    listing = client.get(f"/v1/sessions/{session_id}/clips").status_code
+    still_plotting = plotting.is_alive()
+    plotting.join(timeout=120)
+    assert health == [200, 200, 200] and listing == 200
+    assert still_plotting, "the plot was done before the API answered: nothing was shown"
+    assert answers["plot"].status_code == 200 and _png_size(answers["plot"].content) == (1000, 600)
