@@ -65,6 +65,18 @@ class DerivedFiles:
         """Drop what was derived from a deleted clip."""
         shutil.rmtree(self.folder(session_id, owner_id), ignore_errors=True)
 
+    @staticmethod
+    def trim(folder: Path, prefix: str, keep: int) -> None:
+        """Keep the `keep` newest files whose names start with `prefix` (sizes and versions of one plot):
+        a client asking for every size cannot fill the disk."""
+        try:
+            files = sorted((p for p in folder.iterdir() if p.name.startswith(prefix)),
+                           key=lambda p: p.stat().st_mtime, reverse=True)
+        except FileNotFoundError:  # the clip was deleted meanwhile
+            return
+        for stale in files[keep:]:
+            stale.unlink(missing_ok=True)
+
     def _executor(self) -> ProcessPoolExecutor:
         with self._lock:
             if self._closed:

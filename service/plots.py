@@ -20,6 +20,7 @@ CLIP_KINDS = ("gait", "curves", "path")
 REPORT_KINDS = ("gait", "curves", "phases", "upper-body", "warp", "path", "quality")
 REPORT_ONLY = tuple(kind for kind in REPORT_KINDS if kind not in CLIP_KINDS)
 MEDIA_TYPES = {"png": "image/png", "svg": "image/svg+xml"}
+KEEP_PER_KIND = 8  # plot files kept per clip or job and kind (sizes, formats, key-time versions); older ones go
 Format = Literal["png", "svg"]
 Width = Annotated[int, Query(ge=200, le=4000, description="image width in pixels")]
 Height = Annotated[int, Query(ge=200, le=4000, description="image height in pixels")]
@@ -59,8 +60,12 @@ def plot_routes(ctx: Any, session: Any, problems: Any) -> APIRouter:
         target = ctx.derived.folder(session_id, owner_id) / f"plot-{kind}-{size[0]}x{size[1]}-{version}.{fmt}"
         if etag_matches(request.headers.get("if-none-match"), etag) and target.is_file():
             return Response(status_code=304, headers={"ETag": etag, "Cache-Control": "private, no-cache"})
+        if target.is_file():
+            return _image(target, etag, fmt)
         path = await ctx.derived.make(target, *render)
-        return _image(path, etag, fmt)
+        response = _image(path, etag, fmt)
+        ctx.derived.trim(target.parent, f"plot-{kind}-", KEEP_PER_KIND)
+        return response
 
     @router.get("/sessions/{sid}/clips/{cid}/plots/{kind}.{fmt}", summary="A plot of a clip's analysis",
                 description=f"Kinds: {', '.join(CLIP_KINDS)} (gait diagram; ankle and toe heights and speeds "

@@ -118,6 +118,18 @@ def test_plot_problems(server, transfer):
     assert server.alive()
 
 
+def test_only_the_newest_sizes_of_a_plot_are_kept(server, transfer):
+    session_id, client, _, tired, _ = transfer
+    url = f"/v1/sessions/{session_id}/clips/{tired['id']}/plots/path.svg"
+    for width in range(300, 300 + 10 * 20, 20):
+        assert client.get(url, params={"width": width, "height": 300}).status_code == 200
+    folder = server.data_dir / "sessions" / session_id / "derived" / tired["id"]
+    kept = sorted(p.name for p in folder.glob("plot-path-*"))
+    assert len(kept) == plot_routes.KEEP_PER_KIND
+    assert any(name.startswith("plot-path-480x300-") for name in kept)  # the newest stays
+    assert client.get(url, params={"width": 300, "height": 300}).status_code == 200  # an evicted one is made again
+
+
 def test_deleting_a_clip_drops_its_plots(server, shared_data):
     session_id, client = new_session(server)
     clip = upload(client, session_id, shared_data / "bandai" / "walk_sad_001.bvh")
