@@ -143,6 +143,16 @@ def test_an_uploaded_clip_plays_with_its_joints_frames_and_key_times(page, share
                                 "return [b.width, b.height];")
     driver.execute_script("window.preview.stage.seekFrame(arguments[0]);", target)
     assert _state(driver, "player.frame") == target
+    from selenium.webdriver.common.keys import Keys
+    body = driver.find_element("tag name", "body")
+    body.send_keys(Keys.ARROW_RIGHT)
+    body.send_keys(Keys.ARROW_RIGHT)
+    body.send_keys(Keys.ARROW_LEFT)
+    assert _state(driver, "player.frame") == target + 1 and not _state(driver, "player.playing")
+    body.send_keys(Keys.SPACE)
+    assert _state(driver, "player.playing")
+    body.send_keys(Keys.SPACE)
+    assert driver.find_element("id", "play").text == "Play"
     assert box[0] > 500
     wait_for(driver, "return Object.keys(window.preview.state.plots).length >= 3", timeout=60)
     assert _state(driver, "plots") == {"gait": "ok", "curves": "ok", "path": "ok"}

@@ -246,7 +246,7 @@ export class Stage {
     this.scene.add(this.pathGroup);
     this.actors = [];
     this.state = { playing: false, time: 0, frame: 0, frames: 0, fps: 0, duration: 0, jointCount: 0,
-      actors: [], layout: "side", follow: true, renders: 0, shownAt: null, firstFrameAt: null };
+      actors: [], layout: "side", follow: true, renders: 0, shownAt: null, firstFrameAt: null, speed: 1 };
     this.path = [];
     this.pathListener = null;
     this.raycaster = new THREE.Raycaster();
@@ -334,6 +334,16 @@ export class Stage {
     this.advance(0);
   }
 
+  // One frame of the primary clip forward (or back), paused.
+  step(frames) {
+    const primary = this.primary;
+    if (!primary) return;
+    this.state.playing = false;
+    const [start, end] = primary.range;
+    const length = end - start;
+    this.seekFrame(start + ((((primary.frame - start + frames) % length) + length) % length));
+  }
+
   advance(seconds) {
     const primary = this.primary;
     if (!primary) return;
@@ -362,7 +372,7 @@ export class Stage {
     const now = performance.now();
     const seconds = Math.min((now - this.last) / 1000, 0.25);
     this.last = now;
-    if (this.state.playing) this.advance(seconds);
+    if (this.state.playing) this.advance(seconds * this.state.speed);
     this.controls.update();
     this.renderer.render(this.scene, this.camera);
     this.state.renders += 1;

@@ -543,6 +543,20 @@ function wire() {
     redrawPath();
   });
   $("#follow").addEventListener("change", (event) => { stage.state.follow = event.target.checked; });
+  $("#speed").addEventListener("change", (event) => { stage.state.speed = Number(event.target.value) || 1; });
+  document.addEventListener("keydown", (event) => {
+    if (!stage || !stage.primary || event.target.closest("input, select, textarea, button")) return;
+    if (event.key === " ") {
+      event.preventDefault();
+      stage.setPlaying(!stage.state.playing);
+    } else if (event.key === "ArrowRight" || event.key === "ArrowLeft") {
+      event.preventDefault();
+      stage.step(event.key === "ArrowRight" ? 1 : -1);
+    } else {
+      return;
+    }
+    syncPlayButton();
+  });
   $("#add-source").addEventListener("click", addSourceRow);
   $("#add-segment").addEventListener("click", addSegmentRow);
   $("#clear-path").addEventListener("click", () => {
