@@ -4,11 +4,13 @@ A cycle spans SS of stance i to SS of the next stance of the same foot. Stance i
 stance i+1 are aligned by dynamic time warping over root-relative joint positions;
 the start of the cycle is replaced by a blend that begins on stance i+1's poses
 (moved back by one cycle's root displacement and heading change) and ends on stance
-i's, so that copies laid end to end have no seam.
+i's, so that copies laid end to end have no seam. Stance i+1 may be cut by the clip's end:
+the alignment and blend then use as much of it as the clip holds, down to MIN_BLEND seconds.
+The cycle comes from the most regular run of steady stances (steadiness.assess).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -16,13 +18,18 @@ from scipy.spatial.distance import cdist
 from scipy.spatial.transform import Rotation
 
 from .ik import solve_leg
-from .keytimes import KeyTimeParams, KeyTimes, Stance, foot_signals
+from .keytimes import KeyTimeParams, KeyTimes, PartialStance, Stance, foot_signals
 from .kinematics import Pose, end_site_positions, forward_kinematics, global_pose
 from .metrics import planted_speeds, track_planted_speeds
 from .ops import sample_track, smoothstep
 from .quat import continuous, multiply, slerp
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
 from .skeleton import POSITION_CHANNELS, Motion, quat_to_euler
+from .steadiness import Steadiness, assess
+
+# The least of the next stance a loop cycle blends over, seconds: a take that ends this soon after
+# the cycle's closing SS still has a cycle (0.1 s after it is typical of short style takes).
+MIN_BLEND = 0.05
 
 
 class CycleError(ValueError):
@@ -84,6 +91,9 @@ class Cycle:
     stance_index: int
     dtw_cost: float = 0.0
     stances: list[Stance] = field(default_factory=list)
+    reason: str = ""          # which stances it was built from, and why
+    blend_frames: int = 0     # frames of stance i+1 the seam blend used
+    mirrored: bool = False    # built from a half cycle and its left-right mirror (the gait is then symmetric)
 
     @property
     def frames(self) -> int:
@@ -103,7 +113,8 @@ class Cycle:
                 "stance_index": self.stance_index,
                 "keytimes": [{"kind": k.kind, "foot": k.foot, "frame": k.frame} for k in self.keytimes],
                 "displacement": [round(float(v), 6) for v in self.displacement],
-                "heading_change_degrees": round(float(np.degrees(self.heading_change)), 4)}
+                "heading_change_degrees": round(float(np.degrees(self.heading_change)), 4),
+                "blend_frames": self.blend_frames, "mirrored": self.mirrored, "reason": self.reason}
 
 
 def root_motion_joint(motion: Motion, rig: Rig) -> int:
@@ -135,18 +146,32 @@ def signed_angle(a: np.ndarray, b: np.ndarray, up: np.ndarray) -> np.ndarray:
 
 
 def ground_transform(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, first: Stance,
-                     second: Stance) -> GroundTransform:
+                     second: Stance, landing: int = 0, straight: bool = False) -> GroundTransform:
     """The ground-plane motion of one cycle: the pelvis heading change from SS of `first` to SS of `second`,
     and the shift that lays the planted foot of `first` onto the planted foot of `second` (so a blend
-    between the two stances does not slide the support foot)."""
+    between the two stances does not slide the support foot). `landing` > 0: the clip ends before
+    `second`'s foot is flat for long, so both stances are compared over their first `landing` frames:
+    the joint that struck first for the shift, the pelvis facing for the heading. `straight`: no heading
+    change (a mirrored loop, whose halves turn either way)."""
     ankle, toe = (body.horizontal(track) for track in foot_positions(motion, pose, rig, first.foot))
+    if landing > 0:
+        struck = toe if second.strike == "toe" else ankle
+        frames_a = slice(first.ss, first.ss + landing)
+        frames_b = slice(second.ss, second.ss + landing)
+        heading = facing(pose, rig, body)
+        angle = 0.0 if straight else float(signed_angle(heading[frames_a].mean(axis=0),
+                                                        heading[frames_b].mean(axis=0), body.up))
+        rotation = Rotation.from_rotvec(angle * body.up)
+        pivot = body.horizontal(pose.positions[first.ss, rig["pelvis"]])
+        shift = struck[frames_b].mean(axis=0) - pivot - rotation.apply(struck[frames_a].mean(axis=0) - pivot)
+        return GroundTransform(rotation, pivot, shift)
 
     def planted(track: np.ndarray, stance: Stance) -> np.ndarray:
         return track[stance.ff:max(stance.ho, stance.ff + 1)].mean(axis=0)
 
     # Heading from the planted foot itself, so the whole foot (heel and toe) lands on its twin.
-    angle = float(signed_angle(planted(toe, first) - planted(ankle, first),
-                               planted(toe, second) - planted(ankle, second), body.up))
+    angle = 0.0 if straight else float(signed_angle(planted(toe, first) - planted(ankle, first),
+                                                    planted(toe, second) - planted(ankle, second), body.up))
     rotation = Rotation.from_rotvec(angle * body.up)
     pivot = body.horizontal(pose.positions[first.ss, rig["pelvis"]])
     shift = planted(ankle, second) - pivot - rotation.apply(planted(ankle, first) - pivot)
@@ -221,11 +246,14 @@ def dtw_path(cost: np.ndarray) -> tuple[np.ndarray, float]:
     return mapping, float(skew[rows + cols, rows] / max(steps, 1))
 
 
-def _events(stances: list[Stance], start: int, end: int) -> list[KeyTime]:
-    """Key times in [start, end), completed by events one period later where missing."""
+def _events(stances: list[Stance], start: int, end: int, partial: list[PartialStance] = ()) -> list[KeyTime]:
+    """Key times in [start, end), completed by events one period later where missing (the known key
+    times of stances the clip cuts count too)."""
     period = end - start
     events: dict[tuple[str, str], int] = {}
     all_events = [((kind, s.foot), frame) for s in stances for kind, frame in (("SS", s.ss), ("MS", s.ms), ("ES", s.es))]
+    all_events += [((kind, p.foot), frame) for p in partial for kind, frame in (("SS", p.ss), ("MS", p.ms), ("ES", p.es))
+                   if frame is not None]
     for key, frame in all_events:
         if start <= frame < end:
             events.setdefault(key, frame - start)
@@ -242,53 +270,221 @@ def _root_relative(pose: Pose, pelvis: int) -> np.ndarray:
     return (pose.positions - pose.positions[:, pelvis:pelvis + 1]).reshape(pose.positions.shape[0], -1)
 
 
-def candidate_cycles(keytimes: KeyTimes) -> list[tuple[int, Stance, Stance]]:
-    """(index in keytimes.stances, stance i, stance i+1) for consecutive stances of one foot."""
+@dataclass(frozen=True)
+class Candidate:
+    """A possible loop cycle: stance `index` of keytimes.stances (`first`) to the next stance of the same
+    foot (`second`); `cut`: the clip ends during `second`, whose HO and ES then stand at the last frame."""
+
+    index: int
+    first: Stance
+    second: Stance
+    cut: bool = False
+
+    @property
+    def period(self) -> int:
+        return self.second.ss - self.first.ss
+
+    def window(self, frames: int) -> int:
+        """Frames of `second` the alignment and blend can use."""
+        available = frames - self.second.ss if self.cut else self.second.es - self.second.ss
+        return int(min(self.first.es - self.first.ss, available, self.period))
+
+
+def _as_next_stance(partial: PartialStance, frames: int, signals) -> Stance:
+    """A stance the clip's end cuts, as the closing stance of a cycle (unseen key times at the last frame)."""
+    last = frames - 1
+    ff = partial.ff if partial.ff is not None else partial.ss
+    strike = "toe" if signals is not None and not signals.ankle_at_spot[partial.ss] else "heel"
+    return Stance(partial.foot, partial.ss, ff, partial.ms if partial.ms is not None else ff, last, last, strike)
+
+
+def candidate_cycles(keytimes: KeyTimes) -> list[Candidate]:
+    """Consecutive stances of one foot, and each foot's last complete stance with the stance the clip's end cuts."""
     out = []
     for foot in SIDES:
         indexed = [(k, s) for k, s in enumerate(keytimes.stances) if s.foot == foot]
-        out.extend((k, a, b) for (k, a), (_, b) in zip(indexed[:-1], indexed[1:]))
-    return sorted(out, key=lambda c: c[1].ss)
+        out.extend(Candidate(k, a, b) for (k, a), (_, b) in zip(indexed[:-1], indexed[1:]))
+        if indexed:
+            k, last = indexed[-1]
+            cut = [p for p in keytimes.partial if p.foot == foot and p.cut == "end" and p.ss > last.es]
+            if cut:
+                out.append(Candidate(k, last, _as_next_stance(cut[0], keytimes.frames, keytimes.signals.get(foot)),
+                                     True))
+    return sorted(out, key=lambda c: c.first.ss)
+
+
+def infer_start_stances(keytimes: KeyTimes, pose: Pose, rig: Rig) -> KeyTimes:
+    """A take cut at a foot's SS starts with that foot already down, so the detector cannot see the strike.
+    Such a contact (under way at the first frame, flat and lifting inside the clip) becomes a complete
+    stance with SS at frame 0 when the clip's first pose matches the pose at that foot's next SS (within
+    0.02 s; searched over 0.1 s either side): the take then starts at that gait phase."""
+    fps = keytimes.fps
+    found, rest = [], []
+    relative = None
+    for partial in keytimes.partial:
+        later = [s.ss for s in keytimes.stances if s.foot == partial.foot and s.ss > partial.last]
+        later += [p.ss for p in keytimes.partial if p.foot == partial.foot and p.cut == "end" and p.ss > partial.last]
+        if partial.cut != "start" or partial.first > 0 or partial.ff is None or partial.ho is None or not later:
+            rest.append(partial)
+            continue
+        following = min(later)
+        relative = _root_relative(pose, rig["pelvis"]) if relative is None else relative
+        reach = max(2, int(round(0.1 * fps)))
+        offsets = np.arange(-min(reach, following), min(reach, keytimes.frames - 1 - following) + 1)
+        distance = np.linalg.norm(relative[following + offsets] - relative[0], axis=1)
+        if abs(int(offsets[int(np.argmin(distance))])) > max(1, int(round(0.02 * fps))):
+            rest.append(partial)
+            continue
+        signals = keytimes.signals.get(partial.foot)
+        strike = "toe" if signals is not None and not signals.ankle_at_spot[0] else "heel"
+        ms = partial.ms if partial.ms is not None else (partial.ff + partial.ho) // 2
+        found.append(Stance(partial.foot, 0, partial.ff, ms, partial.ho, partial.es, strike))
+    if not found:
+        return keytimes
+    return replace(keytimes, stances=sorted(keytimes.stances + found, key=lambda s: s.ss), partial=rest)
+
+
+def _count(number: int, word: str) -> str:
+    names = {1: "a", 2: "two", 3: "three", 4: "four"}
+    return f"{names.get(number, str(number))} {word}{'s' if number != 1 else ''}"
+
+
+def holdings(keytimes: KeyTimes) -> str:
+    """What the clip holds, in words: "a left stance (frames 79-156) and two partial right stances (...)"."""
+    parts = []
+    for side in SIDES:
+        complete = keytimes.of_foot(side)
+        cut = [p for p in keytimes.partial if p.foot == side]
+        if complete:
+            frames = ", ".join(f"{s.ss}-{s.es}" for s in complete)
+            parts.append(f"{_count(len(complete), side + ' stance')} (frames {frames})")
+        if cut:
+            frames = ", ".join(f"{p.first}-{p.last}" for p in cut)
+            parts.append(f"{_count(len(cut), 'partial ' + side + ' stance')} (frames {frames})")
+    if not parts:
+        return "no stance"
+    return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
+
+
+def _shortfall(keytimes: KeyTimes, min_window: int) -> float | None:
+    """About how many seconds more than the clip holds a loop cycle needs (None when it cannot be told)."""
+    known = [(s.foot, s.ss) for s in keytimes.stances] + [(p.foot, p.ss) for p in keytimes.partial if p.ss is not None]
+    durations = [s.es - s.ss for s in keytimes.stances]
+    best = None
+    for foot, ss in known:
+        other = [o for f, o in known if f != foot and o > ss]
+        if other:
+            period = 2.0 * (min(other) - ss)            # a half cycle, doubled
+        elif durations:
+            period = float(np.mean(durations)) / 0.6    # stance is about 60% of a walking cycle
+        else:
+            continue
+        if not any(p.foot == foot and p.cut == "end" and p.ss >= ss for p in keytimes.partial):
+            period = max(period, keytimes.frames - ss)   # the foot is still in the air when the clip ends
+        more = (ss + period + min_window - 1 - (keytimes.frames - 1)) / keytimes.fps
+        best = more if best is None else min(best, more)
+    return None if best is None else max(best, 0.0)
+
+
+def missing_message(keytimes: KeyTimes, foot: str | None = None, short: list[Candidate] = (),
+                    min_window: int = 2) -> str:
+    """Why no loop cycle can be built: what the clip holds and what a cycle needs."""
+    if not keytimes.stances and keytimes.reason.endswith("not locomotion"):
+        return keytimes.reason
+    which = f" of the {foot} foot" if foot else ""
+    if short:
+        c = short[0]
+        held = (keytimes.frames - c.second.ss) / keytimes.fps
+        return (f"the next {c.second.foot} stance starts at frame {c.second.ss}, {held:.2f} s before the clip ends; "
+                f"a loop cycle needs at least {MIN_BLEND:.2f} s of it to blend over")
+    text = (f"the clip holds {holdings(keytimes)}; a loop cycle needs SS of one foot{which} and that foot's next "
+            f"SS, with the start of the stance after it")
+    more = _shortfall(keytimes, min_window)
+    if more is not None and more > 0:
+        text += f", about {more:.1f} s more than the clip holds"
+    if keytimes.reason and not keytimes.stances:
+        text += f" ({keytimes.reason})"
+    return text
+
+
+def _spanned(candidate: Candidate, stances: list[Stance]) -> tuple[int, int]:
+    """First and last index of the complete stances a candidate cycle spans: up to its closing stance, whose
+    SS closes the cycle but whose length does not matter (a take that stops ends on a long stance)."""
+    last = max((k for k, s in enumerate(stances) if s.ss < candidate.second.ss), default=candidate.index)
+    return candidate.index, last
+
+
+def _steady_candidates(candidates: list[Candidate], keytimes: KeyTimes,
+                       steadiness: Steadiness) -> tuple[list[Candidate], str]:
+    """The candidates inside the most regular run of steady stances, and why; all of them when none is."""
+    summary = steadiness.summary(keytimes.stances, keytimes.fps)
+    if steadiness.run is None:
+        return candidates, summary
+    last = len(keytimes.stances) - 1
+
+    def inside(c: Candidate, run: tuple[int, int]) -> bool:
+        first, final = _spanned(c, keytimes.stances)
+        return run[0] <= first and final <= run[1] and not (c.cut and run[1] < last)
+
+    # Runs longest first; one that overlaps a longer one by more than a stance bridges two gaits (a join,
+    # a change of speed) and is left out, so that no cycle straddles the change.
+    runs: list[tuple[int, int]] = []
+    for run in steadiness.runs:
+        if all(min(run[1], kept[1]) - max(run[0], kept[0]) < 1 for kept in runs):
+            runs.append(run)
+    chosen = [c for c in candidates if any(inside(c, run) for run in runs)]
+    if not chosen:
+        return candidates, (f"{summary}; that steady part is too short for a loop cycle, so the cycle uses stances "
+                            f"that are not steady")
+    return chosen, summary
 
 
 def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures, start_stance: int | None = None,
                 foot: str | None = None, pose: Pose | None = None, params: KeyTimeParams = KeyTimeParams(),
-                shortlist: int = 3) -> Cycle:
-    """The loop cycle starting at stance `start_stance` (index into keytimes.stances), or else the best of the
-    `shortlist` most regular ones (lowest DTW cost, typical period, complete key times, least loop skate)."""
+                shortlist: int = 3, steadiness: Steadiness | None = None, straight: bool = False) -> Cycle:
+    """The loop cycle starting at stance `start_stance` (index into keytimes.stances, after
+    `infer_start_stances`), or else the best of the `shortlist` most regular ones inside the most regular
+    run of steady stances (lowest DTW cost, typical period, complete key times, least loop skate).
+    `straight`: the cycle keeps no heading change (for a mirrored loop)."""
     pose = global_pose(motion) if pose is None else pose
+    keytimes = infer_start_stances(keytimes, pose, rig)
+    min_window = max(2, int(np.ceil(MIN_BLEND * keytimes.fps - 1e-9)))
     candidates = candidate_cycles(keytimes)
     if foot is not None:
-        candidates = [c for c in candidates if c[1].foot == foot]
+        candidates = [c for c in candidates if c.first.foot == foot]
+    short = [c for c in candidates if c.window(keytimes.frames) < min_window]
+    candidates = [c for c in candidates if c.window(keytimes.frames) >= min_window]
+    if any(not c.cut for c in candidates):
+        candidates = [c for c in candidates if not c.cut]   # a whole closing stance aligns and blends best
     if not candidates:
-        counts = {side: len(keytimes.of_foot(side)) for side in SIDES}
-        extra = f" ({keytimes.reason})" if keytimes.reason else ""
-        raise CycleError(f"found {counts['left']} left and {counts['right']} right stance"
-                         f"{'s' if counts['right'] != 1 else ''}; a loop cycle needs two complete stances of "
-                         f"the same foot{' (' + foot + ')' if foot else ''}{extra}")
+        raise CycleError(missing_message(keytimes, foot, short, min_window))
     if start_stance is not None:
-        chosen = [c for c in candidates if c[0] == start_stance]
+        chosen = [c for c in candidates if c.index == start_stance]
         if not chosen:
-            valid = ", ".join(str(c[0]) for c in candidates)
+            valid = ", ".join(str(c.index) for c in candidates)
             raise CycleError(f"stance {start_stance} cannot start a cycle: it needs a later stance of the same "
                              f"foot; stances that can: {valid}")
-        candidates = chosen
+        candidates, why = chosen, f"stance {start_stance} as asked"
+    else:
+        if steadiness is None or steadiness.steady.size != len(keytimes.stances):
+            steadiness = assess(keytimes, motion.skeleton, pose, rig, body)
+        candidates, why = _steady_candidates(candidates, keytimes, steadiness)
     relative = _root_relative(pose, rig["pelvis"])
     speeds, planted = planted_speeds(motion, rig, body, pose, params, keytimes.signals)
     clip_skate = max(float(speeds[planted].mean()) if planted.any() else 0.0, 1e-9)
-    periods = np.array([b.ss - a.ss for _, a, b in candidates], dtype=float)
+    periods = np.array([c.period for c in candidates], dtype=float)
     typical = float(np.median(periods))
     scored = []
-    for (index, first, second), period in zip(candidates, periods):
-        window = int(min(first.es - first.ss, second.es - second.ss, period))
-        a = relative[first.ss:first.ss + window]
-        b = relative[second.ss:second.ss + window]
+    for c, period in zip(candidates, periods):
+        window = c.window(keytimes.frames)
+        a = relative[c.first.ss:c.first.ss + window]
+        b = relative[c.second.ss:c.second.ss + window]
         cost = np.sqrt(cdist(a, b, "sqeuclidean") / relative.shape[1] * 3)
         mapping, path_cost = dtw_path(cost)
-        events = _events(keytimes.stances, first.ss, second.ss)
+        events = _events(keytimes.stances, c.first.ss, c.second.ss, keytimes.partial)
         missing = 6 - len(events)
         score = path_cost / body.leg_length + abs(period - typical) / typical + 0.5 * max(missing, 0)
-        scored.append((score, index, first, second, window, mapping, path_cost, events))
+        scored.append((score, c, window, mapping, path_cost, events))
     scored.sort(key=lambda entry: entry[0])
     root = root_motion_joint(motion, rig)
     parent = parent_transform(motion, root)
@@ -301,27 +497,50 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
     # since a blend of two irregular stances can skate more than either. Candidates stay local poses
     # (quaternions) until one is chosen: only the winner goes through Euler channels.
     for entry in scored[:max(1, shortlist)]:
-        score, index, first, second, window, mapping, path_cost, events = entry
+        score, c, window, mapping, path_cost, events = entry
         cycle_rot, cycle_trans, transform = _cycle_pose(motion, pose, rig, body, signals, params, rotations,
-                                                        translations, root, parent, first, second, window, mapping)
+                                                        translations, root, parent, c, window, mapping, straight)
         total = score
         if len(scored) > 1 and shortlist > 1:
             loop_skate = _loop_skate(motion, cycle_rot, cycle_trans, transform, rig, body, params) / clip_skate
             total += 2.0 * max(loop_skate - 0.9, 0.0)
         if total < best_total:
             best, best_total = (entry, cycle_rot, cycle_trans, transform), total
-    (_, index, first, second, _, _, path_cost, events), cycle_rot, cycle_trans, transform = best
-    return _make_cycle(motion, keytimes, cycle_rot, cycle_trans, transform, root, index, first, second, path_cost,
-                       events)
+    (_, c, window, _, path_cost, events), cycle_rot, cycle_trans, transform = best
+    runs = [] if steadiness is None or start_stance is not None else steadiness.runs
+    home = next((r for r in runs if r[0] <= c.index <= r[1]), None)
+    if home is not None and home != steadiness.run:
+        why += (f"; the cycle comes from the regular run of stances {home[0]}-{home[1]} (frames "
+                f"{keytimes.stances[home[0]].ss}-{keytimes.stances[home[1]].es})")
+    reason = _reason(c, keytimes, window, why)
+    return _make_cycle(motion, keytimes, cycle_rot, cycle_trans, transform, root, c, path_cost, events, reason,
+                       window)
+
+
+def _reason(c: Candidate, keytimes: KeyTimes, window: int, why: str) -> str:
+    """Which stances a cycle was built from, and why, in words."""
+    first, last = _spanned(c, keytimes.stances)
+    fps = keytimes.fps
+    text = (f"{c.first.foot} foot cycle from stance {first} to the next {c.first.foot} SS (stances {first}-"
+            f"{last if not c.cut else last}, frames {c.first.ss}-{c.second.ss}, {c.period / fps:.2f} s): {why}")
+    if c.cut:
+        text += (f"; the clip ends during the next {c.first.foot} stance, so the seam blends over the "
+                 f"{window} frames ({window / fps:.2f} s) of it the clip holds")
+    if c.first.ss == 0:
+        text += "; stance 0 is under way at the first frame, whose pose matches the next SS: SS taken at frame 0"
+    return text
 
 
 def _cycle_pose(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, signals: dict, params: KeyTimeParams,
-                rotations: np.ndarray, translations: np.ndarray, root: int, parent, first: Stance, second: Stance,
-                window: int, mapping: np.ndarray) -> tuple[np.ndarray, np.ndarray, GroundTransform]:
+                rotations: np.ndarray, translations: np.ndarray, root: int, parent, candidate: Candidate,
+                window: int, mapping: np.ndarray, straight: bool = False) -> tuple[np.ndarray, np.ndarray, GroundTransform]:
     """Local rotations (N, J, 4) and translations (N, J, 3) of the cycle SS_i..SS_i+1 whose first `window`
     frames are the blend from stance i+1 to stance i, and the cycle's ground transform."""
+    first, second = candidate.first, candidate.second
     start, end = first.ss, second.ss
-    transform = ground_transform(motion, pose, rig, body, first, second)
+    # A closing stance the clip cuts before its foot has been flat for 0.1 s: compare the landings instead.
+    landing = window if candidate.cut and second.es - second.ff + 1 < max(3, round(0.1 * motion.fps)) else 0
+    transform = ground_transform(motion, pose, rig, body, first, second, landing, straight)
     cycle_rot = rotations[start:end].copy()
     cycle_trans = translations[start:end].copy()
     if window >= 2:
@@ -354,15 +573,39 @@ def _loop_skate(motion: Motion, rotations: np.ndarray, translations: np.ndarray,
 
 
 def _make_cycle(motion: Motion, keytimes: KeyTimes, cycle_rot: np.ndarray, cycle_trans: np.ndarray,
-                transform: GroundTransform, root: int, index: int, first: Stance, second: Stance, path_cost: float,
-                events: list[KeyTime]) -> Cycle:
+                transform: GroundTransform, root: int, candidate: Candidate, path_cost: float,
+                events: list[KeyTime], reason: str = "", window: int = 0) -> Cycle:
     """The Cycle of a chosen candidate, its local pose turned into the skeleton's channels."""
+    first, second = candidate.first, candidate.second
     start, end = first.ss, second.ss
     cycle_motion = Motion.from_pose(motion.skeleton, motion.frame_time, cycle_rot, cycle_trans,
                                     name=f"{motion.name}_cycle" if motion.name else "cycle")
     relative_stances = [Stance(s.foot, s.ss - start, s.ff - start, s.ms - start, s.ho - start, s.es - start, s.strike)
-                        for s in keytimes.stances if s.es > start and s.ss < end]
-    return Cycle(cycle_motion, first.foot, start, end, events, transform, root, index, path_cost, relative_stances)
+                        for s in keytimes.stances + _completed_cut_stances(keytimes, start, end)
+                        if s.es > start and s.ss < end]
+    relative_stances.sort(key=lambda s: s.ss)
+    return Cycle(cycle_motion, first.foot, start, end, events, transform, root, candidate.index, path_cost,
+                 relative_stances, reason, window)
+
+
+def _completed_cut_stances(keytimes: KeyTimes, start: int, end: int) -> list[Stance]:
+    """Stances the clip's end cuts inside [start, end), completed from the same foot's previous stance one
+    period earlier (the cycle repeats): its HO and ES moved on by the period, or the clip's last frame."""
+    period = end - start
+    out = []
+    for p in keytimes.partial:
+        if p.cut != "end" or not start <= p.ss < end:
+            continue
+        earlier = [s for s in keytimes.stances if s.foot == p.foot and s.ss < p.ss]
+        twin = earlier[-1] if earlier else None
+        last = keytimes.frames - 1
+        es = max(twin.es + period, p.last) if twin is not None else last
+        ff = p.ff if p.ff is not None else p.ss
+        ms = p.ms if p.ms is not None else (twin.ms + period if twin is not None else ff)
+        ho = min(max(twin.ho + period if twin is not None else es, ms), es)
+        ms = min(max(ms, ff), ho)
+        out.append(Stance(p.foot, p.ss, ff, ms, ho, es, "heel"))
+    return out
 
 
 def _lock_blended_feet(motion: Motion, pose: Pose, rig: Rig, signals: dict, rotations: np.ndarray,

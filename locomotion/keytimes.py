@@ -75,6 +75,31 @@ class Stance:
 
 
 @dataclass(frozen=True)
+class PartialStance:
+    """A contact cut by the clip's start or end: `first`..`last` are its frames in the clip (inclusive);
+    the key times the clip holds are set (SS when the foot lands inside the clip, FF when it is flat
+    inside it, ES when it lifts inside it), the others are None."""
+
+    foot: str
+    first: int
+    last: int
+    ss: int | None = None
+    ff: int | None = None
+    ms: int | None = None
+    ho: int | None = None
+    es: int | None = None
+
+    @property
+    def cut(self) -> str:
+        """Which clip end cuts it: "start", "end" or "both"."""
+        return "both" if self.ss is None and self.es is None else "start" if self.ss is None else "end"
+
+    def to_dict(self) -> dict:
+        return {"foot": self.foot, "first": self.first, "last": self.last, "ss": self.ss, "ff": self.ff,
+                "ms": self.ms, "ho": self.ho, "es": self.es, "cut": self.cut}
+
+
+@dataclass(frozen=True)
 class FootSignals:
     """Per-foot signals, each (F,): heights above the joint's ground level (L), speeds (L/s), planted flags
     (low and slow: foot flat and heel off come from these), coarse contact of the foot, and at-spot flags
@@ -93,13 +118,15 @@ class FootSignals:
 
 @dataclass(frozen=True)
 class KeyTimes:
-    """Stances of both feet sorted by `ss`; `reason` says why there are none (or is empty)."""
+    """Complete stances of both feet sorted by `ss`; `reason` says why there are none (or is empty);
+    `partial`: the contacts cut by the clip's start or end, sorted by their first frame."""
 
     stances: list[Stance]
     fps: float
     frames: int
     reason: str = ""
     signals: dict = field(default_factory=dict, repr=False, compare=False)  # foot -> FootSignals
+    partial: list[PartialStance] = field(default_factory=list)
 
     def of_foot(self, foot: str) -> list[Stance]:
         return [s for s in self.stances if s.foot == foot]
@@ -132,7 +159,8 @@ class KeyTimes:
             row = s.phases()
             row.update({f"{k}_seconds": seconds(row[k]) for k in ("fs", "ff", "po")})
             phases.append(row)
-        return {"stances": stances, "phases": phases, "reason": self.reason or None}
+        return {"stances": stances, "phases": phases, "reason": self.reason or None,
+                "partial_stances": [p.to_dict() for p in self.partial]}
 
 
 def smoothing(fps: float, params: KeyTimeParams) -> tuple[int, int]:
@@ -316,7 +344,8 @@ def _peak(height: np.ndarray, window: slice, half: int) -> int:
 
 
 def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.ndarray,
-                     fps: float, params: KeyTimeParams) -> list[Stance]:
+                     fps: float, params: KeyTimeParams) -> tuple[list[Stance], list[PartialStance]]:
+    """Complete stances of one foot, and its contacts cut by the clip's start or end."""
     either = signals.ankle_at_spot | signals.toe_at_spot
     both = signals.ankle_planted & signals.toe_planted
     frames = either.size
@@ -324,14 +353,19 @@ def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.nda
     edge = max(smoothing(fps, params)[0] // 2, int(round(params.clip_margin * fps)))
     spot_runs = _runs(either)
     stances = []
+    partial = []
     for start, stop in _runs(signals.contact):
         # The at-spot runs reach a little outside the (smoothed) contact: take those that overlap it.
         overlapping = spot_runs[(spot_runs[:, 0] < stop) & (spot_runs[:, 1] > start)]
         if overlapping.size == 0:
             continue
         ss, es = int(overlapping[:, 0].min()), int(overlapping[:, 1].max()) - 1
-        if ss <= edge or es >= frames - 1 - edge:
-            continue  # cut by the clip (or inside its filter edge): its SS or ES is not in the data
+        start_cut = ss <= edge
+        if start_cut or es >= frames - 1 - edge:
+            # Cut by the clip (or inside its filter edge): its SS or ES is not in the data.
+            partial.append(_partial_stance(foot, ss, es, start_cut, es >= frames - 1 - edge, both,
+                                           swing_ankle_height, fps, params))
+            continue
         if es - ss + 1 < params.min_stance * fps:
             continue
         ankle_first = bool(signals.ankle_at_spot[ss])
@@ -352,7 +386,21 @@ def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.nda
         ff = ms if ff is None else ff
         ho = ms if ho is None else ho
         stances.append(Stance(foot, int(ss), int(ff), int(ms), int(ho), int(es), strike))
-    return stances
+    return stances, partial
+
+
+def _partial_stance(foot: str, first: int, last: int, start_cut: bool, end_cut: bool, both: np.ndarray,
+                    swing_ankle_height: np.ndarray, fps: float, params: KeyTimeParams) -> PartialStance:
+    """The key times a cut contact holds: SS unless cut at the start, ES unless cut at the end, FF and
+    HO where the foot is flat inside the clip, MS where the swing ankle's peak lies inside the flat part."""
+    flat = np.flatnonzero(both[first:last + 1])
+    ff = ho = ms = None
+    if flat.size:
+        ff, ho = first + int(flat[0]), first + int(flat[-1])
+        peak = _peak(swing_ankle_height, slice(ff, ho + 1), max(2, int(round(params.peak_fit * fps))))
+        ms = peak if ff < peak < ho else None  # a peak on the flat part's edge may lie outside the clip
+    return PartialStance(foot, first, last, None if start_cut else first, ff, ms,
+                         None if end_cut else ho, None if end_cut else last)
 
 
 def _reject_shuffles(stances: list[Stance], ankle: np.ndarray, signals: FootSignals, leg_length: float,
@@ -386,11 +434,14 @@ def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures |
         tracks[side] = foot_positions(motion, pose, rig, side)
         signals[side] = foot_signals(tracks[side], body, fps, params)
     stances: list[Stance] = []
+    partial: list[PartialStance] = []
     for side, other in (("left", "right"), ("right", "left")):
-        found = _stances_of_foot(side, signals[side], signals[other].ankle_height, fps, params)
+        found, cut = _stances_of_foot(side, signals[side], signals[other].ankle_height, fps, params)
         horizontal = body.horizontal(tracks[side][0])
         stances.extend(_reject_shuffles(found, horizontal, signals[side], body.leg_length, params))
+        partial.extend(cut)
     stances.sort(key=lambda s: s.ss)
+    partial.sort(key=lambda p: p.first)
     reason = ""
     if not stances:
         if all(signals[side].contact.all() for side in SIDES):
@@ -403,7 +454,9 @@ def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures |
     elif _only_shuffles(signals, tracks, body, params):
         reason = "the feet only shuffle on the ground: this is not locomotion"
         stances = []
-    return KeyTimes(stances, fps, motion.frame_count, reason, signals)
+    if not stances and reason.endswith("not locomotion"):
+        partial = []
+    return KeyTimes(stances, fps, motion.frame_count, reason, signals, partial)
 
 
 def _only_shuffles(signals: dict, tracks, body: BodyMeasures, params: KeyTimeParams) -> bool:
@@ -436,4 +489,6 @@ def override_stances(keytimes: KeyTimes, overrides: list[dict]) -> KeyTimes:
                              f"{keytimes.frames}, got ss={ss} ff={ff} ms={ms} ho={ho} es={es}")
         stances.append(Stance(foot, ss, ff, ms, ho, es, str(row.get("strike", "heel"))))
     stances.sort(key=lambda s: s.ss)
-    return KeyTimes(stances, keytimes.fps, keytimes.frames, "" if stances else "no stances given", keytimes.signals)
+    return KeyTimes(stances, keytimes.fps, keytimes.frames, "" if stances else "no stances given", keytimes.signals,
+                    [p for p in keytimes.partial if not any(s.foot == p.foot and s.ss <= p.last and p.first <= s.es
+                                                            for s in stances)])

@@ -74,7 +74,7 @@ def test_cycle_command_writes_a_loop(shared_data, tmp_path, capsys):
 def test_cycle_of_a_bow_fails_with_the_reason(shared_data, capsys):
     result = run("cycle", str(shared_data / "bandai" / "bow_normal_001.bvh"), "-o", "/dev/null")
     assert result.returncode == 1
-    assert "a loop cycle needs two complete stances of the same foot" in result.stderr
+    assert "not locomotion" in result.stderr
 
 
 def test_table_lists_every_clip(shared_data, capsys):

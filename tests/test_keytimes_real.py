@@ -8,7 +8,7 @@ from locomotion import read_bvh
 from locomotion.cycle import CycleError, build_cycle, repeat
 from locomotion.keytimes import _runs, detect_keytimes
 from locomotion.kinematics import global_pose
-from locomotion.metrics import foot_skate, frame_jumps, seam_ratio
+from locomotion.metrics import foot_skate, frame_jumps, planted_speeds, seam_ratio
 from locomotion.rig import SIDES, find_rig, foot_positions, measure_body
 
 
@@ -79,14 +79,15 @@ def test_bow_gives_no_stances_with_a_reason(bandai_clips):
     motion, rig, pose, body, keytimes = _analyse(path)
     assert keytimes.stances == []
     assert "not locomotion" in keytimes.reason
-    with pytest.raises(CycleError, match="found 0 left and 0 right stances; a loop cycle needs two complete stances"):
+    with pytest.raises(CycleError, match="not locomotion"):
         build_cycle(motion, keytimes, rig, body, pose=pose)
 
 
 def test_short_run_clip_has_no_cycle_and_says_why(bandai_clips):
     path = next(p for p in bandai_clips if p.stem == "run_normal_001")
     motion, rig, pose, body, keytimes = _analyse(path)
-    with pytest.raises(CycleError, match=r"found \d left and \d right stance"):
+    with pytest.raises(CycleError, match=r"the clip holds .* right stance .*; a loop cycle needs SS of one foot and "
+                                         r"that foot's next SS, .*about \d\.\d s more than the clip holds"):
         build_cycle(motion, keytimes, rig, body, pose=pose)
 
 
@@ -106,11 +107,15 @@ def test_loop_cycles_are_seamless_on_every_walk(walks):
 
 
 def test_loop_cycle_foot_skate_stays_near_the_source(walks):
+    # The source is the stretch the cycle was cut from: the cycle comes from the clip's steadiest part,
+    # whose own skate can differ from the whole take's (a take that slows to a stop skates less).
     ratios = {}
     for name, (motion, rig, pose, body, keytimes) in walks.items():
         cycle = build_cycle(motion, keytimes, rig, body, pose=pose)
         looped = repeat(cycle, 3)
-        ratios[name] = foot_skate(looped, rig, body) / foot_skate(motion, rig, body, pose)
+        speeds, planted = planted_speeds(motion, rig, body, pose)
+        source = slice(cycle.start, cycle.end)
+        ratios[name] = foot_skate(looped, rig, body) / float(speeds[source][planted[source]].mean())
     assert max(ratios.values()) <= 1.10, ratios
 
 

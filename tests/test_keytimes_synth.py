@@ -139,7 +139,8 @@ def test_a_cycle_needs_two_stances_of_one_foot():
     body = measure_body(motion, rig)
     keytimes = detect_keytimes(motion, rig, body)
     one_each = KeyTimes([keytimes.of_foot("left")[0], keytimes.of_foot("right")[0]], keytimes.fps, keytimes.frames)
-    with pytest.raises(ValueError, match="found 1 left and 1 right stance; a loop cycle needs two complete stances"):
+    with pytest.raises(ValueError, match=r"the clip holds a left stance \(frames \d+-\d+\) and a right stance \(frames \d+-\d+\); a loop cycle needs "
+                                         r"SS of one foot and that foot's next SS"):
         build_cycle(motion, one_each, rig, body)
 
 

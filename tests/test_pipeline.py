@@ -71,5 +71,5 @@ def test_synthesis_parameters_are_checked(walk):
 
 def test_cycle_of_a_clip_without_one_says_why(walk):
     still = walk.motion.with_channels(walk.motion.channels[:1].repeat(40, axis=0))
-    with pytest.raises(pipeline.PipelineError, match="a loop cycle needs two complete stances"):
+    with pytest.raises(pipeline.PipelineError, match="not locomotion"):
         pipeline.run_cycle(still, {})
