@@ -55,7 +55,7 @@ def analyse(motion: Motion, roles: dict | None = None, stances: list[dict] | Non
     keytimes = detect_keytimes(motion, rig, body, params, pose)
     if stances is not None:
         keytimes = override_stances(keytimes, stances)
-    keytimes = infer_start_stances(keytimes, pose, rig)
+    keytimes = infer_start_stances(keytimes, motion.skeleton, pose, rig, body)
     steadiness = assess(keytimes, motion.skeleton, pose, rig, body)
     try:
         cycle = build_cycle(motion, keytimes, rig, body, start_stance, foot=foot, pose=pose, params=params,

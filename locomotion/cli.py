@@ -141,17 +141,23 @@ def cmd_analyze(args) -> None:
         print(f"no cycle: {result['cycle_error']}")
 
 
+MIRROR_HELP = ("where a clip holds only half a gait cycle, loop it with its left-right mirror "
+               "(the gait then becomes symmetric; off by default)")
+
+
 def cmd_cycle(args) -> None:
     motion = _read(args.clip)
     try:
         out, report = pipeline.run_cycle(motion, {"repeat": args.repeat, "start_stance": args.start_stance,
-                                                  "roles": _roles(args.roles)})
+                                                  "roles": _roles(args.roles), "mirror_half": args.mirror_half})
     except pipeline.PipelineError as error:
         raise CliError(str(error)) from None
     write_bvh(out, args.output)
     cycle = report["cycle"]
     print(f"wrote {args.output}: cycle of the {cycle['foot']} foot from frame {cycle['start']} to {cycle['end']}, "
           f"repeated {args.repeat} times ({out.frame_count} frames)")
+    for warning in report["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
 
 
 def cmd_table(args) -> None:
@@ -207,7 +213,7 @@ def cmd_transfer(args) -> None:
     motion = _read(args.input)
     sources = _timing_sources(args.timing or [])
     params = {"method": args.method, "shift": not args.no_shift, "scale": not args.no_scale, "cycles": args.cycles,
-              "stretch": _stretch(args.stretch), "fps": args.fps}
+              "stretch": _stretch(args.stretch), "fps": args.fps, "mirror_half": args.mirror_half}
     try:
         out, report = pipeline.run_transfer(motion, sources, params, ProgressBar("transfer"))
     except pipeline.PipelineError as error:
@@ -216,6 +222,8 @@ def cmd_transfer(args) -> None:
     if args.report:
         Path(args.report).write_text(json.dumps(report, indent=2))
     print(f"wrote {args.output}: {out.frame_count} frames")
+    for warning in report.get("warnings", []):
+        print(f"warning: {warning}", file=sys.stderr)
 
 
 def _json_file(path: str, what: str):
@@ -236,7 +244,7 @@ def cmd_synthesize(args) -> None:
     for key in pipeline.schedule_clip_keys(schedule):
         candidate = Path(key)
         clips[key] = _read(str(candidate if candidate.is_absolute() or candidate.exists() else base / candidate))
-    params = {"foot_lock": not args.no_foot_lock, "end": args.end}
+    params = {"foot_lock": not args.no_foot_lock, "end": args.end, "mirror_half": args.mirror_half}
     try:
         out, report = pipeline.run_synthesize(motion, path, schedule, clips, params, ProgressBar("synthesize"))
     except pipeline.PipelineError as error:
@@ -245,6 +253,8 @@ def cmd_synthesize(args) -> None:
     if args.report:
         Path(args.report).write_text(json.dumps(report, indent=2))
     print(f"wrote {args.output}: {out.frame_count} frames")
+    for warning in report.get("warnings", []):
+        print(f"warning: {warning}", file=sys.stderr)
 
 
 def cmd_serve(args) -> None:
@@ -297,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--start-stance", type=int, help="index of the stance to start from (see analyze)")
     p.add_argument("--roles")
+    p.add_argument("--mirror-half", action="store_true", help=MIRROR_HELP)
     p.set_defaults(func=cmd_cycle)
 
     p = sub.add_parser("table", help="Table-2 style foot phases (FS/FF/PO) of many clips")
@@ -314,6 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stretch", action="append", help="PHASE=FACTOR, e.g. MS-ES=1.5 (repeatable)")
     p.add_argument("--fps", type=float)
     p.add_argument("--report")
+    p.add_argument("--mirror-half", action="store_true", help=MIRROR_HELP)
     p.add_argument("-o", "--output", required=True)
     p.set_defaults(func=cmd_transfer)
 
@@ -324,6 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-foot-lock", action="store_true")
     p.add_argument("--end", default="finish", choices=["finish", "trim"])
     p.add_argument("--report")
+    p.add_argument("--mirror-half", action="store_true", help=MIRROR_HELP)
     p.add_argument("-o", "--output", required=True)
     p.set_defaults(func=cmd_synthesize)
 

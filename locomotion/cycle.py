@@ -25,7 +25,7 @@ from .ops import sample_track, smoothstep
 from .quat import continuous, multiply, slerp
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
 from .skeleton import POSITION_CHANNELS, Motion, quat_to_euler
-from .steadiness import Steadiness, assess
+from .steadiness import Steadiness, assess, body_relative
 
 # The least of the next stance a loop cycle blends over, seconds: a take that ends this soon after
 # the cycle's closing SS still has a cycle (0.1 s after it is typical of short style takes).
@@ -313,11 +313,13 @@ def candidate_cycles(keytimes: KeyTimes) -> list[Candidate]:
     return sorted(out, key=lambda c: c.first.ss)
 
 
-def infer_start_stances(keytimes: KeyTimes, pose: Pose, rig: Rig) -> KeyTimes:
+def infer_start_stances(keytimes: KeyTimes, skeleton, pose: Pose, rig: Rig, body: BodyMeasures) -> KeyTimes:
     """A take cut at a foot's SS starts with that foot already down, so the detector cannot see the strike.
     Such a contact (under way at the first frame, flat and lifting inside the clip) becomes a complete
-    stance with SS at frame 0 when the clip's first pose matches the pose at that foot's next SS (within
-    0.02 s; searched over 0.1 s either side): the take then starts at that gait phase."""
+    stance with SS at frame 0 when the clip's first leg pose matches the leg pose at that foot's next SS
+    (within 0.04 s; searched over 0.1 s either side): the take then starts at that gait phase, and its SS
+    is at most about that late. Where the clip ends before the match is found, the other foot's SS in
+    between must lie half way (within the same 0.04 s) instead."""
     fps = keytimes.fps
     found, rest = [], []
     relative = None
@@ -328,11 +330,29 @@ def infer_start_stances(keytimes: KeyTimes, pose: Pose, rig: Rig) -> KeyTimes:
             rest.append(partial)
             continue
         following = min(later)
-        relative = _root_relative(pose, rig["pelvis"]) if relative is None else relative
+        if relative is None:
+            # The legs alone: they carry the gait phase, while arms and head vary with style and gesture.
+            legs = [rig[f"{side}_{role}"] for side in SIDES for role in ("hip", "knee", "ankle", "toe")
+                    if rig[f"{side}_{role}"] is not None]
+            forward = facing(pose, rig, body)
+            relative = body_relative(pose.positions, forward, skeleton, rig, body, joints=[rig["pelvis"]] + legs)
+            relative = relative.reshape(relative.shape[0], -1)
         reach = max(2, int(round(0.1 * fps)))
-        offsets = np.arange(-min(reach, following), min(reach, keytimes.frames - 1 - following) + 1)
+        tolerance = max(1, int(round(0.04 * fps)))
+        after = min(reach, keytimes.frames - 1 - following)
+        offsets = np.arange(-min(reach, following), after + 1)
         distance = np.linalg.norm(relative[following + offsets] - relative[0], axis=1)
-        if abs(int(offsets[int(np.argmin(distance))])) > max(1, int(round(0.02 * fps))):
+        best = int(offsets[int(np.argmin(distance))])
+        if best < after:
+            phased = abs(best) <= tolerance
+        else:
+            # Still nearing at the end of the search: the pose cannot tell, so ask the other foot's SS in between,
+            # which lies half a cycle from both (a first step can differ in pose, not in rhythm).
+            between = [s.ss for s in keytimes.stances if s.foot != partial.foot and 0 < s.ss < following]
+            between += [p.ss for p in keytimes.partial if p.foot != partial.foot and p.cut == "end"
+                        and 0 < p.ss < following]
+            phased = bool(between) and abs(2 * min(between) - following) <= tolerance
+        if not phased:
             rest.append(partial)
             continue
         signals = keytimes.signals.get(partial.foot)
@@ -447,7 +467,7 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
     run of steady stances (lowest DTW cost, typical period, complete key times, least loop skate).
     `straight`: the cycle keeps no heading change (for a mirrored loop)."""
     pose = global_pose(motion) if pose is None else pose
-    keytimes = infer_start_stances(keytimes, pose, rig)
+    keytimes = infer_start_stances(keytimes, motion.skeleton, pose, rig, body)
     min_window = max(2, int(np.ceil(MIN_BLEND * keytimes.fps - 1e-9)))
     candidates = candidate_cycles(keytimes)
     if foot is not None:

@@ -294,22 +294,24 @@ def plain_cycles(timing_clips: dict[str, Motion], input_motion: Motion | None = 
     return source
 
 
-def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method: str = "ratio") -> CycleSource:
+def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method: str = "ratio",
+                   mirror_half: bool = False) -> CycleSource:
     """The input's loop cycle re-timed by each segment's timing: global transfer (timing.retime) and the
     upper-body succession of its sources (succession.transfer_upper_body)."""
     from . import timing
     from .succession import transfer_upper_body
 
-    target = timing.analyse(input_motion, what="input")
+    target = timing.analyse(input_motion, what="input", mirror_half=mirror_half)
     analyses: dict[str, object] = {}
     cache: dict[tuple, Cycle] = {}
 
     def analysed(clip: str):
         if clip not in analyses:
             try:
-                analyses[clip] = timing.analyse(timing_clips[clip], foot=target.cycle.foot, what=f"timing {clip!r}")
+                analyses[clip] = timing.analyse(timing_clips[clip], foot=target.cycle.foot, what=f"timing {clip!r}",
+                                                mirror_half=mirror_half)
             except timing.TransferError:
-                analyses[clip] = timing.analyse(timing_clips[clip], what=f"timing {clip!r}")
+                analyses[clip] = timing.analyse(timing_clips[clip], what=f"timing {clip!r}", mirror_half=mirror_half)
         return analyses[clip]
 
     def source(segment: Segment) -> list[tuple[Cycle, float]]:

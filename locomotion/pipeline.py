@@ -40,10 +40,11 @@ def rig_of(motion: Motion, roles: dict | None = None) -> tuple[Rig, BodyMeasures
 
 
 def analyse(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None,
-            start_stance: int | None = None, params: KeyTimeParams = KeyTimeParams()) -> Analysis:
+            start_stance: int | None = None, params: KeyTimeParams = KeyTimeParams(),
+            mirror_half: bool = False) -> Analysis:
     """Rig, key times (or the caller's `stances`) and the loop cycle of a clip; PipelineError when impossible."""
     try:
-        return analysis.analyse(motion, roles, stances, start_stance, params=params)
+        return analysis.analyse(motion, roles, stances, start_stance, params=params, mirror_half=mirror_half)
     except ValueError as error:  # RigError, or a malformed key-time override
         raise PipelineError(str(error)) from None
 
@@ -72,6 +73,13 @@ def clip_info(motion: Motion, roles: dict | None = None, result: Analysis | None
 def analysis_dict(result: Analysis) -> dict:
     """The JSON form of an analysis (what `locomotion analyze --json` prints)."""
     keytimes = result.keytimes.to_dict()
+    steadiness = result.steadiness
+    for k, row in enumerate(keytimes["stances"]):
+        if steadiness is not None and k < steadiness.steady.size:
+            row["steady"] = bool(steadiness.steady[k])
+            row["unsteady_because"] = steadiness.notes[k] or None
+    for row in keytimes["partial_stances"]:
+        row["steady"] = False   # a stance the clip cuts cannot be judged
     return {
         "name": result.motion.name,
         "frames": result.motion.frame_count,
@@ -84,6 +92,8 @@ def analysis_dict(result: Analysis) -> dict:
         "phases": keytimes["phases"],
         "phase_table": result.keytimes.phase_table(),
         "stance_reason": keytimes["reason"],
+        "partial_stances": keytimes["partial_stances"],
+        "steady": None if steadiness is None else steadiness.summary(result.keytimes.stances, result.fps),
         "cycle": None if result.cycle is None else result.cycle.to_dict(),
         "cycle_error": result.cycle_error,
     }
@@ -101,20 +111,23 @@ def describe_clip(motion: Motion, roles: dict | None = None, stances: list[dict]
 
 
 def run_cycle(motion: Motion, params: dict | None = None, progress: Progress = _no_progress) -> tuple[Motion, dict]:
-    """The clip's loop cycle repeated `repeat` times (default 1), starting at `start_stance` if given."""
+    """The clip's loop cycle repeated `repeat` times (default 1), starting at `start_stance` if given;
+    `mirror_half`: a clip without a whole gait cycle loops a half cycle and its mirror (with a warning)."""
     params = dict(params or {})
     repeats = int(params.get("repeat", 1))
     if repeats < 1:
         raise PipelineError(f"repeat must be at least 1, got {repeats}")
     progress(0.1, "analysing")
-    result = analyse(motion, params.get("roles"), params.get("stances"), params.get("start_stance"))
+    result = analyse(motion, params.get("roles"), params.get("stances"), params.get("start_stance"),
+                     mirror_half=bool(params.get("mirror_half", False)))
     if result.cycle is None:
         raise PipelineError(result.cycle_error or "no loop cycle")
     progress(0.7, "repeating")
     out = repeat(result.cycle, repeats)
     progress(1.0, "done")
     report = {"cycle": result.cycle.to_dict(), "repeat": repeats, "output_frames": out.frame_count,
-              "input_frames": motion.frame_count}
+              "input_frames": motion.frame_count,
+              "warnings": [result.cycle.reason] if result.cycle.mirrored else []}
     return out, report
 
 
@@ -122,12 +135,12 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
                  progress: Progress = _no_progress) -> tuple[Motion, dict]:
     """Re-time `input_motion` with the weighted timing of the sources (global + upper-body transfer).
 
-    params: method ("ratio"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps.
-    With no timing source, `stretch` alone edits the input's own phase lengths.
+    params: method ("ratio"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps,
+    mirror_half. With no timing source, `stretch` alone edits the input's own phase lengths.
     """
     from .timing import TransferError, transfer
     params = dict(params or {})
-    known = {"method", "shift", "scale", "cycles", "stretch", "fps"}
+    known = {"method", "shift", "scale", "cycles", "stretch", "fps", "mirror_half"}
     unknown = set(params) - known
     if unknown:
         raise PipelineError(f"unknown transfer parameter(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -140,7 +153,8 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
     try:
         return transfer(input_motion, list(timing), method=params.get("method") or "ratio",
                         shift=bool(params.get("shift", True)), scale=bool(params.get("scale", True)),
-                        cycles=cycles, stretch=params.get("stretch"), fps=params.get("fps"), progress=progress)
+                        cycles=cycles, stretch=params.get("stretch"), fps=params.get("fps"), progress=progress,
+                        mirror_half=bool(params.get("mirror_half", False)))
     except (TransferError, RigError, CycleError) as error:
         raise PipelineError(str(error)) from None
 
@@ -160,12 +174,12 @@ def run_synthesize(input_motion: Motion, path: dict, schedule: list[dict], timin
                    params: dict | None = None, progress: Progress = _no_progress) -> tuple[Motion, dict]:
     """Walk the input along `path`, re-timed segment by segment as `schedule` says.
 
-    params: foot_lock (default true), end ("finish"|"trim"), handover (seconds, default 0.25).
+    params: foot_lock (default true), end ("finish"|"trim"), handover (seconds, default 0.25), mirror_half.
     """
-    from .path import PathError, ScheduleError, synthesize
+    from .path import PathError, ScheduleError, retimed_cycles, synthesize
     from .timing import TransferError
     params = dict(params or {})
-    known = {"foot_lock", "end", "handover"}
+    known = {"foot_lock", "end", "handover", "mirror_half"}
     unknown = set(params) - known
     if unknown:
         raise PipelineError(f"unknown synthesis parameter(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -176,7 +190,22 @@ def run_synthesize(input_motion: Motion, path: dict, schedule: list[dict], timin
     if not handover >= 0:
         raise PipelineError(f"handover must be a non-negative number of seconds, got {handover}")
     try:
-        return synthesize(input_motion, path, schedule, timing_clips, foot_lock=bool(params.get("foot_lock", True)),
-                          end=end, handover=handover, progress=progress)
+        source = retimed_cycles(input_motion, timing_clips, mirror_half=True) if params.get("mirror_half") else None
+        out, report = synthesize(input_motion, path, schedule, timing_clips,
+                                 foot_lock=bool(params.get("foot_lock", True)), end=end, handover=handover,
+                                 progress=progress, cycle_source=source)
     except (PathError, ScheduleError, TransferError, RigError, CycleError) as error:
         raise PipelineError(str(error)) from None
+    report["warnings"] = _mirror_warnings({"input": input_motion, **{f"timing {k!r}": m for k, m in timing_clips.items()}}) \
+        if params.get("mirror_half") else []
+    return out, report
+
+
+def _mirror_warnings(clips: dict[str, Motion]) -> list[str]:
+    """For each clip whose loop cycle comes from a mirrored half cycle, the cycle's reason (with its warning)."""
+    warnings = []
+    for what, motion in clips.items():
+        result = analysis.analyse(motion, mirror_half=True)
+        if result.cycle is not None and result.cycle.mirrored:
+            warnings.append(f"{what}: {result.cycle.reason}")
+    return warnings

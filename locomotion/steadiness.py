@@ -73,6 +73,20 @@ def _planted_ankle(ankle: np.ndarray, stance) -> np.ndarray:
     return ankle[ff:max(ho, ff) + 1].mean(axis=0)
 
 
+def body_relative(positions: np.ndarray, forward: np.ndarray, skeleton: Skeleton, rig: Rig,
+                  body: BodyMeasures, joints: list[int] | None = None) -> np.ndarray:
+    """(F, B, 3) positions of the pelvis and the joints below it (or of `joints`), relative to the pelvis, in
+    leg lengths and in the frame (forward, up, left) of the (F, 3) ground facing `forward`: what a pose is,
+    whatever the walker's place and heading (joints above the pelvis, such as a static world root, are
+    left out)."""
+    pelvis = rig["pelvis"]
+    joints = _descendants(np.asarray(skeleton.parents), pelvis) if joints is None else np.asarray(joints)
+    side = np.cross(body.up, forward)
+    axes = np.stack([forward, np.broadcast_to(body.up, forward.shape), side], axis=1)   # (F, 3, 3)
+    relative = (positions[:, joints] - positions[:, pelvis:pelvis + 1]) / body.leg_length
+    return np.einsum("fjk,fak->fja", relative, axes)
+
+
 def _descendants(parents: np.ndarray, joint: int) -> np.ndarray:
     """Indices of `joint` and every joint below it (depth-first order: a parent precedes its children)."""
     inside = np.zeros(parents.size, dtype=bool)
@@ -116,14 +130,7 @@ def stance_features(keytimes: KeyTimes, skeleton: Skeleton, pose: Pose, rig: Rig
             turn[k] = float(np.arctan2(np.cross(a, b) @ body.up, a @ b)) / 2
     pelvis = rig["pelvis"]
     ms = np.array([s.ms for s in stances], dtype=int)
-    # Root-relative joints in the pelvis-facing frame (forward, up, left), so that turning is not posture.
-    forward = facing[ms]
-    side = np.cross(body.up, forward)
-    frames = np.stack([forward, np.broadcast_to(body.up, forward.shape), side], axis=1)   # (S, 3, 3)
-    parents = np.asarray(skeleton.parents)
-    body_joints = _descendants(parents, pelvis)   # joints above the pelvis (a static world root) are not posture
-    relative = (positions[ms][:, body_joints] - positions[ms, pelvis:pelvis + 1]) / body.leg_length
-    posture = np.einsum("sjk,sak->sja", relative, frames).reshape(count, -1)
+    posture = body_relative(positions[ms], facing[ms], skeleton, rig, body).reshape(count, -1)
     return {"stance": stance_len, "swing": swing, "step": step, "turn": turn, "posture": posture}
 
 

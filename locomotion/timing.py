@@ -88,11 +88,12 @@ class TimingResult:
                 "output_fps": round(self.motion.fps, 6)}
 
 
-def analyse(motion: Motion, foot: str | None = None, what: str = "clip") -> Analysis:
-    """The clip's analysis with a loop cycle (on `foot` if given), or TransferError naming `what`."""
+def analyse(motion: Motion, foot: str | None = None, what: str = "clip", mirror_half: bool = False) -> Analysis:
+    """The clip's analysis with a loop cycle (on `foot` if given; from a mirrored half cycle where the clip
+    holds no whole one and `mirror_half` is set), or TransferError naming `what`."""
     label = f"{what} {motion.name!r}" if motion.name else what
     try:
-        result = analysis.analyse(motion, foot=foot)
+        result = analysis.analyse(motion, foot=foot, mirror_half=mirror_half)
     except (RigError, KeyError, ValueError) as error:
         raise TransferError(f"{label}: {error}") from None
     if result.cycle is None:
@@ -514,8 +515,9 @@ def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: Bod
 def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "ratio",
              shift: bool = True, scale: bool = True, cycles: int = 1, stretch: dict[str, float] | None = None,
              fps: float | None = None, progress: Callable[[float, str], None] | None = None,
-             measure: bool = True, lock: bool = True) -> tuple[Motion, dict]:
-    """Re-time `input_motion` with the weighted timing of `sources`: global then upper-body transfer, repeated."""
+             measure: bool = True, lock: bool = True, mirror_half: bool = False) -> tuple[Motion, dict]:
+    """Re-time `input_motion` with the weighted timing of `sources`: global then upper-body transfer, repeated
+    (`mirror_half`: clips without a whole gait cycle loop a half cycle and its mirror, with a warning)."""
     from .succession import transfer_upper_body
 
     def tell(fraction: float, message: str) -> None:
@@ -525,15 +527,15 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     if cycles < 1:
         raise TransferError(f"cycles must be at least 1, got {cycles}")
     tell(0.0, "analysing the input")
-    target = analyse(input_motion, what="input")
+    target = analyse(input_motion, what="input", mirror_half=mirror_half)
     analysed = []
     for k, (motion, weight) in enumerate(sources):
         tell(0.1 + 0.4 * k / max(len(sources), 1), f"analysing timing source {k + 1}")
         what = f"timing source {k + 1}"
         try:
-            analysis = analyse(motion, foot=target.cycle.foot, what=what)
+            analysis = analyse(motion, foot=target.cycle.foot, what=what, mirror_half=mirror_half)
         except TransferError:
-            analysis = analyse(motion, what=what)   # other foot only: matched with mirrored feet
+            analysis = analyse(motion, what=what, mirror_half=mirror_half)   # other foot only: mirrored feet
         analysed.append((analysis, weight))
     tell(0.5, "global timing transfer")
     result = retime(target.cycle, target.rig, target.body,
@@ -569,5 +571,8 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     report["input_cycle"] = target.cycle.to_dict()
     report["source_cycles"] = [a.cycle.to_dict() for a, _ in analysed]
     report["weights"] = [float(w) for _, w in analysed]
+    report["warnings"] = [f"{what}: {cycle.reason}" for what, cycle in
+                          [("input", target.cycle)] + [(f"timing source {k + 1}", a.cycle)
+                                                       for k, (a, _) in enumerate(analysed)] if cycle.mirrored]
     tell(1.0, "done")
     return output, report

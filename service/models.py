@@ -99,16 +99,20 @@ class Stance(BaseModel):
     ms: int
     es: int
     strike: str | None = None
+    steady: bool | None = Field(None, description="part of a regular run of stances (steady walking)")
 
 
 class Cycle(BaseModel):
-    """The loop cycle: from one stance start of `foot` to its next, in frames."""
+    """The loop cycle: from one stance start of `foot` to its next, in frames; `reason` says which stances
+    it was built from and why."""
 
     model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [_ANALYSIS_EXAMPLE["cycle"]]})
 
     foot: str
     start: int
     end: int
+    reason: str | None = None
+    mirrored: bool = False
 
 
 class Analysis(BaseModel):
@@ -242,9 +246,12 @@ class CycleJob(BaseModel):
     input: ClipId
     repeat: int = Field(1, ge=1, le=1000, description="copies of the cycle laid end to end")
     start_stance: int | None = Field(None, ge=0, le=10000, description="index of the stance the cycle starts at")
+    mirror_half: bool | None = Field(None, description="where a clip holds only half a gait cycle, loop it with "
+                                                        "its left-right mirror (the report warns: the gait becomes "
+                                                        "symmetric); off by default")
 
     def options(self) -> dict:
-        return {"repeat": self.repeat, "start_stance": self.start_stance}
+        return {"repeat": self.repeat, "start_stance": self.start_stance, "mirror_half": bool(self.mirror_half)}
 
 
 class TransferJob(BaseModel):
@@ -268,6 +275,9 @@ class TransferJob(BaseModel):
     stretch: dict[str, Annotated[float, Field(gt=0, le=100)]] | None = Field(
         None, description="phase edits: phase -> duration factor, e.g. {\"MS-ES\": 1.5}")
     fps: float | None = Field(None, gt=0, le=1000, description="output frame rate (default: the input's)")
+    mirror_half: bool | None = Field(None, description="where a clip holds only half a gait cycle, loop it with "
+                                                        "its left-right mirror (the report warns: the gait becomes "
+                                                        "symmetric); off by default")
 
     @model_validator(mode="after")
     def _something_to_do(self) -> "TransferJob":
@@ -282,7 +292,7 @@ class TransferJob(BaseModel):
 
     def options(self) -> dict:
         return {"method": self.method, "shift": self.shift, "scale": self.scale, "cycles": self.cycles,
-                "stretch": self.stretch, "fps": self.fps}
+                "stretch": self.stretch, "fps": self.fps, "mirror_half": bool(self.mirror_half)}
 
 
 class SynthesizeJob(BaseModel):
@@ -306,9 +316,13 @@ class SynthesizeJob(BaseModel):
     end: Literal["finish", "trim"] = Field("finish", description="finish the last cycle, or trim at the path end")
     handover: float | None = Field(None, ge=0, le=10, description="blend window between timing sources, seconds "
                                                                  "(default 0.25)")
+    mirror_half: bool | None = Field(None, description="where a clip holds only half a gait cycle, loop it with "
+                                                        "its left-right mirror (the report warns: the gait becomes "
+                                                        "symmetric); off by default")
 
     def options(self) -> dict:
-        return {"foot_lock": self.foot_lock, "end": self.end, "handover": self.handover}
+        return {"foot_lock": self.foot_lock, "end": self.end, "handover": self.handover,
+                "mirror_half": bool(self.mirror_half)}
 
 
 JobRequest = Annotated[Union[CycleJob, TransferJob, SynthesizeJob], Field(discriminator="kind")]
