@@ -138,15 +138,18 @@ def analysis_speed(repeats: int = 9) -> dict[str, float]:
     medians = {}
     for label, motion in speed_clips().items():
         analyse(motion)   # warm-up: imports, caches
-        times = []
+        times, cpu = [], []
         for _ in range(repeats):
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             analyse(motion)
             times.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
         medians[label] = float(np.median(times))
+        # CPU time as well: on a machine shared with other jobs the wall clock also counts their work.
         print(f"analysis of {label}: {motion.frame_count} frames ({motion.duration:.1f} s at {motion.fps:.0f} fps, "
               f"{motion.skeleton.joint_count} joints): median {medians[label] * 1e3:.1f} ms, best "
-              f"{min(times) * 1e3:.1f} ms of {repeats} ({'meets' if medians[label] < 0.1 else 'misses'} the 100 ms target)")
+              f"{min(times) * 1e3:.1f} ms of {repeats} ({'meets' if medians[label] < 0.1 else 'misses'} the 100 ms target); "
+              f"CPU median {np.median(cpu) * 1e3:.1f} ms")
     return medians
 
 

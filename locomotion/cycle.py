@@ -467,7 +467,8 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
     run of steady stances (lowest DTW cost, typical period, complete key times, least loop skate).
     `straight`: the cycle keeps no heading change (for a mirrored loop)."""
     pose = global_pose(motion) if pose is None else pose
-    keytimes = infer_start_stances(keytimes, motion.skeleton, pose, rig, body)
+    if steadiness is None:   # a caller with the clip's steadiness (analysis.analyse) has inferred them already
+        keytimes = infer_start_stances(keytimes, motion.skeleton, pose, rig, body)
     min_window = max(2, int(np.ceil(MIN_BLEND * keytimes.fps - 1e-9)))
     candidates = candidate_cycles(keytimes)
     if foot is not None:
