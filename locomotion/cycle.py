@@ -442,9 +442,11 @@ def _steady_candidates(candidates: list[Candidate], keytimes: KeyTimes,
         return candidates, summary
     last = len(keytimes.stances) - 1
 
-    def inside(c: Candidate, run: tuple[int, int]) -> bool:
+    def inside(c: Candidate, run: tuple[int, int], margin: int) -> bool:
         first, final = _spanned(c, keytimes.stances)
-        return run[0] <= first and final <= run[1] and not (c.cut and run[1] < last)
+        closing = final + 1   # the closing stance (or the one the clip cuts, after the last)
+        return (run[0] <= first and final <= run[1] and not (c.cut and run[1] < last)
+                and (closing <= run[1] - margin or run[1] == last and not c.cut or c.cut))
 
     # Runs longest first; one that overlaps a longer one by more than a stance bridges two gaits (a join,
     # a change of speed) and is left out, so that no cycle straddles the change.
@@ -452,11 +454,18 @@ def _steady_candidates(candidates: list[Candidate], keytimes: KeyTimes,
     for run in steadiness.runs:
         if all(min(run[1], kept[1]) - max(run[0], kept[0]) < 1 for kept in runs):
             runs.append(run)
-    chosen = [c for c in candidates if any(inside(c, run) for run in runs)]
-    if not chosen:
-        return candidates, (f"{summary}; that steady part is too short for a loop cycle, so the cycle uses stances "
-                            f"that are not steady")
-    return chosen, summary
+    for rank, run in enumerate(runs):   # the most regular (longest) run that holds a cycle
+        # Its blend uses the start of the closing stance: where the run ends before the clip does, the
+        # gait changes after its last stance, so that one had better not close the cycle.
+        chosen = ([c for c in candidates if inside(c, run, 1)] or [c for c in candidates if inside(c, run, 0)])
+        if chosen:
+            if rank:
+                summary += (f"; it holds no loop cycle, so the cycle comes from the next longest regular run, "
+                            f"stances {run[0]}-{run[1]} (frames {keytimes.stances[run[0]].ss}-"
+                            f"{keytimes.stances[run[1]].es})")
+            return chosen, summary
+    return candidates, (f"{summary}; that steady part is too short for a loop cycle, so the cycle uses stances "
+                        f"that are not steady")
 
 
 def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures, start_stance: int | None = None,
@@ -528,11 +537,6 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
         if total < best_total:
             best, best_total = (entry, cycle_rot, cycle_trans, transform), total
     (_, c, window, _, path_cost, events), cycle_rot, cycle_trans, transform = best
-    runs = [] if steadiness is None or start_stance is not None else steadiness.runs
-    home = next((r for r in runs if r[0] <= c.index <= r[1]), None)
-    if home is not None and home != steadiness.run:
-        why += (f"; the cycle comes from the regular run of stances {home[0]}-{home[1]} (frames "
-                f"{keytimes.stances[home[0]].ss}-{keytimes.stances[home[1]].es})")
     reason = _reason(c, keytimes, window, why)
     return _make_cycle(motion, keytimes, cycle_rot, cycle_trans, transform, root, c, path_cost, events, reason,
                        window)

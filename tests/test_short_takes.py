@@ -12,6 +12,7 @@ from locomotion.cycle import repeat
 from locomotion.kinematics import global_pose
 from locomotion.metrics import frame_jumps, seam_ratio
 from locomotion.ops import resample
+from locomotion.synth import synth_walk
 from service.models import CycleJob, SynthesizeJob, TransferJob
 
 
@@ -154,3 +155,14 @@ def test_jobs_take_mirror_half():
     assert CycleJob(kind="cycle", input=clip, mirror_half=True).options()["mirror_half"] is True
     assert TransferJob(kind="transfer", input=clip, timing=clip).options()["mirror_half"] is False
     assert SynthesizeJob(kind="synthesize", input=clip, path={}, schedule=[], mirror_half=True).options()["mirror_half"]
+
+
+@pytest.mark.parametrize("first,second", [("basic", "tired"), ("basic", "energetic"), ("confident", "sneaky")])
+def test_synthetic_walks_of_two_styles_joined_cycle_on_one_side(first, second):
+    a = synth_walk(first, cycles=4, fps=30, noise=0.003, seed=2)
+    b = synth_walk(second, cycles=4, fps=30, noise=0.003, seed=3)
+    cut_at = [s for s in a.stances if s.foot == "left"][2].ss
+    start_at = [s for s in b.stances if s.foot == "left"][1].ss
+    joined, _ = join(a.motion, cut_at, b.motion, start_at, 0.5)
+    cycle = analyse(joined).cycle
+    assert cycle.end + cycle.blend_frames <= cut_at or cycle.start >= cut_at + 15, (cycle.start, cycle.end)
