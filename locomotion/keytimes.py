@@ -389,6 +389,39 @@ def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.nda
     return stances, partial
 
 
+def _landed_before(partial: PartialStance, tracks: tuple[np.ndarray, np.ndarray], signals: FootSignals,
+                   leg_length: float, fps: float, params: KeyTimeParams) -> PartialStance:
+    """A stance the clip's end cuts, its SS moved back to where a joint already sat at its final spot.
+
+    Its planted run is short, so the at-spot tolerance measured on it is tighter than on a whole stance
+    (and the filter edge delays the contact): the tolerance is taken from the joint's previous planted
+    run instead, as a whole stance of the same take would have it."""
+    if partial.cut != "end":
+        return partial
+    reach = smoothing(fps, params)[0]
+    earliest = partial.ss
+    for track, planted in zip(tracks, (signals.ankle_planted, signals.toe_planted)):
+        runs = _runs(planted)
+        inside = runs[(runs[:, 0] >= partial.first) & (runs[:, 0] <= partial.last)]
+        before = runs[runs[:, 1] <= partial.first]
+        if inside.size == 0 or before.size == 0:
+            continue
+        start, stop = before[-1]
+        spot = _median(track[start:stop])
+        resting = np.linalg.norm(track[start:stop] - spot, axis=1) / leg_length
+        floor = float(_median(resting))
+        spread = 1.4826 * float(_median(np.abs(resting - floor)))
+        tolerance = max(params.spot_distance, floor + params.spot_noise * spread)
+        landed = int(inside[0, 0])
+        final = _median(track[landed:])
+        near = np.linalg.norm(track - final, axis=1) / leg_length < tolerance
+        first = landed
+        while first > max(landed - reach, 0) and near[first - 1]:
+            first -= 1
+        earliest = min(earliest, first)
+    return replace(partial, first=earliest, ss=earliest, ff=partial.ff) if earliest < partial.ss else partial
+
+
 def _partial_stance(foot: str, first: int, last: int, start_cut: bool, end_cut: bool, both: np.ndarray,
                     swing_ankle_height: np.ndarray, fps: float, params: KeyTimeParams) -> PartialStance:
     """The key times a cut contact holds: SS unless cut at the start, ES unless cut at the end, FF and
@@ -439,7 +472,7 @@ def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures |
         found, cut = _stances_of_foot(side, signals[side], signals[other].ankle_height, fps, params)
         horizontal = body.horizontal(tracks[side][0])
         stances.extend(_reject_shuffles(found, horizontal, signals[side], body.leg_length, params))
-        partial.extend(cut)
+        partial.extend(_landed_before(p, tracks[side], signals[side], body.leg_length, fps, params) for p in cut)
     stances.sort(key=lambda s: s.ss)
     partial.sort(key=lambda p: p.first)
     reason = ""

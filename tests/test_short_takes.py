@@ -29,7 +29,7 @@ def _first_gait_cycle(motion):
     return first, following
 
 
-# At 120 fps a stance the clip's end cuts can start up to 2 frames (17 ms) later than in the whole take:
+# At 120 fps a stance the clip's end cuts can start up to 2 frames (17 ms) off its SS in the whole take:
 # the detector's planted-spot estimate near the clip end (see the note of issue 11).
 @pytest.mark.parametrize("fps,tolerance", [(None, 1), (120.0, 2), (24.0, 1)])
 def test_takes_cut_to_one_gait_cycle_keep_its_length(walks, fps, tolerance):
@@ -166,3 +166,18 @@ def test_synthetic_walks_of_two_styles_joined_cycle_on_one_side(first, second):
     joined, _ = join(a.motion, cut_at, b.motion, start_at, 0.5)
     cycle = analyse(joined).cycle
     assert cycle.end + cycle.blend_frames <= cut_at or cycle.start >= cut_at + 15, (cycle.start, cycle.end)
+
+
+def test_synthetic_takes_cut_to_one_gait_cycle_keep_the_true_period():
+    from locomotion.synth import PROFILES
+    errors = {}
+    for name in PROFILES:
+        walk = synth_walk(name, cycles=3, fps=30, noise=0.005, seed=1)
+        first, following = _first_gait_cycle(walk.motion)
+        true_first = max((t for t in walk.stances if t.foot == first.foot and t.ss <= first.ss + 3), key=lambda t: t.ss)
+        true_next = min((t for t in walk.stances if t.foot == first.foot and t.ss > first.ss + 3), key=lambda t: t.ss)
+        for extra in (0.1, 0.4):
+            result = analyse(cut(walk.motion, first.ss, following.ss + int(round(extra * 30)) + 1))
+            assert result.cycle is not None, (name, extra, result.cycle_error)
+            errors[(name, extra)] = result.cycle.frames - (true_next.ss - true_first.ss)
+    assert max(abs(e) for e in errors.values()) <= 1, errors
