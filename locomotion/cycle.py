@@ -439,7 +439,7 @@ def _steady_candidates(candidates: list[Candidate], keytimes: KeyTimes,
     """The candidates inside the most regular run of steady stances, and why; all of them when none is."""
     summary = steadiness.summary(keytimes.stances, keytimes.fps)
     if steadiness.run is None:
-        return candidates, summary
+        return candidates, f"{summary}: the steady part is too short to tell, so the cycle uses the stances there are"
     last = len(keytimes.stances) - 1
 
     def inside(c: Candidate, run: tuple[int, int], margin: int) -> bool:
@@ -454,16 +454,12 @@ def _steady_candidates(candidates: list[Candidate], keytimes: KeyTimes,
     for run in steadiness.runs:
         if all(min(run[1], kept[1]) - max(run[0], kept[0]) < 1 for kept in runs):
             runs.append(run)
-    for rank, run in enumerate(runs):   # the most regular (longest) run that holds a cycle
-        # Its blend uses the start of the closing stance: where the run ends before the clip does, the
-        # gait changes after its last stance, so that one had better not close the cycle.
-        chosen = ([c for c in candidates if inside(c, run, 1)] or [c for c in candidates if inside(c, run, 0)])
-        if chosen:
-            if rank:
-                summary += (f"; it holds no loop cycle, so the cycle comes from the next longest regular run, "
-                            f"stances {run[0]}-{run[1]} (frames {keytimes.stances[run[0]].ss}-"
-                            f"{keytimes.stances[run[1]].es})")
-            return chosen, summary
+    # Inside some regular run; the closing stance's start is blended, and where a run ends before the
+    # clip does the gait changes after its last stance, so that one had better not close the cycle.
+    chosen = ([c for c in candidates if any(inside(c, run, 1) for run in runs)]
+              or [c for c in candidates if any(inside(c, run, 0) for run in runs)])
+    if chosen:
+        return chosen, summary
     return candidates, (f"{summary}; that steady part is too short for a loop cycle, so the cycle uses stances "
                         f"that are not steady")
 
@@ -537,6 +533,11 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
         if total < best_total:
             best, best_total = (entry, cycle_rot, cycle_trans, transform), total
     (_, c, window, _, path_cost, events), cycle_rot, cycle_trans, transform = best
+    runs = [] if steadiness is None or start_stance is not None else steadiness.runs
+    home = next((r for r in runs if r[0] <= c.index <= r[1] and _spanned(c, keytimes.stances)[1] <= r[1]), None)
+    if home is not None and home != steadiness.run:
+        why += (f"; the cycle comes from the regular run of stances {home[0]}-{home[1]} (frames "
+                f"{keytimes.stances[home[0]].ss}-{keytimes.stances[home[1]].es}), whose candidates loop best")
     reason = _reason(c, keytimes, window, why)
     return _make_cycle(motion, keytimes, cycle_rot, cycle_trans, transform, root, c, path_cost, events, reason,
                        window)
