@@ -4,13 +4,14 @@ Real takes start from standing, stop, change speed, turn, or join two styles. A 
 must come from a stretch where the gait repeats. Per complete stance this module measures
 the stance length, the swing before it, the step length (planted ankle to the other foot's
 previous planted ankle), the heading change per step (pelvis facing at this mid-stance
-against the same foot's previous one, halved) and the posture (root-relative joints at mid-stance). A run
-of consecutive stances is *regular* when every stance in it is alike the run's median:
+against the same foot's previous one, halved) and the posture (root-relative joints at
+mid-stance). A run of consecutive stances is *regular* when every stance in it is alike the
+run's median:
 durations and step length within a relative tolerance, heading change within an angle, and
 posture within a fraction of the leg. Durations, step length and posture are compared per
 foot, since a limp or a skip is asymmetric but still repeats. Stances in a regular run of
-at least three stances (one gait cycle) are steady; the longest such run is the one the loop
-cycle comes from.
+at least three stances (one gait cycle) are steady. A loop cycle comes from inside one regular
+run, never across two; the longest run is reported as the most regular.
 """
 from __future__ import annotations
 
