@@ -252,8 +252,8 @@ def _events(stances: list[Stance], start: int, end: int, partial: list[PartialSt
     period = end - start
     events: dict[tuple[str, str], int] = {}
     all_events = [((kind, s.foot), frame) for s in stances for kind, frame in (("SS", s.ss), ("MS", s.ms), ("ES", s.es))]
-    all_events += [((kind, p.foot), frame) for p in partial for kind, frame in (("SS", p.ss), ("MS", p.ms), ("ES", p.es))
-                   if frame is not None]
+    all_events += [((kind, p.foot), frame) for p in partial
+                   for kind, frame in (("SS", p.ss), ("MS", p.ms), ("ES", p.es)) if frame is not None]
     for key, frame in all_events:
         if start <= frame < end:
             events.setdefault(key, frame - start)
@@ -559,7 +559,8 @@ def _reason(c: Candidate, keytimes: KeyTimes, window: int, why: str) -> str:
 
 def _cycle_pose(motion: Motion, pose: Pose, rig: Rig, body: BodyMeasures, signals: dict, params: KeyTimeParams,
                 rotations: np.ndarray, translations: np.ndarray, root: int, parent, candidate: Candidate,
-                window: int, mapping: np.ndarray, straight: bool = False) -> tuple[np.ndarray, np.ndarray, GroundTransform]:
+                window: int, mapping: np.ndarray,
+                straight: bool = False) -> tuple[np.ndarray, np.ndarray, GroundTransform]:
     """Local rotations (N, J, 4) and translations (N, J, 3) of the cycle SS_i..SS_i+1 whose first `window`
     frames are the blend from stance i+1 to stance i, and the cycle's ground transform."""
     first, second = candidate.first, candidate.second

@@ -38,7 +38,8 @@ def twin_joints(skeleton: Skeleton) -> np.ndarray:
             continue
         other = lookup.get(("right" if side == "left" else "left", word))
         if other is None:
-            raise CycleError(f"cannot mirror the skeleton: joint {skeleton.names[k]!r} has no {('right' if side == 'left' else 'left')} twin")
+            missing = "right" if side == "left" else "left"
+            raise CycleError(f"cannot mirror the skeleton: joint {skeleton.names[k]!r} has no {missing} twin")
         twins[k] = other
     return twins
 
@@ -149,7 +150,8 @@ def mirrored_half_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: Body
     except CycleError as error:
         raise CycleError(f"the half cycle and its mirror give no loop: {error}") from None
     reason = (f"mirrored half cycle: the clip holds {holdings(keytimes)}, not a whole gait cycle; the loop is the "
-              f"{side} half cycle (frames {start}-{other_ss}, {half / fps:.2f} s) followed by its left-right mirror, walking straight. "
+              f"{side} half cycle (frames {start}-{other_ss}, {half / fps:.2f} s) followed by its left-right mirror, "
+              f"walking straight. "
               f"Warning: the gait becomes symmetric (the {side} and {other_side} steps are the same step)")
     return Cycle(cycle.motion, cycle.foot, cycle.start, cycle.end, cycle.keytimes, cycle.transform, cycle.root_joint,
                  cycle.stance_index, cycle.dtw_cost, cycle.stances, reason, cycle.blend_frames, True)

@@ -196,8 +196,8 @@ def run_synthesize(input_motion: Motion, path: dict, schedule: list[dict], timin
                                  progress=progress, cycle_source=source)
     except (PathError, ScheduleError, TransferError, RigError, CycleError) as error:
         raise PipelineError(str(error)) from None
-    report["warnings"] = _mirror_warnings({"input": input_motion, **{f"timing {k!r}": m for k, m in timing_clips.items()}}) \
-        if params.get("mirror_half") else []
+    clips = {"input": input_motion, **{f"timing {k!r}": m for k, m in timing_clips.items()}}
+    report["warnings"] = _mirror_warnings(clips) if params.get("mirror_half") else []
     return out, report
 
 

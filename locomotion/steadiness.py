@@ -97,7 +97,8 @@ def _descendants(parents: np.ndarray, joint: int) -> np.ndarray:
     return np.flatnonzero(inside)
 
 
-def stance_features(keytimes: KeyTimes, skeleton: Skeleton, pose: Pose, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
+def stance_features(keytimes: KeyTimes, skeleton: Skeleton, pose: Pose, rig: Rig,
+                    body: BodyMeasures) -> dict[str, np.ndarray]:
     """Per complete stance: stance, swing (s), step (L), turn (radians) and posture ((S, 3J) root-relative, L)."""
     stances = keytimes.stances
     fps = keytimes.fps
