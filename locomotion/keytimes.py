@@ -414,7 +414,11 @@ def _landed_before(partial: PartialStance, tracks: tuple[np.ndarray, np.ndarray]
         tolerance = max(params.spot_distance, floor + params.spot_noise * spread)
         landed = int(inside[0, 0])
         final = _median(track[landed:])
-        near = np.linalg.norm(track - final, axis=1) / leg_length < tolerance
+        distance = np.linalg.norm(track - final, axis=1) / leg_length
+        sigma = params.spot_smoothing * fps
+        if sigma >= 0.5:   # smoothed as the at-spot test smooths it
+            distance = gaussian_filter1d(distance, sigma, mode="nearest")
+        near = distance < tolerance
         first = landed
         while first > max(landed - reach, 0) and near[first - 1]:
             first -= 1
