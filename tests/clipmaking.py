@@ -69,3 +69,27 @@ def standing_start(walk: Motion, standing: Motion, hold: float, blend: float) ->
     translations = np.concatenate([still_trans[:held], mixed_trans, trans_w[window:]])
     return Motion.from_pose(walk.skeleton, walk.frame_time, rotations, translations, name="standing_start"), \
         held + window
+
+
+def turned(motion: Motion, degrees_per_second: float) -> Motion:
+    """The walk bent into a steady turn: frame by frame, the root's ground velocity and heading are turned by
+    an angle growing at `degrees_per_second` (a curved walk with the take's own steps)."""
+    rig = find_rig(motion.skeleton)
+    body = measure_body(motion, rig, global_pose(motion))
+    root = root_motion_joint(motion, rig)
+    parent = parent_transform(motion, root)
+    rotations, translations = np.array(motion.rotations), np.array(motion.translations)
+    parent_rot, parent_pos = parent
+    world = parent_pos + translations[:, root] @ parent_rot.T
+    angles = np.radians(degrees_per_second) * np.arange(motion.frame_count) / motion.fps
+    turns = Rotation.from_rotvec(angles[:, None] * body.up)
+    steps = np.diff(body.horizontal(world), axis=0, prepend=body.horizontal(world[:1]))
+    bent = body.horizontal(world[:1]) + np.cumsum(turns.apply(steps), axis=0)
+    bent[:, body.up_axis] = world[:, body.up_axis]
+    out_rot, out_trans = rotations.copy(), translations.copy()
+    for frame in range(motion.frame_count):
+        # Turn the body about its own root, then put the root where the bent path has it.
+        moved_rot, moved_trans = move_root(rotations[frame:frame + 1], translations[frame:frame + 1], root, parent,
+                                           GroundTransform(turns[frame], world[frame], bent[frame] - world[frame]))
+        out_rot[frame], out_trans[frame] = moved_rot[0], moved_trans[0]
+    return Motion.from_pose(motion.skeleton, motion.frame_time, continuous(out_rot, axis=0), out_trans, name="turned")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from clipmaking import cut, join, standing_start
+from clipmaking import cut, join, standing_start, turned
 from locomotion import pipeline, read_bvh
 from locomotion.analysis import analyse
 from locomotion.cycle import repeat
@@ -181,3 +181,15 @@ def test_synthetic_takes_cut_to_one_gait_cycle_keep_the_true_period():
             assert result.cycle is not None, (name, extra, result.cycle_error)
             errors[(name, extra)] = result.cycle.frames - (true_next.ss - true_first.ss)
     assert max(abs(e) for e in errors.values()) <= 1, errors
+
+
+@pytest.mark.parametrize("degrees_per_second", [20.0, -20.0])
+def test_a_turning_take_keeps_its_heading_change_per_cycle(walks, degrees_per_second):
+    motion = turned(walks["walk_normal_001"], degrees_per_second)
+    result = analyse(motion)
+    assert result.steadiness.steady.all()   # a steady turn is steady walking
+    first, following = _first_gait_cycle(motion)
+    take = analyse(cut(motion, first.ss, following.ss + 4))
+    for cycle in (result.cycle, take.cycle):
+        expected = abs(degrees_per_second) * cycle.frames / motion.fps
+        assert abs(np.degrees(cycle.heading_change) - expected) <= 3.0, (cycle.start, cycle.end, cycle.heading_change)
