@@ -211,18 +211,24 @@ def cmd_analyze(args) -> None:
         print(f"no cycle: {result['cycle_error']}")
 
 
+MIRROR_HELP = ("where a clip holds only half a gait cycle, loop it with its left-right mirror "
+               "(the gait then becomes symmetric; off by default)")
+
+
 def cmd_cycle(args) -> None:
     check_output(args.output, args.force)
     motion = _read(args.clip)
     try:
         out, report = pipeline.run_cycle(motion, {"repeat": args.repeat, "start_stance": args.start_stance,
-                                                  "roles": _roles(args.roles)})
+                                                  "roles": _roles(args.roles), "mirror_half": args.mirror_half})
     except pipeline.PipelineError as error:
         raise CliError(str(error)) from None
     _write_motion(out, args.output)
     cycle = report["cycle"]
     _say(args, f"wrote {args.output}: cycle of the {cycle['foot']} foot from frame {cycle['start']} to {cycle['end']}, "
           f"repeated {args.repeat} times ({out.frame_count} frames)")
+    for warning in report["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
 
 
 def cmd_table(args) -> None:
@@ -303,7 +309,7 @@ def _transfer_params(args) -> dict:
     check_output(args.output, args.force)
     check_output(args.report, args.force, "--report file")
     return {"method": args.method, "shift": not args.no_shift, "scale": not args.no_scale, "cycles": args.cycles,
-            "stretch": stretch, "fps": args.fps}
+            "stretch": stretch, "fps": args.fps, "mirror_half": args.mirror_half}
 
 
 def cmd_transfer(args) -> None:
@@ -321,6 +327,8 @@ def cmd_transfer(args) -> None:
                            "output": _absolute(args.output)}
         _write_text(args.report, json.dumps(report, indent=2) + "\n")
     _say(args, f"wrote {args.output}: {out.frame_count} frames")
+    for warning in report.get("warnings", []):
+        print(f"warning: {warning}", file=sys.stderr)
 
 
 def cmd_remote_transfer(args) -> None:
@@ -377,7 +385,7 @@ def cmd_synthesize(args) -> None:
     for key in pipeline.schedule_clip_keys(schedule):
         files[key] = _beside(key, base)
         clips[key] = _read(files[key])
-    params = {"foot_lock": not args.no_foot_lock, "end": args.end}
+    params = {"foot_lock": not args.no_foot_lock, "end": args.end, "mirror_half": args.mirror_half}
     try:
         out, report = pipeline.run_synthesize(motion, path, schedule, clips, params, _progress(args, "synthesize"))
     except pipeline.PipelineError as error:
@@ -388,6 +396,8 @@ def cmd_synthesize(args) -> None:
                            "timing": {key: _absolute(path) for key, path in files.items()}}
         _write_text(args.report, json.dumps(report, indent=2) + "\n")
     _say(args, f"wrote {args.output}: {out.frame_count} frames")
+    for warning in report.get("warnings", []):
+        print(f"warning: {warning}", file=sys.stderr)
 
 
 def _plot_size(text: str) -> tuple[int, int]:
@@ -480,6 +490,7 @@ def _transfer_options(p: argparse.ArgumentParser, clip_help: str) -> None:
     p.add_argument("--stretch", action="append", help="PHASE=FACTOR, e.g. MS-ES=1.5 (repeatable)")
     p.add_argument("--fps", type=float, help="output frame rate (default: the input's)")
     p.add_argument("--report", help="also write the JSON report here (- for standard output)")
+    p.add_argument("--mirror-half", action="store_true", help=MIRROR_HELP)
     p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
 
 
@@ -536,6 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeat", type=int, default=1, help="copies of the cycle laid end to end (default 1)")
     p.add_argument("--start-stance", type=int, help="index of the stance to start from (see analyze)")
     p.add_argument("--roles", help=ROLES_HELP)
+    p.add_argument("--mirror-half", action="store_true", help=MIRROR_HELP)
     p.set_defaults(func=cmd_cycle)
 
     p = sub.add_parser("table", parents=common, help="Table-2 style foot phases (FS/FF/PO) of many clips")
@@ -557,6 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--end", default="finish", choices=["finish", "trim"],
                    help="finish the last cycle (default) or trim at the path's end")
     p.add_argument("--report", help="also write the JSON report here (- for standard output)")
+    p.add_argument("--mirror-half", action="store_true", help=MIRROR_HELP)
     p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
     p.set_defaults(func=cmd_synthesize)
 

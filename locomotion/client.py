@@ -190,8 +190,10 @@ class _Operations:
 
 def transfer_request(input: str, timing: str | list[tuple[str, float]] | None = None, *,
                      method: str = "ratio", shift: bool = True, scale: bool = True, cycles: int = 1,
-                     stretch: dict[str, float] | None = None, fps: float | None = None) -> JsonDict:
-    """The JSON of a transfer job: clip ids, and the options of `locomotion transfer`."""
+                     stretch: dict[str, float] | None = None, fps: float | None = None,
+                     **options: Any) -> JsonDict:
+    """The JSON of a transfer job: clip ids, and the options of `locomotion transfer` (further job fields,
+    such as `mirror_half` or `layout`, as keywords; None leaves a field at the server's default)."""
     request: JsonDict = {"kind": "transfer", "input": input, "method": method, "shift": shift, "scale": scale,
                          "cycles": cycles}
     if isinstance(timing, str):
@@ -202,6 +204,7 @@ def transfer_request(input: str, timing: str | list[tuple[str, float]] | None = 
         request["stretch"] = stretch
     if fps is not None:
         request["fps"] = fps
+    request.update({name: value for name, value in options.items() if value is not None})
     return request
 
 

@@ -69,7 +69,7 @@ def remote_transfer(server: str, input_item: str, timing: list[tuple[str, float]
             input_id = _clip_id(client, input_item, uploaded)
             sources = [(_clip_id(client, item, uploaded), weight) for item, weight in timing]
             timing_arg = sources[0][0] if len(sources) == 1 and sources[0][1] == 1.0 else (sources or None)
-            options = {k: params[k] for k in ("method", "shift", "scale", "cycles", "stretch", "fps")}
+            options = {k: value for k, value in params.items() if value is not None}
             job = client.submit(transfer_request(input_id, timing_arg, **options))
             say(f"job {job['id']} on {server}")
             client.wait(job["id"], progress=progress)
