@@ -11,6 +11,7 @@ import pytest
 
 from locomotion.bvh import read_bvh, write_bvh
 from locomotion.cli import main
+from locomotion.ops import slice_motion
 from locomotion.client import AsyncClient, Client, JobFailed, ProblemError
 from locomotion.synth import synth_walk
 
@@ -77,11 +78,12 @@ def test_problems_become_exceptions_with_status_type_detail_and_line(server, wal
             api.submit_transfer("c_0000000000000000", "c_0000000000000000")
         assert missing.value.status == 404 and missing.value.type == "/problems/not-found"
         walk = api.upload(walks["basic"])["id"]
-        short = api.upload(write_bvh(synth_walk("basic", cycles=1, fps=30).motion).encode(), "short")
+        one_cycle = synth_walk("basic", cycles=1, fps=30).motion
+        short = api.upload(write_bvh(slice_motion(one_cycle, 0, int(one_cycle.frame_count * 0.7))).encode(), "short")
         job = api.submit({"kind": "cycle", "input": short["id"], "repeat": 2})
-        with pytest.raises(JobFailed) as failed:  # one stance per foot: no loop cycle
+        with pytest.raises(JobFailed) as failed:  # 70% of a gait cycle: no loop cycle
             api.wait(job["id"])
-        assert failed.value.job["status"] == "failed" and "two complete stances" in failed.value.job["error"]
+        assert failed.value.job["status"] == "failed" and "a loop cycle needs SS of one foot" in failed.value.job["error"]
         with pytest.raises(ProblemError) as invalid:
             api.submit({"kind": "cycle", "input": walk, "repeat": 0})
         assert invalid.value.status == 422 and invalid.value.errors[0]["loc"][-1] == "repeat"
