@@ -72,6 +72,13 @@ IN_FLIGHT = ("queued", "running")
 FINISHED = ("succeeded", "failed", "cancelled")
 
 
+def new_token() -> str:
+    """256 random bits, URL-safe; never starting with '-', which command lines would read as an option."""
+    while (token := secrets.token_urlsafe(32)).startswith("-"):
+        pass
+    return token
+
+
 def new_id(prefix: str) -> str:
     """A random object id such as "c_3f9a01b2c4d5e6f7" (ids are not secrets; tokens are)."""
     return f"{prefix}_{secrets.token_hex(8)}"
@@ -156,7 +163,7 @@ class Store:
     # --- sessions -------------------------------------------------------------------------
     def create_session(self, ttl_seconds: float) -> tuple[sqlite3.Row, str]:
         """A new session and its bearer token (256 random bits, only its hash is stored)."""
-        token = secrets.token_urlsafe(32)
+        token = new_token()
         session_id = new_id("s")
         now = time.time()
         self.db.execute("INSERT INTO sessions (id, token_hash, created_at, expires_at) VALUES (?, ?, ?, ?)",

@@ -183,3 +183,11 @@ def test_jsonable_turns_numpy_into_plain_json():
     value = jsonable({"a": np.float32(1.5), "b": np.arange(3), "c": (np.int64(2), float("nan")), 4: np.bool_(True)})
     assert value == {"a": 1.5, "b": [0, 1, 2], "c": [2, None], "4": True}
     json.dumps(value, allow_nan=False)
+
+
+def test_session_tokens_never_start_with_a_dash():
+    """A token starting with '-' would be read as an option by `remote transfer --token T` (1 in 64 did)."""
+    from service.store import new_token
+    tokens = [new_token() for _ in range(3000)]
+    assert not [token for token in tokens if token.startswith("-")]
+    assert len(set(tokens)) == len(tokens) and all(len(token) == 43 for token in tokens)

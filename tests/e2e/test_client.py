@@ -131,14 +131,14 @@ def test_remote_transfer_gives_what_the_local_transfer_gives(server, walks, tmp_
 def test_remote_transfer_in_a_kept_session_with_clip_ids(server, walks, tmp_path, capsys):
     with Client.create_session(server.url) as api:
         tired = api.upload(walks["tired"])["id"]
-        assert main(["remote", "transfer", "--server", server.url, "--session", api.session_id, "--token", api.token,
+        assert main(["remote", "transfer", "--server", server.url, "--session", api.session_id, f"--token={api.token}",
                      "--input", str(walks["basic"]), "--timing", f"{tired}:1", "-o", str(tmp_path / "out.bvh")]) == 0
         assert len(api.clips()) == 2 and len(api.jobs()) == 1  # the session is kept, with the uploaded input
         broken = tmp_path / "broken.bvh"
         broken.write_bytes(BROKEN)
         capsys.readouterr()
-        assert main(["remote", "transfer", "--server", server.url, "--session", api.session_id, "--token",
-                     api.token, "--input", str(broken), "--timing", tired, "-o", str(tmp_path / "x.bvh")]) == 1
+        assert main(["remote", "transfer", "--server", server.url, "--session", api.session_id,
+                     f"--token={api.token}", "--input", str(broken), "--timing", tired, "-o", str(tmp_path / "x.bvh")]) == 1
         err = capsys.readouterr().err
         assert "422" in err and "(line 5)" in err and "Traceback" not in err
         assert main(["remote", "transfer", "--server", server.url, "--session", api.session_id, "--input",
