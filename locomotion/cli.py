@@ -207,7 +207,7 @@ def cmd_transfer(args) -> None:
     motion = _read(args.input)
     sources = _timing_sources(args.timing or [])
     params = {"method": args.method, "shift": not args.no_shift, "scale": not args.no_scale, "cycles": args.cycles,
-              "stretch": _stretch(args.stretch), "fps": args.fps}
+              "stretch": _stretch(args.stretch), "fps": args.fps, "succession": args.succession, "warp": args.warp}
     try:
         out, report = pipeline.run_transfer(motion, sources, params, ProgressBar("transfer"))
     except pipeline.PipelineError as error:
@@ -307,7 +307,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("transfer", help="re-time a clip with the timing of one or more sources")
     p.add_argument("--input", required=True)
     p.add_argument("--timing", action="append", help="timing source BVH, optionally PATH:WEIGHT; repeat to blend")
-    p.add_argument("--method", default="ratio", choices=["ratio", "arclength"])
+    p.add_argument("--method", default="ratio", choices=["ratio", "shares", "arclength"])
+    p.add_argument("--succession", default="natural", choices=["natural", "paper"],
+                   help="upper-body step: phases relative to the gait cycle, bounded (natural) or the paper's "
+                        "Eq. 3-4 read literally (paper)")
+    p.add_argument("--warp", default="smooth", choices=["smooth", "linear"],
+                   help="time warp: monotone C1 with bounded phase changes (smooth) or piecewise linear (linear)")
     p.add_argument("--no-shift", action="store_true", help="no upper-body peak shift")
     p.add_argument("--no-scale", action="store_true", help="no upper-body amplitude scale")
     p.add_argument("--cycles", type=int, default=1)

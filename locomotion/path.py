@@ -294,11 +294,14 @@ def plain_cycles(timing_clips: dict[str, Motion], input_motion: Motion | None = 
     return source
 
 
-def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method: str = "ratio") -> CycleSource:
+def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method: str = "ratio",
+                   succession: str = "natural") -> CycleSource:
     """The input's loop cycle re-timed by each segment's timing: global transfer (timing.retime) and the
-    upper-body succession of its sources (succession.transfer_upper_body)."""
+    upper-body succession of its sources (coordination.upper_body, `succession` by name). The quality
+    block of each distinct re-timed cycle is kept in the returned function's `qualities` (a list)."""
     from . import timing
-    from .succession import transfer_upper_body
+    from .coordination import upper_body
+    from .quality import quality_of_transfer
 
     target = timing.analyse(input_motion, what="input")
     analyses: dict[str, object] = {}
@@ -320,8 +323,10 @@ def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method
             result = timing.retime(target.cycle, target.rig, target.body, sources, method=method,
                                    stretch=segment.stretch, fps=input_motion.fps)
             # The upper body takes the segment's succession too (legs untouched: the path locks them).
-            upper = transfer_upper_body(result, target, weighted)
+            upper = upper_body(result, target, weighted, method=succession)
             result = replace(result, motion=upper.motion, cycle=upper.cycle)
+            source.qualities.append(quality_of_transfer(target, [a for a, _ in weighted], upper.cycle,
+                                                        result.phase_factors(), list(result.warnings)))
             # Stances of the input cycle, carried through the time warp onto the re-timed frames.
             out_times = np.arange(result.warp.size, dtype=float)
             n_in = target.cycle.frames
@@ -337,6 +342,7 @@ def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method
                                c.stance_index, c.dtw_cost, stances)
         return [(cache[key], 1.0)]
 
+    source.qualities = []   # type: ignore[attr-defined]
     return source
 
 
@@ -642,6 +648,10 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     t_bounds = np.interp(np.minimum(bounds_arr, u[-1]), u, np.arange(count))
     report = _report(input_motion, motion, unlocked, foot_lock, rig, body, ground_path, segments, t_bounds, timing_clips,
                      frames_per_cycle, half, input_motion.fps, u_end, s, distinct)
+    qualities = getattr(source, "qualities", None)
+    if qualities:
+        from .quality import merge_quality
+        report["quality"] = merge_quality(qualities)
     tell(1.0, "done")
     return motion, report
 

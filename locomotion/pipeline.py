@@ -122,12 +122,14 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
                  progress: Progress = _no_progress) -> tuple[Motion, dict]:
     """Re-time `input_motion` with the weighted timing of the sources (global + upper-body transfer).
 
-    params: method ("ratio"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps.
+    params: method ("ratio"|"shares"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps,
+    succession ("natural"|"paper": the upper-body step), warp ("smooth"|"linear"). The report's `quality`
+    block judges the output against input and sources.
     With no timing source, `stretch` alone edits the input's own phase lengths.
     """
     from .timing import TransferError, transfer
     params = dict(params or {})
-    known = {"method", "shift", "scale", "cycles", "stretch", "fps"}
+    known = {"method", "shift", "scale", "cycles", "stretch", "fps", "succession", "warp"}
     unknown = set(params) - known
     if unknown:
         raise PipelineError(f"unknown transfer parameter(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -140,7 +142,8 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
     try:
         return transfer(input_motion, list(timing), method=params.get("method") or "ratio",
                         shift=bool(params.get("shift", True)), scale=bool(params.get("scale", True)),
-                        cycles=cycles, stretch=params.get("stretch"), fps=params.get("fps"), progress=progress)
+                        cycles=cycles, stretch=params.get("stretch"), fps=params.get("fps"), progress=progress,
+                        succession=params.get("succession") or "natural", warp=params.get("warp") or "smooth")
     except (TransferError, RigError, CycleError) as error:
         raise PipelineError(str(error)) from None
 

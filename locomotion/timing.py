@@ -26,9 +26,10 @@ from .ops import sample_track
 from .quat import continuous
 from .rig import SIDES, BodyMeasures, Rig, RigError
 from .skeleton import Motion
+from .warp import PHASE_BOUND, WARPS, check_phases, smooth_warp, speed_range
 
 IN_PLACE_SPEED = 0.15   # leg lengths per second: below this a phase counts as walking on the spot
-METHODS = ("ratio", "arclength")
+METHODS = ("ratio", "shares", "arclength")
 
 
 class TransferError(ValueError):
@@ -66,9 +67,12 @@ class TimingResult:
     warp: np.ndarray
     method: str
     source_frames: int | None
+    input_fps: float
     mirrored: bool = False
     dropped: tuple[str, ...] = ()
     measured: dict = field(default_factory=dict)
+    warp_kind: str = "linear"
+    warnings: tuple[str, ...] = ()
 
     def report(self) -> dict:
         """JSON-ready summary: phases, frame counts, and key times measured on the output."""
@@ -85,7 +89,18 @@ class TimingResult:
                 "expected_keytimes": measured.get("expected_keytimes"),
                 "expected_keytime_errors": measured.get("errors_expected"),
                 "output_frames": self.motion.frame_count, "source_frames": self.source_frames,
-                "output_fps": round(self.motion.fps, 6)}
+                "output_fps": round(self.motion.fps, 6),
+                "warp": {"kind": self.warp_kind, "phase_bound": PHASE_BOUND if self.warp_kind == "smooth" else None,
+                         "speed_range": [round(v, 4) for v in speed_range(self.warp)]},
+                "timing_warnings": list(self.warnings)}
+
+    def phase_factors(self) -> dict[str, float]:
+        """Output phase length over input phase length (in seconds), by the label each phase starts at."""
+        out_fps = self.motion.fps
+        factors = {}
+        for label, out, given in zip(self.labels, self.target_phases, self.input_phases):
+            factors[label] = float(out / out_fps / max(given / self.input_fps, 1e-12))
+        return factors
 
 
 def analyse(motion: Motion, foot: str | None = None, what: str = "clip") -> Analysis:
@@ -258,13 +273,19 @@ def parse_stretch(stretch: dict[str, float] | None, labels: Sequence[str]) -> np
 
 def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
            sources: Sequence[tuple[Cycle, Rig, BodyMeasures, float]] = (), *, method: str = "ratio",
-           stretch: dict[str, float] | None = None, fps: float | None = None) -> TimingResult:
+           stretch: dict[str, float] | None = None, fps: float | None = None, warp: str = "smooth") -> TimingResult:
     """Re-time the input loop cycle with the (weighted) timing of source cycles, then apply phase edits.
 
-    With no source the input's own phase lengths are the target (phase edits only).
+    With no source the input's own phase lengths are the target (phase edits only). `warp`:
+    "smooth" (monotone C1, the sources' phase shares bounded: see warp.py) or "linear" (Eq. 2:
+    piecewise linear through the key times, unbounded).
     """
     if method not in METHODS:
         raise TransferError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
+    if warp not in WARPS:
+        raise TransferError(f"unknown warp {warp!r}; use one of {', '.join(WARPS)}")
+    warp_kind = warp
+    warnings: tuple[str, ...] = ()
     input_fps = input_cycle.motion.fps
     output_fps = float(fps) if fps else input_fps
     if not output_fps > 0:
@@ -294,6 +315,9 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
                 arc = cumulative_arc(cycle, rig, body)
                 targets.append(ratio_phases(input_frames, input_arc, input_fps, frames, arc, cycle.motion.fps,
                                             cycle.frames, output_fps))
+            elif method == "shares":
+                # The source's own phase durations: its stance and double-support shares carry over.
+                targets.append(source_phase_list[-1] / cycle.motion.fps * output_fps)
             else:
                 targets.append(None)
         w = weights / weights.sum()
@@ -314,14 +338,22 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     n_out = max(int(round(total)), 2)
     out_times = np.arange(n_out + 1, dtype=float)
     input_knots = np.append(input_frames, float(n_in))
-    if method == "ratio" or not sources:
-        target = np.sum([wk * t for wk, t in zip(w, targets)], axis=0) * factors
+    if method in ("ratio", "shares") or not sources:
+        target = np.sum([wk * t for wk, t in zip(w, targets)], axis=0)
+        if warp_kind == "smooth" and sources:
+            bounded = check_phases(labels, target, input_phases, source_phase_list)
+            target, warnings = bounded.phases, bounded.warnings
+        target = target * factors
         n_out = max(int(round(target.sum())), 2)
         target = target * n_out / target.sum()
         out_times = np.arange(n_out + 1, dtype=float)
         target_knots = np.concatenate([[0.0], np.cumsum(target)])
-        warp = np.interp(out_times, target_knots, input_knots)
+        if warp_kind == "smooth":
+            warp = smooth_warp(target_knots, input_knots, out_times)
+        else:
+            warp = np.interp(out_times, target_knots, input_knots)
     else:
+        warp_kind = "linear"   # the arc-length baseline is its own warp
         warp = _arclength_warp(input_arc, sources, w, n_out)
         if not np.allclose(factors, 1.0):
             # Phase edits on top of the baseline: stretch the phases it produced.
@@ -344,7 +376,8 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     out_cycle = Cycle(motion, input_cycle.foot, 0, n_out, out_keys, input_cycle.transform, input_cycle.root_joint, 0)
     mirrored = any(c.mirrored for c in correspondences)
     return TimingResult(motion, out_cycle, tuple(labels), out_keys, target_times, input_phases, source_phases,
-                        target, warp, method, source_frames_total, mirrored, dropped)
+                        target, warp, method, source_frames_total, input_fps, mirrored, dropped,
+                        warp_kind=warp_kind, warnings=warnings)
 
 
 def _arclength_warp(input_arc: np.ndarray, sources, weights: np.ndarray, n_out: int) -> np.ndarray:
@@ -514,9 +547,15 @@ def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: Bod
 def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "ratio",
              shift: bool = True, scale: bool = True, cycles: int = 1, stretch: dict[str, float] | None = None,
              fps: float | None = None, progress: Callable[[float, str], None] | None = None,
-             measure: bool = True, lock: bool = True) -> tuple[Motion, dict]:
-    """Re-time `input_motion` with the weighted timing of `sources`: global then upper-body transfer, repeated."""
-    from .succession import transfer_upper_body
+             measure: bool = True, lock: bool = True, succession: str = "natural",
+             warp: str = "smooth") -> tuple[Motion, dict]:
+    """Re-time `input_motion` with the weighted timing of `sources`: global then upper-body transfer, repeated.
+
+    succession: "natural" (coordination.py) or "paper" (succession.py, Eq. 3-4 read literally);
+    warp: "smooth" or "linear" (see retime). The report's `quality` block judges the output.
+    """
+    from .coordination import SUCCESSION_METHODS, upper_body
+    from .quality import quality_of_transfer
 
     def tell(fraction: float, message: str) -> None:
         if progress is not None:
@@ -524,6 +563,8 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
 
     if cycles < 1:
         raise TransferError(f"cycles must be at least 1, got {cycles}")
+    if succession not in SUCCESSION_METHODS:
+        raise TransferError(f"unknown succession {succession!r}; use one of {', '.join(SUCCESSION_METHODS)}")
     tell(0.0, "analysing the input")
     target = analyse(input_motion, what="input")
     analysed = []
@@ -537,7 +578,8 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
         analysed.append((analysis, weight))
     tell(0.5, "global timing transfer")
     result = retime(target.cycle, target.rig, target.body,
-                    [(a.cycle, a.rig, a.body, w) for a, w in analysed], method=method, stretch=stretch, fps=fps)
+                    [(a.cycle, a.rig, a.body, w) for a, w in analysed], method=method, stretch=stretch, fps=fps,
+                    warp=warp)
     foot_lock = None
     unlocked = result
     if lock:
@@ -545,7 +587,7 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
         locked, foot_lock = lock_feet(result.cycle, target.rig, target.body)
         result = replace(result, motion=locked, cycle=replace(result.cycle, motion=locked))
     tell(0.7, "upper-body timing transfer")
-    upper = transfer_upper_body(result, target, [(a, w) for a, w in analysed], shift=shift, scale=scale)
+    upper = upper_body(result, target, [(a, w) for a, w in analysed], method=succession, shift=shift, scale=scale)
     cycle = upper.cycle
     global_errors = None
     if measure:
@@ -563,6 +605,9 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     output = repeat(cycle, cycles) if cycles > 1 else cycle.motion
     report = result.report()
     report["upper_body"] = upper.report
+    report["succession"] = succession
+    report["quality"] = quality_of_transfer(target, [a for a, _ in analysed], cycle, result.phase_factors(),
+                                            list(result.warnings))
     report["global_keytime_errors"] = global_errors
     report["cycles"] = cycles
     report["foot_lock"] = foot_lock

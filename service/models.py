@@ -260,8 +260,15 @@ class TransferJob(BaseModel):
     timing: ClipId | Annotated[list[TimingSource], Field(max_length=16)] = Field(
         default_factory=list, description="timing source clip id, or a weighted blend of several (none: `stretch` "
                                           "alone edits the input's own timing)")
-    method: Literal["ratio", "arclength"] = Field("ratio", description="global timing transfer (phase "
-                                                  "ratios, paper Eq. 1) or the arc-length baseline")
+    method: Literal["ratio", "shares", "arclength"] = Field("ratio", description="global timing transfer (phase "
+                                                            "ratios, paper Eq. 1), the source's phase shares, "
+                                                            "or the arc-length baseline")
+    succession: Literal["natural", "paper"] = Field("natural", description="upper-body step: each joint's phase "
+                                                    "relative to the gait cycle made the source's, amplitudes "
+                                                    "bounded, head steadied (natural), or the paper's Eq. 3-4 "
+                                                    "read literally (paper)")
+    warp: Literal["smooth", "linear"] = Field("smooth", description="time warp: monotone C1 with each phase's "
+                                              "share kept within a bound (smooth), or piecewise linear (linear)")
     shift: bool = Field(True, description="transfer the upper-body peak shifts")
     scale: bool = Field(True, description="transfer the upper-body amplitude ratios")
     cycles: int = Field(1, ge=1, le=100, description="output cycles")
@@ -282,7 +289,7 @@ class TransferJob(BaseModel):
 
     def options(self) -> dict:
         return {"method": self.method, "shift": self.shift, "scale": self.scale, "cycles": self.cycles,
-                "stretch": self.stretch, "fps": self.fps}
+                "stretch": self.stretch, "fps": self.fps, "succession": self.succession, "warp": self.warp}
 
 
 class SynthesizeJob(BaseModel):

@@ -102,14 +102,19 @@ def test_switches_and_legs_are_bit_identical(synthetic):
     assert np.array_equal(off.motion.channels, global_result.motion.channels)
 
 
-def test_whole_transfer_keeps_legs_of_global_transfer(synthetic):
+@pytest.mark.parametrize("succession", ["paper", "natural"])
+def test_whole_transfer_keeps_legs_of_global_transfer(synthetic, succession):
     target, source, _ = synthetic
-    full, report = transfer(target.motion, [(source.motion, 1.0)], cycles=2, measure=False)
-    plain, _ = transfer(target.motion, [(source.motion, 1.0)], cycles=2, shift=False, scale=False, measure=False)
+    full, report = transfer(target.motion, [(source.motion, 1.0)], cycles=2, measure=False, succession=succession)
+    plain, _ = transfer(target.motion, [(source.motion, 1.0)], cycles=2, shift=False, scale=False, measure=False,
+                        succession=succession)
     legs = _leg_columns(full, target.rig)
     assert np.array_equal(full.channels[:, legs], plain.channels[:, legs])
     assert not np.array_equal(full.channels, plain.channels)
-    assert {"parent", "child", "beta_input", "beta_source", "shift_frames", "scale"} <= set(report["upper_body"][0])
+    rows = {"paper": {"parent", "child", "beta_input", "beta_source", "shift_frames", "scale"},
+            "natural": {"joint", "order", "phase_input", "phase_source", "shift_frames", "scale"}}
+    assert rows[succession] <= set(report["upper_body"][0])
+    assert report["succession"] == succession
 
 
 def test_blend_of_offsets_is_circular(synthetic):
