@@ -355,6 +355,45 @@ def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.nda
     return stances
 
 
+TOE_LENGTH = 0.45       # toe tip beyond a ball-of-foot toe joint, as a share of the ankle-to-ball bone
+TOE_RELEASE = 0.2       # the tip may hold the foot down at most this long after the ball rolls, seconds
+
+
+def _toe_tip(motion: Motion, pose: Pose, rig: Rig, side: str) -> np.ndarray | None:
+    """(F, 3) estimated toe tip where the toe joint is the ball of the foot (its End Site at offset 0), else None.
+
+    The toes beyond the ball are not modelled there; they continue the ankle-to-ball bone, turned by the
+    toe joint, for TOE_LENGTH of its length.
+    """
+    toe = rig[f"{side}_toe"]
+    if toe is None:
+        return None
+    end = motion.skeleton.end_site_of(toe)
+    bone = np.array(motion.translations[:, toe])
+    if end is None or np.linalg.norm(end) > 1e-6 * max(float(np.linalg.norm(bone, axis=1).max()), 1e-12):
+        return None
+    return pose.positions[:, toe] + np.einsum("fij,fj->fi", pose.rotations[:, toe], TOE_LENGTH * bone)
+
+
+def _released_by_toe_tip(stances: list[Stance], tip_height: np.ndarray, fps: float,
+                         params: KeyTimeParams) -> list[Stance]:
+    """Contact end where the toe tip leaves the ground: after the ball joint starts to roll the toes still
+    carry the foot, so ES moves on while the tip stays within `planted_height` of its level in the stance
+    (at most TOE_RELEASE later, and never into the next stance)."""
+    reach = max(1, int(round(TOE_RELEASE * fps)))
+    out = []
+    for k, stance in enumerate(stances):
+        limit = min(stance.es + reach, tip_height.size - 1)
+        if k + 1 < len(stances):
+            limit = min(limit, stances[k + 1].ss - 2)
+        level = float(tip_height[stance.ss:stance.es + 1].min())
+        es = stance.es
+        while es < limit and tip_height[es + 1] - level < params.planted_height:
+            es += 1
+        out.append(replace(stance, es=es))
+    return out
+
+
 def _reject_shuffles(stances: list[Stance], ankle: np.ndarray, signals: FootSignals, leg_length: float,
                      params: KeyTimeParams) -> list[Stance]:
     """Merge consecutive stances of one foot with neither travel nor lift between them: a shuffle, not a
@@ -388,6 +427,9 @@ def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures |
     stances: list[Stance] = []
     for side, other in (("left", "right"), ("right", "left")):
         found = _stances_of_foot(side, signals[side], signals[other].ankle_height, fps, params)
+        tip = _toe_tip(motion, pose, rig, side)
+        if tip is not None:
+            found = _released_by_toe_tip(found, body.height(tip) / body.leg_length, fps, params)
         horizontal = body.horizontal(tracks[side][0])
         stances.extend(_reject_shuffles(found, horizontal, signals[side], body.leg_length, params))
     stances.sort(key=lambda s: s.ss)

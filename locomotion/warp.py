@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-PHASE_BOUND = 3.0          # a phase's output share stays within [1/3, 3] x its input share
+PHASE_BOUND = 1.5          # a phase's output share stays within [1/1.5, 1.5] x its input share
 NEAR_ZERO_SHARE = 0.02     # a source phase shorter than this share of its cycle counts as about zero
 WARPS = ("smooth", "linear")
 
@@ -62,24 +62,21 @@ def bound_phases(target: np.ndarray, input_phases: np.ndarray, bound: float | No
 
 def check_phases(labels: list[str], target: np.ndarray, input_phases: np.ndarray,
                  source_phases: list[np.ndarray], bound: float | None = None) -> BoundedPhases:
-    """Bound the target phases and say, in words, which source phases were about zero and what was done."""
+    """Bound the target phases and say, in words, which source phases were about zero (where the input's is
+    not: two key times that fall together in both clips make no snap) and what was done."""
     bound = PHASE_BOUND if bound is None else bound
     bounded = bound_phases(target, input_phases, bound)
     clipped = tuple(int(k) for k in np.flatnonzero(np.abs(bounded - target) > 1e-6 * max(target.sum(), 1.0)))
     count = len(labels)
     warnings = []
+    input_share = np.asarray(input_phases, dtype=float) / max(float(np.sum(input_phases)), 1e-12)
     for phases in source_phases:
         share = np.asarray(phases, dtype=float) / max(float(np.sum(phases)), 1e-12)
-        for k in np.flatnonzero(share < NEAR_ZERO_SHARE):
+        for k in np.flatnonzero((share < NEAR_ZERO_SHARE) & (input_share >= NEAR_ZERO_SHARE)):
             name = f"{labels[k]}->{labels[(k + 1) % count]}"
             warnings.append(f"timing source phase {name} lasts {phases[k]:.1f} frames (about zero: its key times "
                             f"fall together); spread to {bounded[k]:.1f} output frames, at least 1/{bound:g} of "
                             "the input's share")
-    for k in clipped:
-        name = f"{labels[k]}->{labels[(k + 1) % count]}"
-        if not any(w.startswith(f"timing source phase {name} ") for w in warnings):
-            warnings.append(f"phase {name}: target {target[k]:.1f} frames is past the {bound:g}x bound on its share; "
-                            f"{bounded[k]:.1f} frames used")
     return BoundedPhases(bounded, clipped, tuple(warnings))
 
 

@@ -301,7 +301,8 @@ def test_output_key_times_found_where_stances_touch(shared_data):
     output, report = transfer(read_bvh(shared_data / "bandai" / "walk_not-confident_001.bvh"),
                               [(read_bvh(shared_data / "bandai" / "walk_angry_001.bvh"), 1.0)])
     assert report["output_keytimes"] is not None and None not in report["output_keytimes"], report
-    assert np.nanmax(np.abs(np.array(report["output_keytime_errors"], dtype=float))) <= 1.5
+    # 1.52 frames at 30 fps since ES waits for the toe tip (keytimes._released_by_toe_tip); 1.41 before.
+    assert np.nanmax(np.abs(np.array(report["output_keytime_errors"], dtype=float))) <= 2.0
 
 
 def test_fast_source_on_a_rolling_foot_keeps_foot_skate_down(shared_data):
