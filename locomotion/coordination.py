@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from .analysis import Analysis
     from .timing import TimingResult
 
+COHERENT = 0.5               # a harmonic must explain this share of a curve's variance for its phase to mean anything
 STILL_DEG = 3.0               # a joint swinging less than this (peak to peak) in either clip keeps its input track
 SCALE_BOUNDS = (0.67, 1.5)    # the paper's δ, bounded
 HEAD_SLACK_DEG = 1.0          # stabilised head range: the larger of input's and sources' plus this
@@ -47,6 +48,12 @@ def harmonic(curve: np.ndarray, order: int) -> complex:
 def dominant_order(curve: np.ndarray) -> int:
     """1 or 2: whichever harmonic carries more of the curve (arms swing once per cycle, the head bobs twice)."""
     return 1 if abs(harmonic(curve, 1)) >= abs(harmonic(curve, 2)) else 2
+
+
+def coherence(curve: np.ndarray, order: int) -> float:
+    """Share of the curve's variance its harmonic of `order` explains (1 for a pure sinusoid)."""
+    variance = float(np.var(curve))
+    return 2.0 * abs(harmonic(curve, order)) ** 2 / variance if variance > 1e-18 else 0.0
 
 
 def peak_phase(curve: np.ndarray, order: int, origin: float = 0.0) -> float:
@@ -168,6 +175,9 @@ def natural_upper_body(result: "TimingResult", target: "Analysis", sources: Sequ
         if not moving:
             row["limited_by"] = "still"
             continue
+        if min(coherence(c.curve, order) for _, _, c in rows) < COHERENT:
+            row["limited_by"] = "no clear swing in the source"   # its phase would be noise
+            continue
         track = rotations[:, joint]
         phase_src = _circular_mean([peak_phase(c.curve, order, o) for _, o, c in rows], [w for w, _, _ in rows], order)
         row["phase_source"] = round(phase_src, 4)
@@ -226,7 +236,8 @@ def _swing_phase(positions: np.ndarray, pelvis: int, joint: int, forward: np.nda
 
 
 def _arm_phases(motion, cycle, rig, body, origin: float = 0.0) -> dict[str, float]:
-    """Per side: where the wrist's swing peaks minus where the opposite ankle's does (cycle fractions)."""
+    """Per side: where the wrist's swing peaks minus where the opposite ankle's does (cycle fractions), and
+    how clearly the wrist swings once per cycle (coherence)."""
     from .quality import walking_direction
     from .rig import SIDES
     forward = walking_direction(cycle, body)
@@ -236,7 +247,9 @@ def _arm_phases(motion, cycle, rig, body, origin: float = 0.0) -> dict[str, floa
     for side, other in zip(SIDES, SIDES[::-1]):
         wrist = _swing_phase(pose.positions, rig["pelvis"], rig[f"{side}_hand"], forward, origin)
         ankle = _swing_phase(pose.positions, rig["pelvis"], rig[f"{other}_ankle"], forward, origin)
+        swing = (pose.positions[:, rig[f"{side}_hand"]] - pose.positions[:, rig["pelvis"]]) @ forward
         out[side] = wrist - ankle
+        out[f"{side}_coherence"] = coherence(swing, 1)
     return out
 
 
@@ -253,12 +266,15 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     if not sources:
         return []
     wanted = {}
+    own = _arm_phases(target.cycle.motion, target.cycle, target.rig, target.body)
+    measured = []
+    for weight, analysis in sources:
+        origin = next(k.frame for k in analysis.cycle.keytimes if k.label == target.cycle.keytimes[0].label)
+        measured.append(_arm_phases(analysis.cycle.motion, analysis.cycle, analysis.rig, analysis.body, origin))
     for side in SIDES:
-        values = []
-        for weight, analysis in sources:
-            origin = next(k.frame for k in analysis.cycle.keytimes if k.label == target.cycle.keytimes[0].label)
-            values.append(_arm_phases(analysis.cycle.motion, analysis.cycle, analysis.rig, analysis.body,
-                                      origin)[side])
+        # A source whose wrist does not clearly swing once per cycle (arms hanging) has no arm-leg relation
+        # to give: the input's stays, so the arm never swings with the same-side leg.
+        values = [m[side] if m[f"{side}_coherence"] >= COHERENT else own[side] for m in measured]
         wanted[side] = _circular_mean(values, [w for w, _ in sources], 1)
     n = rotations.shape[0]
     rows = []
