@@ -14,8 +14,10 @@ a measurement of its own (forward kinematics, roles, contact rule):
   pelvis-speed CV, each wrist's lag behind the opposite ankle; no cadence), standardised by
   their spread over all real cycles, are closer to the source's than to the input's.
 Methods: "natural" = succession natural + smooth warp (the default); "paper" = the paper's
-equations read literally (argmax peak shifts, δ scaling) + piecewise-linear warp. For the
-default method it also lists foot skate over the input cycle's and the key-time errors.
+equations read literally (argmax peak shifts, δ scaling) + piecewise-linear warp;
+"natural-shares" / "natural-arclength" swap Eq. (1) for the source's phase shares or the
+arc-length baseline. For real pairs it also lists foot skate over the input cycle's and the
+time warp's key-time errors against its targets (frames at 30 fps). About 2 minutes per method.
 """
 from __future__ import annotations
 
@@ -177,7 +179,8 @@ def summarise(method, group, results, failures, elapsed, skate, key_errors) -> N
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--methods", nargs="+", default=["natural", "paper"], choices=list(METHODS),
+                        help="natural-shares and natural-arclength are the global methods tried against the default")
     parser.add_argument("--limit", type=int, help="only the first N pairs of each group (a quick look)")
     parser.add_argument("--json", help="write every pair's figures to this file")
     args = parser.parse_args()

@@ -168,6 +168,22 @@ def test_transfer_job_retimes_the_input_with_the_source(server, shared_data):
     blend = wait_job(client, session_id, blend_id)
     assert blend["status"] == "succeeded", blend
     assert client.get(blend["report"]).json()["method"] == "arclength"
+    assert set(report["quality"]) == {"input", "sources", "output", "phase_factors", "most_compressed",
+                                      "most_stretched", "warnings"}
+
+
+def test_transfer_job_message_names_what_failed(server, shared_data):
+    # The paper's literal upper-body step bends walk_happy's elbows backwards when re-timed by walk_sad.
+    session_id, client = new_session(server)
+    happy = upload(client, session_id, shared_data / "bandai" / "walk_happy_001.bvh")
+    sad = upload(client, session_id, shared_data / "bandai" / "walk_sad_001.bvh")
+    job_id = start_job(client, session_id, kind="transfer", input=happy["id"], timing=sad["id"],
+                       succession="paper", warp="linear")
+    job = wait_job(client, session_id, job_id)
+    assert job["status"] == "succeeded", job
+    warnings = client.get(job["report"]).json()["quality"]["warnings"]
+    assert any(w.startswith("hinges:") for w in warnings), warnings
+    assert job["message"] == "; ".join(warnings)[:1000]
 
 
 def test_transfer_job_that_cannot_match_fails_with_the_reason(server, shared_data):
