@@ -4,9 +4,10 @@ Synthetic walks carry known arm lags; real pairs are judged with the quality mea
 """
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
-from scipy.interpolate import PchipInterpolator
 
 from locomotion.bvh import read_bvh
 from locomotion.coordination import cyclic_shift, dominant_order, harmonic, peak_phase
@@ -247,3 +248,17 @@ def test_modelled_toe_tips_are_left_alone():
     walk = synth_walk("basic", cycles=3, fps=60)
     analysis = analyse(walk.motion)
     assert all(_toe_tip(walk.motion, analysis.pose, analysis.rig, side) is None for side in ("left", "right"))
+
+
+def test_cli_transfer_takes_the_succession_by_name_and_reports_quality(shared_data, tmp_path, capsys):
+    from locomotion.cli import main
+    bandai = shared_data / "bandai"
+    for succession in ("paper", "natural"):
+        report_path = tmp_path / f"{succession}.json"
+        assert main(["transfer", "--input", str(bandai / "walk_happy_001.bvh"), "--timing",
+                     str(bandai / "walk_sad_001.bvh"), "--succession", succession, "--warp", "linear",
+                     "--report", str(report_path), "-o", str(tmp_path / f"{succession}.bvh")]) == 0
+        report = json.loads(report_path.read_text())
+        assert report["succession"] == succession and report["warp"]["kind"] == "linear"
+        _check_schema(report["quality"])
+    capsys.readouterr()

@@ -191,6 +191,18 @@ def test_single_source_blend_and_cycles_schedule(clips):
     assert motion.frame_count == report["frames"]
 
 
+def test_retimed_path_reports_the_quality_of_its_cycles(walked):
+    kind, _, _, report = walked
+    if kind != "retimed":
+        assert "quality" not in report   # plain cycles are the clips' own: nothing re-timed to judge
+        return
+    quality = report["quality"]
+    assert set(quality) == {"input", "sources", "output", "phase_factors", "most_compressed", "most_stretched",
+                            "warnings"}
+    assert quality["output"]["hinge_violations"]["count"] == 0
+    assert quality["most_compressed"]["factor"] <= quality["most_stretched"]["factor"]
+
+
 def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
     from locomotion import timing
     from locomotion.path import parse_schedule
