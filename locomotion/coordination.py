@@ -41,8 +41,7 @@ _SCALE_STEPS = 9
 
 def harmonic(curve: np.ndarray, order: int) -> complex:
     """Complex Fourier coefficient of a cyclic curve (N,) at `order` cycles per loop."""
-    n = curve.size
-    return complex(np.sum(curve * np.exp(-2j * np.pi * order * np.arange(n) / n)) / n)
+    return complex(np.fft.rfft(curve)[order] / curve.size)
 
 
 def dominant_order(curve: np.ndarray) -> int:
@@ -235,14 +234,15 @@ def _swing_phase(positions: np.ndarray, pelvis: int, joint: int, forward: np.nda
     return peak_phase((positions[:, joint] - positions[:, pelvis]) @ forward, 1, origin)
 
 
-def _arm_phases(motion, cycle, rig, body, origin: float = 0.0) -> dict[str, float]:
+def _arm_phases(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle, rig, body,
+                origin: float = 0.0) -> dict[str, float]:
     """Per side: where the wrist's swing peaks minus where the opposite ankle's does (cycle fractions), and
     how clearly the wrist swings once per cycle (coherence)."""
     from .quality import walking_direction
     from .rig import SIDES
     forward = walking_direction(cycle, body)
     joints = [rig[f"{s}_hand"] for s in SIDES] + [rig[f"{s}_ankle"] for s in SIDES]
-    pose = forward_kinematics(motion.skeleton, motion.rotations, motion.translations, joints=joints)
+    pose = forward_kinematics(skeleton, rotations, translations, joints=joints)
     out = {}
     for side, other in zip(SIDES, SIDES[::-1]):
         wrist = _swing_phase(pose.positions, rig["pelvis"], rig[f"{side}_hand"], forward, origin)
@@ -262,15 +262,19 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     walk's (the source's) whatever the joints did.
     """
     from .rig import ARM_ROLES, SIDES
-    from .skeleton import Motion
     if not sources:
         return []
     wanted = {}
-    own = _arm_phases(target.cycle.motion, target.cycle, target.rig, target.body)
+    def phases_of(analysis, origin: float = 0.0) -> dict[str, float]:
+        m = analysis.cycle.motion
+        return _arm_phases(m.skeleton, m.rotations, m.translations, analysis.cycle, analysis.rig, analysis.body,
+                           origin)
+
+    own = phases_of(target)
     measured = []
     for weight, analysis in sources:
         origin = next(k.frame for k in analysis.cycle.keytimes if k.label == target.cycle.keytimes[0].label)
-        measured.append(_arm_phases(analysis.cycle.motion, analysis.cycle, analysis.rig, analysis.body, origin))
+        measured.append(phases_of(analysis, origin))
     for side in SIDES:
         # A source whose wrist does not clearly swing once per cycle (arms hanging) has no arm-leg relation
         # to give: the input's stays, so the arm never swings with the same-side leg.
@@ -279,8 +283,7 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     n = rotations.shape[0]
     rows = []
     for _ in range(2):   # the chest is shared by both arms; a second pass settles what the first moved
-        current = Motion.from_pose(motion.skeleton, motion.frame_time, rotations, translations)
-        have = _arm_phases(current, target.cycle, target.rig, target.body)
+        have = _arm_phases(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)
         for side in SIDES:
             delay = ((wanted[side] - have[side] + 0.5) % 1.0 - 0.5) * n
             arm = [target.rig.joints.get(f"{side}_{r}") for r in ARM_ROLES[1:]]

@@ -51,7 +51,12 @@ def relative_rotvec(quaternions: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """(N, 3) rotation vectors of (N, 4) rotations relative to the (4,) rotation `mean`."""
     conjugate = np.asarray(mean) * np.array([-1.0, -1.0, -1.0, 1.0])
     relative = multiply(np.broadcast_to(conjugate, quaternions.shape), quaternions)
-    return Rotation.from_quat(relative).as_rotvec()
+    relative = relative * np.where(relative[:, 3:] < 0, -1.0, 1.0)
+    sine = np.linalg.norm(relative[:, :3], axis=1)
+    angle = 2.0 * np.arctan2(sine, relative[:, 3])
+    # angle / sin(angle / 2) -> 2 as the rotation vanishes
+    factor = np.where(sine > 1e-12, angle / np.maximum(sine, 1e-12), 2.0)
+    return relative[:, :3] * factor[:, None]
 
 
 def _hinge_chain(rig: Rig, side: str) -> list[tuple[str, str, str]]:
@@ -150,10 +155,15 @@ def arm_leg_correlation(pose: Pose, rig: Rig, forward: np.ndarray) -> dict[str, 
 
 
 def head_range_deg(pose: Pose, head: int) -> float:
-    """Largest angle between the head's world orientation and its mean orientation, degrees."""
-    quaternions = continuous(Rotation.from_matrix(pose.rotations[:, head]).as_quat(), axis=0)
-    mean = mean_rotation(quaternions)
-    return float(np.degrees(np.linalg.norm(relative_rotvec(quaternions, mean), axis=1).max()))
+    """Largest angle between the head's world orientation and its mean orientation, degrees.
+
+    The mean is the chordal one (the rotation nearest the summed matrices), as for quaternions.
+    """
+    matrices = pose.rotations[:, head]
+    u, _, vt = np.linalg.svd(matrices.sum(axis=0))
+    mean = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    cosine = (np.einsum("ij,fij->f", mean, matrices) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)).max()))
 
 
 def range_violations(motion, reference: Reference) -> dict:
