@@ -552,7 +552,8 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     """Re-time `input_motion` with the weighted timing of `sources`: global then upper-body transfer, repeated.
 
     succession: "natural" (coordination.py) or "paper" (succession.py, Eq. 3-4 read literally);
-    warp: "smooth" or "linear" (see retime). The report's `quality` block judges the output.
+    warp: "smooth" or "linear" (see retime). The report's `quality` block judges the output (None when
+    `measure` is False).
     """
     from .coordination import SUCCESSION_METHODS, upper_body
     from .quality import quality_of_transfer
@@ -606,8 +607,9 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     report = result.report()
     report["upper_body"] = upper.report
     report["succession"] = succession
-    report["quality"] = quality_of_transfer(target, [a for a, _ in analysed], cycle, result.phase_factors(),
-                                            list(result.warnings))
+    # The quality block measures the output like the key times do: measure=False (speed runs) skips both.
+    report["quality"] = (quality_of_transfer(target, [a for a, _ in analysed], cycle, result.phase_factors(),
+                                             list(result.warnings)) if measure else None)
     report["global_keytime_errors"] = global_errors
     report["cycles"] = cycles
     report["foot_lock"] = foot_lock

@@ -107,7 +107,7 @@ def synthetic_lag():
     """An input with little arm lag re-timed by a source with a large one (known ground truth)."""
     target = synth_walk("basic", cycles=3, fps=60, arm_lag=0.03, arm_swing=22)
     source = synth_walk("female", cycles=3, fps=60, arm_lag=0.24, arm_swing=22)
-    output, report = transfer(target.motion, [(source.motion, 1.0)], measure=False)
+    output, report = transfer(target.motion, [(source.motion, 1.0)])
     return analyse(target.motion), analyse(source.motion), output, report
 
 
@@ -168,7 +168,7 @@ def real_reports(shared_data):
     for a, b in REAL_PAIRS:
         for name in (a, b):
             clips.setdefault(name, read_bvh(shared_data / "bandai" / f"{name}.bvh"))
-        out[a, b] = {s: transfer(clips[a], [(clips[b], 1.0)], cycles=2, succession=s, warp=w, measure=False)[1]
+        out[a, b] = {s: transfer(clips[a], [(clips[b], 1.0)], cycles=2, succession=s, warp=w)[1]
                      for s, w in (("natural", "smooth"), ("paper", "linear"))}
     return out
 
@@ -210,6 +210,13 @@ def test_near_zero_real_source_phase_is_reported_not_snapped(real_reports):
     assert all(w in report["quality"]["warnings"] for w in spread)
     quality = report["quality"]
     assert quality["most_compressed"]["factor"] > 0.2
+
+
+def test_quality_is_measured_with_the_output_key_times_only():
+    walk = synth_walk("basic", cycles=3, fps=30).motion
+    tired = synth_walk("tired", cycles=3, fps=30).motion
+    assert transfer(walk, [(tired, 1.0)], measure=False)[1]["quality"] is None
+    _check_schema(transfer(walk, [(tired, 1.0)])[1]["quality"])
 
 
 def test_unknown_succession_is_a_clear_error():
