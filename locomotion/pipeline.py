@@ -135,12 +135,14 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
                  progress: Progress = _no_progress) -> tuple[Motion, dict]:
     """Re-time `input_motion` with the weighted timing of the sources (global + upper-body transfer).
 
-    params: method ("ratio"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps,
-    mirror_half. With no timing source, `stretch` alone edits the input's own phase lengths.
+    params: method ("ratio"|"shares"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps,
+    mirror_half, succession ("natural"|"paper": the upper-body step), warp ("smooth"|"linear"). The report's `quality`
+    block judges the output against input and sources.
+    With no timing source, `stretch` alone edits the input's own phase lengths.
     """
     from .timing import TransferError, transfer
     params = dict(params or {})
-    known = {"method", "shift", "scale", "cycles", "stretch", "fps", "mirror_half"}
+    known = {"method", "shift", "scale", "cycles", "stretch", "fps", "succession", "warp", "mirror_half"}
     unknown = set(params) - known
     if unknown:
         raise PipelineError(f"unknown transfer parameter(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -154,6 +156,7 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
         return transfer(input_motion, list(timing), method=params.get("method") or "ratio",
                         shift=bool(params.get("shift", True)), scale=bool(params.get("scale", True)),
                         cycles=cycles, stretch=params.get("stretch"), fps=params.get("fps"), progress=progress,
+                        succession=params.get("succession") or "natural", warp=params.get("warp") or "smooth",
                         mirror_half=bool(params.get("mirror_half", False)))
     except (TransferError, RigError, CycleError) as error:
         raise PipelineError(str(error)) from None
