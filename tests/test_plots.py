@@ -119,9 +119,9 @@ def transfer(shared_data):
 
 
 @pytest.mark.realdata
-def test_transfer_report_draws_every_kind_but_quality_as_png(transfer):
+def test_transfer_report_draws_every_kind_as_png(transfer):
     report, clips = transfer
-    assert report_kinds(report) == ("gait", "curves", "phases", "upper-body", "warp", "path")
+    assert report_kinds(report) == ("gait", "curves", "phases", "upper-body", "warp", "path", "quality")
     for kind in report_kinds(report):
         assert_png(render_report_plot(report, clips, kind, "png", size=(800, 500)), (800, 500))
 
@@ -148,8 +148,24 @@ def test_phases_svg_has_every_phase_of_input_source_and_output(transfer):
 
 
 @pytest.mark.realdata
-def test_upper_body_svg_has_a_panel_and_peaks_per_pair(transfer):
-    report, clips = transfer
+def test_upper_body_svg_has_a_panel_and_phases_per_moving_joint(transfer):
+    report, clips = transfer   # the natural step (the default): one row per joint
+    data = render_report_plot(report, clips, "upper-body", "svg", size=(1400, 900))
+    ids = svg_ids(data)
+    moving = [row for row in report["upper_body"] if "phase_input" in row and row["limited_by"] != "still"]
+    assert moving
+    for row in moving[:12]:
+        assert f"axes-joint-{row['joint']}" in ids and f"phase-input-{row['joint']}" in ids
+        assert (f"phase-source-{row['joint']}" in ids) == (row["phase_source"] is not None)
+    assert "shift" in svg_text(data) and "(degrees)" in svg_text(data)
+
+
+@pytest.mark.realdata
+def test_upper_body_svg_of_the_papers_step_has_a_panel_and_peaks_per_pair(shared_data):
+    clips = {"input": read_bvh(shared_data / "bandai" / "walk_normal_001.bvh"),
+             "source0": read_bvh(shared_data / "bandai" / "walk_old_001.bvh")}
+    clips["output"], report = pipeline.run_transfer(clips["input"], [(clips["source0"], 1.0)], {"succession": "paper"})
+    report = json.loads(json.dumps(report))
     data = render_report_plot(report, clips, "upper-body", "svg", size=(1400, 900))
     ids = svg_ids(data)
     for row in report["upper_body"]:
@@ -175,8 +191,11 @@ QUALITY_M = {"name": "x", "max_frame_change_ratio": 1.8, "arm_leg_correlation": 
 @pytest.mark.realdata
 def test_quality_draws_the_quality_block_or_says_it_is_missing(transfer):
     report, clips = transfer
+    real = svg_ids(render_report_plot(report, clips, "quality", "svg"))  # the block the transfer measured
+    assert {f"measure-max_frame_change_ratio-{k}" for k in range(2 + len(report["quality"]["sources"]))} <= real
+    without = {key: value for key, value in report.items() if key != "quality"}
     with pytest.raises(PlotError, match="no quality block"):
-        render_report_plot(report, clips, "quality", "svg")
+        render_report_plot(without, clips, "quality", "svg")
     block = {"input": dict(QUALITY_M, name="walk_normal_001"), "sources": [dict(QUALITY_M, name="walk_old_001")],
              "output": dict(QUALITY_M, name="out", max_frame_change_ratio=3.1),
              "phase_factors": {"SS_L": 0.7, "MS_L": 1.2}, "most_compressed": {"phase": "SS_L", "factor": 0.7},
@@ -204,7 +223,7 @@ def synthesized(shared_data):
 @pytest.mark.realdata
 def test_synthesize_report_path_has_the_wanted_path_footprints_and_segments(synthesized):
     report, clips = synthesized
-    assert report_kinds(report) == ("gait", "curves", "path")
+    assert report_kinds(report) == ("gait", "curves", "path", "quality")
     data = render_report_plot(report, clips, "path", "svg")
     ids = svg_ids(data)
     stances = analyse(clips["output"]).keytimes.stances
@@ -245,7 +264,7 @@ def test_cli_plots_a_transfer_report_from_the_paths_it_names(shared_data, tmp_pa
     assert named["output"] == str(out.resolve()) and len(named["timing"]) == 1
     target = tmp_path / "warp.svg"
     assert main(["plot", "--report", str(report), "--kind", "upper-body", "-o", str(target)]) == 0
-    assert "axes-pair-Spine" in svg_ids(target.read_bytes())
+    assert "axes-joint-Spine" in svg_ids(target.read_bytes())
     # --input overrides the path the report names: a clip without the cycle's frames is refused clearly.
     short = tmp_path / "short.bvh"
     assert main(["synth", "--cycles", "1", "--fps", "30", "-o", str(short)]) == 0

@@ -83,14 +83,22 @@ def _phase_factors(axes, block: dict) -> None:
               fontsize="x-small")
 
 
+def _bare(name: str | None, role: str) -> str:
+    """The clip name without the role word the quality block puts before it ("input walk_normal_001")."""
+    name = name or ""
+    return name[len(role) + 1:] if name.startswith(role + " ") else name
+
+
 def quality_figure(report: dict, names: dict[str, str], size):
     """Bars of every measure for input, sources and output; phase factors; the warnings below."""
     block = report.get("quality")
     if not isinstance(block, dict) or not isinstance(block.get("output"), dict):
         raise PlotError("this report has no quality block (naturalness measures) to draw")
-    rows = [("input", block.get("input", {}).get("name") or names.get("input", ""), block.get("input") or {})]
-    rows += [("source", m.get("name") or names.get(f"source{k}", ""), m) for k, m in enumerate(block.get("sources") or [])]
-    rows.append(("output", block["output"].get("name") or names.get("output", ""), block["output"]))
+    rows = [("input", _bare(block.get("input", {}).get("name"), "input") or names.get("input", ""),
+             block.get("input") or {})]
+    rows += [("source", _bare(m.get("name"), "source") or names.get(f"source{k}", ""), m)
+             for k, m in enumerate(block.get("sources") or [])]
+    rows.append(("output", _bare(block["output"].get("name"), "output") or names.get("output", ""), block["output"]))
     figure = new_figure(size)
     panels = figure.subplots(2, 4).ravel()
     for axes, (key, sub, title, unit) in zip(panels, MEASURES):

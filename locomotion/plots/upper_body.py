@@ -59,6 +59,9 @@ def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, s
     from . import _clip
     rows = [r for r in report.get("upper_body") or [] if r.get("child")]
     if not rows:
+        joints = [r for r in report.get("upper_body") or [] if "phase_input" in r]
+        if joints:
+            return joint_phase_figure(report, clips, names, size, joints)
         raise PlotError("the report has no upper-body pairs to draw")
     rows = rows[:MAX_PANELS]
     source_count = len(report.get("weights") or [])
@@ -132,4 +135,67 @@ def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, s
     figure.suptitle(fit_title("Upper-body succession: child joint curves (dot: the child's peak; tick at the "
                               "bottom: the parent's peak; arrow: parent's peak to child's)",
                               figure.get_figwidth() * figure.dpi))
+    return figure
+
+
+def _source_cycles(report: dict, clips: dict[str, Motion]) -> list[tuple[int, Motion, np.ndarray]]:
+    """(index, clip, loop-cycle rotations) of each timing source the caller gave."""
+    out = []
+    for k in range(len(report.get("weights") or [])):
+        motion = clips.get(f"source{k}") or (clips.get("source") if k == 0 else None)
+        if motion is not None:
+            out.append((k, motion, _cycle_rotations(motion, report["source_cycles"][k])))
+    return out
+
+
+def joint_phase_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], size, rows: list[dict]):
+    """The natural upper-body step (coordination.py): one panel per joint, its curve in input, source(s) and
+    output over the loop cycle, the dominant-harmonic phase of input and source as vertical lines, and the
+    shift and scale applied (or why the joint was left alone). Moving joints first."""
+    from . import _clip
+    rows = sorted(rows, key=lambda r: r.get("limited_by") == "still")[:MAX_PANELS]
+    input_motion, output = _clip(clips, "input", "upper-body"), _clip(clips, "output", "upper-body")
+    input_rot = _cycle_rotations(input_motion, report["input_cycle"])
+    output_rot = continuous(np.array(output.rotations[:int(report["output_frames"])]), axis=0)
+    sources = _source_cycles(report, clips)
+    columns = 3 if len(rows) > 4 else 2 if len(rows) > 1 else 1
+    lines = -(-len(rows) // columns)
+    figure = new_figure(size)
+    panels = np.atleast_1d(figure.subplots(lines, columns, squeeze=False).ravel())
+    for axes, row in zip(panels, rows):
+        name = row["joint"]
+        joint = _index(input_motion, name, "input")
+        axes.set_gid(f"axes-joint-{name}")
+        reference = joint_curve(input_rot[:, joint])
+        series = [("input", "-", reference)]
+        for k, motion, rotations in sources:
+            if name in motion.skeleton.names:
+                same = motion.skeleton.same_layout(input_motion.skeleton)
+                series.append((f"source{k}", SOURCE_STYLES[k % len(SOURCE_STYLES)],
+                               _oriented(rotations[:, motion.skeleton.index(name)], reference.axis if same else None)))
+        series.append(("output", "-", joint_curve(output_rot[:, joint], reference.axis)))
+        for role, style, curve in series:
+            colour = ROLE_COLOURS["source" if role.startswith("source") else role]
+            phase = np.arange(curve.curve.size) / curve.curve.size
+            axes.plot(phase, np.degrees(curve.curve), color=colour, linestyle=style, linewidth=1.5,
+                      label=role_label("source" if role.startswith("source") else role, names.get(role, "")))
+        for role, key in (("input", "phase_input"), ("source", "phase_source")):
+            if row.get(key) is not None:
+                line = axes.axvline(float(row[key]) % 1.0, color=ROLE_COLOURS[role], linestyle=":", linewidth=1.2)
+                line.set_gid(f"phase-{role}-{name}")
+        shift, scale = float(row.get("shift_frames") or 0.0), float(row.get("scale") or 1.0)
+        why = f"; {row['limited_by']}" if row.get("limited_by") else ""
+        axes.set_title(f"{name}: shift {shift:+.1f} frames, scale ×{scale:.2f}{why}", fontsize="medium")
+        axes.set_xlim(0, 1)
+        axes.grid(True, color="#e8e8e8", linewidth=0.6)
+        axes.tick_params(labelsize="small")
+    for axes in panels[len(rows):]:
+        axes.set_visible(False)
+    figure.supylabel("rotation about the joint's main swing axis, from its mean (degrees)", fontsize="medium")
+    for axes in panels[(lines - 1) * columns:]:
+        axes.set_xlabel("loop cycle (fraction, from the cycle foot's SS)")
+    handles, labels = panels[0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize="small")
+    figure.suptitle(fit_title("Upper-body timing: each joint's curve (dotted lines: the swing phase of input and "
+                              "source; the output takes the source's)", figure.get_figwidth() * figure.dpi))
     return figure
