@@ -309,22 +309,26 @@ def plain_cycles(timing_clips: dict[str, Motion], input_motion: Motion | None = 
     return source
 
 
-def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method: str = "ratio") -> CycleSource:
+def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method: str = "ratio",
+                   mirror_half: bool = False, succession: str = "natural") -> CycleSource:
     """The input's loop cycle re-timed by each segment's timing: global transfer (timing.retime) and the
-    upper-body succession of its sources (succession.transfer_upper_body)."""
+    upper-body succession of its sources (coordination.upper_body, `succession` by name). The quality
+    block of each distinct re-timed cycle is kept in the returned function's `qualities` (a list)."""
     from . import timing
-    from .succession import transfer_upper_body
+    from .coordination import upper_body
+    from .quality import quality_of_transfer
 
-    target = timing.analyse(input_motion, what="input")
+    target = timing.analyse(input_motion, what="input", mirror_half=mirror_half)
     analyses: dict[str, object] = {}
     cache: dict[tuple, Cycle] = {}
 
     def analysed(clip: str):
         if clip not in analyses:
             try:
-                analyses[clip] = timing.analyse(timing_clips[clip], foot=target.cycle.foot, what=f"timing {clip!r}")
+                analyses[clip] = timing.analyse(timing_clips[clip], foot=target.cycle.foot, what=f"timing {clip!r}",
+                                                mirror_half=mirror_half)
             except timing.TransferError:
-                analyses[clip] = timing.analyse(timing_clips[clip], what=f"timing {clip!r}")
+                analyses[clip] = timing.analyse(timing_clips[clip], what=f"timing {clip!r}", mirror_half=mirror_half)
         return analyses[clip]
 
     def source(segment: Segment) -> list[tuple[Cycle, float]]:
@@ -335,8 +339,10 @@ def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method
             result = timing.retime(target.cycle, target.rig, target.body, sources, method=method,
                                    stretch=segment.stretch, fps=input_motion.fps)
             # The upper body takes the segment's succession too (legs untouched: the path locks them).
-            upper = transfer_upper_body(result, target, weighted)
+            upper = upper_body(result, target, weighted, method=succession)
             result = replace(result, motion=upper.motion, cycle=upper.cycle)
+            source.qualities.append(quality_of_transfer(target, [a for a, _ in weighted], upper.cycle,
+                                                        result.phase_factors(), list(result.warnings)))
             # Stances of the input cycle, carried through the time warp onto the re-timed frames.
             out_times = np.arange(result.warp.size, dtype=float)
             n_in = target.cycle.frames
@@ -352,6 +358,7 @@ def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method
                                c.stance_index, c.dtw_cost, stances)
         return [(cache[key], 1.0)]
 
+    source.qualities = []   # type: ignore[attr-defined]
     return source
 
 
@@ -657,6 +664,10 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     t_bounds = np.interp(np.minimum(bounds_arr, u[-1]), u, np.arange(count))
     report = _report(input_motion, motion, unlocked, foot_lock, rig, body, ground_path, segments, t_bounds, timing_clips,
                      frames_per_cycle, half, input_motion.fps, u_end, s, distinct)
+    qualities = getattr(source, "qualities", None)
+    if qualities:
+        from .quality import merge_quality
+        report["quality"] = merge_quality(qualities)
     tell(1.0, "done")
     return motion, report
 
@@ -796,4 +807,7 @@ def _report(input_motion: Motion, motion: Motion, unlocked: Motion, foot_lock: b
                            "sources": source_skate, "units": "leg lengths per second"},
             "seam_jumps": {"max_over_median": round(float(jumps.max()) / median, 4),
                            "handovers_over_median": handover_jumps},
-            "foot_lock": foot_lock}
+            "foot_lock": foot_lock,
+            # For plots: the path asked for, in clip units (every few samples).
+            "ground_path": {"points": [[round(float(v), 5) for v in path.samples[k]]
+                                       for k in np.unique(np.linspace(0, len(path.samples) - 1, 201).astype(int))]}}

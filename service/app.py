@@ -14,16 +14,15 @@ import shutil
 import sqlite3
 import time
 import unicodedata
-from urllib.parse import quote
+from functools import partial
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Body, Depends, FastAPI, Query, Request, Response
+from fastapi import APIRouter, Body, Depends, FastAPI, Header, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import FileResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
@@ -33,9 +32,18 @@ from . import __version__
 from .analysis import pipeline
 from .budget import JobBudget, OverBudget, check_job
 from .config import Settings
+from .downloads import BINARY_MEDIA_TYPE, download_responses, immutable_download
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
 from .limits import BodyLimitMiddleware, HeaderLimitMiddleware
+from .idempotency import HEADER_DESCRIPTION, fingerprint, idempotent
+from .media import check_clip_body, require_json
+from .methods import MethodsMiddleware
+from .pagination import DEFAULT_PAGE_SIZE, LINK_HEADER, MAX_PAGE_SIZE, Limit, Offset, page_response
+from . import problem_pages
+from .derived import DerivedFiles
+from .plots import plot_routes
+from .preview import install_cors, install_pages
 from .models import (Clip, ClipFromJob, ClipList, Health, Job, JobAccepted, JobList, JobReport,
                      JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
 from .problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
@@ -44,7 +52,10 @@ from .store import IN_FLIGHT, Store, new_id
 from .upload_pool import UploadAnalyser
 
 log = logging.getLogger("service")
-BVH_MEDIA_TYPE = "text/plain; charset=utf-8"
+BVH_MEDIA_TYPE = BINARY_MEDIA_TYPE  # BVH has no registered media type; clients want bytes
+BvhLayout = Annotated[Literal["source", "rotations"], Query(
+    description="source: the channels as stored; rotations: the root with 6 channels and OFFSET 0, the other joints "
+                "with rotations only (what three.js's BVHLoader, Blender and bvhio all read alike)")]
 _BVH_EXAMPLE = ("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 90 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation "
                 "Xrotation Yrotation\n  ...\n}\nMOTION\nFrames: 120\nFrame Time: 0.0333333\n0 90 0 0 0 0 ...\n")
 
@@ -52,7 +63,7 @@ _BVH_EXAMPLE = ("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 90 0\n  CHANNELS 6 Xpositio
 # --- OpenAPI helpers ----------------------------------------------------------------------------
 _PROBLEM_EXAMPLES = {
     400: ("The request could not be read (for example a malformed multipart body)",
-          {"type": "about:blank", "title": "Bad Request", "status": 400,
+          {"type": "/problems/bad-request", "title": "The request could not be read", "status": 400,
            "detail": "There was an error parsing the body"}),
     401: ("No bearer token, or a token that is not valid (or whose session expired)",
           {"type": "/problems/unauthorized", "title": "Missing or invalid bearer token", "status": 401,
@@ -60,7 +71,7 @@ _PROBLEM_EXAMPLES = {
     404: ("The session, clip or job is not there (or is not the caller's)",
           {"type": "/problems/not-found", "title": "Not found", "status": 404,
            "detail": "no clip c_3f9a01b2c4d5e6f7 in this session"}),
-    409: ("The request conflicts with the object's state or a limit",
+    409: ("The request conflicts with the object's state or a limit (or its Idempotency-Key is in use)",
           {"type": "/problems/job-not-finished", "title": "The job has no result", "status": 409,
            "detail": "job j_9c8b7a6f5e4d3c2b is running: its result is there once it succeeded"}),
     413: ("The request body is over the upload limit",
@@ -68,6 +79,12 @@ _PROBLEM_EXAMPLES = {
            "detail": "the request body is over the limit of 33554432 bytes"}),
     422: ("The request (or the BVH) is not valid; parse errors name the line",
           Problem.model_config["json_schema_extra"]["examples"][0]),
+    415: ("The body is of a media type the route does not read (Accept-Post / Accept-Patch list them)",
+          {"type": "/problems/unsupported-media-type", "title": "Unsupported media type", "status": 415,
+           "detail": "the body is text/csv; this route reads application/json"}),
+    416: ("The Range asks for bytes outside the download (Content-Range gives its size)",
+          {"type": "/problems/range-not-satisfiable", "title": "Range not satisfiable", "status": 416,
+           "detail": "the content is 5210 bytes long; the range asked for is outside it"}),
     429: ("Too many jobs in flight for this session; retry after the seconds in Retry-After",
           {"type": "/problems/too-many-jobs", "title": "Too many jobs in flight", "status": 429,
            "detail": "the session has 8 jobs queued or running (the limit); wait for one to finish"}),
@@ -101,16 +118,18 @@ def ok(model, status: int = 200, description: str = "Success", headers: dict | N
 
 
 def bvh_response(description: str) -> dict:
-    return {200: {"description": description, "content": {"text/plain": {
-        "schema": {"type": "string"}, "example": _BVH_EXAMPLE}},
-        "headers": {"Content-Disposition": {"description": "attachment; filename=\"<name>.bvh\"",
-                                            "schema": {"type": "string"}}}}}
+    return {**download_responses(description, _BVH_EXAMPLE, BVH_MEDIA_TYPE), **problems(416)}
 
+
+_LOCATION = {"Location": {"description": "URL of the new object", "schema": {"type": "string"}}}
+IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key", max_length=255,
+                                              description=HEADER_DESCRIPTION)]
 
 _UPLOAD_BODY = {
     "required": True,
-    "description": "The BVH file as multipart field `file`, or the raw BVH text as the body (with ?name=), "
-                   "or JSON `{\"from_job\": ...}` to add a job's result to the library.",
+    "description": "The BVH file as multipart field `file`, or the raw BVH as the body (application/octet-stream; "
+                   "text/plain, application/x-bvh and text/x-bvh are read too) with ?name=, or JSON "
+                   "`{\"from_job\": ...}` to add a job's result to the library. Other media types are a 415.",
     "content": {
         "multipart/form-data": {"schema": {
             "type": "object", "required": ["file"],
@@ -118,12 +137,15 @@ _UPLOAD_BODY = {
                            "name": {"type": "string", "maxLength": 200, "description": "clip name (default: "
                                     "the file name)"},
                            "roles": {"type": "string", "description": "JSON object: rig role -> joint name"}}}},
-        "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
-        "text/plain": {"schema": {"type": "string"}, "example": _BVH_EXAMPLE},
+        "application/octet-stream": {"schema": {"type": "string", "format": "binary"}, "example": _BVH_EXAMPLE},
         "application/json": {"schema": ClipFromJob.model_json_schema(),
                              "example": ClipFromJob.model_config["json_schema_extra"]["examples"][0]},
     },
 }
+
+
+SERVERS = [{"url": "/", "description": "the server that serves this document"},
+           {"url": "http://127.0.0.1:8000", "description": "`make run` / `locomotion serve` on this machine"}]
 
 
 # --- helpers ------------------------------------------------------------------------------------
@@ -179,24 +201,9 @@ def clip_json(row: sqlite3.Row) -> bytes:
     return f'{head[:-1]},"info":{row["info"]},"analysis":{row["analysis"]}}}'.encode()
 
 
-SMALL_FILE = 1 << 20  # read smaller files at once; stream bigger ones from a thread
-
-
-def content_disposition(filename: str) -> str:
-    quoted = quote(filename)
-    return f'attachment; filename="{filename}"' if quoted == filename else f"attachment; filename*=utf-8''{quoted}"
-
-
-def bvh_file(path: Path, filename: str) -> Response:
-    """A BVH download with a file name (Content-Disposition: attachment)."""
-    try:
-        size = path.stat().st_size
-    except FileNotFoundError:
-        raise ApiError("not-found", f"the BVH file of {filename} is missing from the data directory") from None
-    if size > SMALL_FILE:
-        return FileResponse(path, media_type=BVH_MEDIA_TYPE, filename=filename)
-    return Response(path.read_bytes(), media_type=BVH_MEDIA_TYPE,
-                    headers={"Content-Disposition": content_disposition(filename)})
+def bvh_file(request: Request, path: Path, filename: str) -> Response:
+    """A BVH download: immutable, so cacheable (ETag), conditional (304) and resumable (Range)."""
+    return immutable_download(request, path, filename=filename, media_type=BVH_MEDIA_TYPE)
 
 
 def json_response(body: bytes | dict, status: int = 200, headers: dict | None = None) -> Response:
@@ -216,6 +223,7 @@ class Context:
     lock_file: Any = None
     analyser: UploadAnalyser | None = None
     session_rate: RateLimit | None = None
+    derived: Any = None  # DerivedFiles: plots and BVH layouts, made once in the render process
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -223,6 +231,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     store = Store(settings.db_path, settings.sessions_dir)
     ctx = Context(settings, store, JobRunner(settings, store))
+    ctx.derived = DerivedFiles(settings, store)
     limits = bvh_limits(settings)
     ctx.analyser = UploadAnalyser(settings, limits)
     ctx.session_rate = RateLimit(settings.session_rate_per_minute, settings.session_burst)
@@ -255,6 +264,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             task.cancel()
             ctx.analyser.shutdown()
             ctx.runner.shutdown()
+            ctx.derived.shutdown()
             ctx.lock_file.close()
 
     def remove_orphan_files() -> None:
@@ -291,10 +301,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     "Every error is an RFC 9457 problem document (application/problem+json).",
         lifespan=lifespan,
         generate_unique_id_function=lambda route: route.name,
+        docs_url=None, redoc_url=None,  # served from the package by install_pages (offline)
     )
     app.add_middleware(BodyLimitMiddleware, limit=settings.max_upload_bytes)
     app.add_middleware(HeaderLimitMiddleware, limit=settings.max_header_bytes)
+    app.add_middleware(MethodsMiddleware, routes=app.router.routes)
+    app.include_router(problem_pages.router())
+    install_cors(app, settings.cors_origins)  # added last: the outermost middleware
     install_handlers(app)
+    install_pages(app)
     app.state.context = ctx
     bearer = HTTPBearer(auto_error=False, description="the `token` from POST /v1/sessions")
 
@@ -390,10 +405,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api = APIRouter(prefix="/v1")
 
     @api.post("/sessions", tags=["sessions"], status_code=201, summary="Create a session",
-              response_model=SessionCreated, responses={**ok(SessionCreated, 201, "The session and its token"),
-                                                         **problems(422, "429-sessions")})
-    def create_session(request: Request, examples: Annotated[bool, Query(description="start with the bundled "
-                                                                                     "example library")] = True
+              response_model=SessionCreated, responses={**ok(SessionCreated, 201, "The session and its token",
+                                                            headers=_LOCATION), **problems(422, "429-sessions")})
+    def create_session(request: Request, response: Response,
+                       examples: Annotated[bool, Query(description="start with the bundled example library")] = True
                        ) -> dict:
         client = request.client.host if request.client else "unknown"
         wait = ctx.session_rate.retry_after(client)
@@ -411,6 +426,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     store.insert_clip(db, clip_id=clip_id, session_id=session["id"], name=example.name,
                                       origin="example", size=example.size, info=example.info,
                                       analysis=example.analysis, created_at=now)
+        response.headers["Location"] = f"/v1/sessions/{session['id']}"
         return {"id": session["id"], "token": token, "created_at": timestamp(session["created_at"]),
                 "expires_at": timestamp(session["expires_at"]), "clips": store.count_clips(session["id"])}
 
@@ -434,23 +450,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                           "finished job's result (`{\"from_job\": \"<job id>\"}`). The answer holds the clip's "
                           "metadata and analysis. Parse errors are 422 problems naming the line.",
               response_model=Clip, openapi_extra={"requestBody": _UPLOAD_BODY},
-              responses={**ok(Clip, 201, "The stored clip with its analysis"),
-                         **problems(400, 401, 404, 409, 413, 422, 503)})
-    async def add_clip(request: Request, session: SessionRow,
+              responses={**ok(Clip, 201, "The stored clip with its analysis", headers=_LOCATION),
+                         **problems(400, 401, 404, 409, 413, 415, 422, 503)})
+    async def add_clip(request: Request, session: SessionRow, idempotency_key: IdempotencyKey = None,
                        name: Annotated[str | None, Query(max_length=200, description="clip name (raw uploads "
                                                                                       "need it)")] = None,
                        roles: Annotated[str | None, Query(max_length=10000, description="JSON object: rig role "
                                                                                          "-> joint name")] = None
                        ) -> Response:
-        media_type = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+        media_type = check_clip_body(request)
         ctx.analyser.check_room()  # a full upload queue answers 503 before the body is read
         if media_type == "application/json":
             try:
                 payload = ClipFromJob.model_validate_json(await request.body())
             except ValidationError as error:
                 raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in error.errors()]) from None
-            data, name, job_id = await run_in_threadpool(job_result, session["id"], payload)
-            clip_id, document = await store_clip(session["id"], data, name, None, "job", source_job=job_id)
+            async def work() -> tuple[str, bytes]:
+                data, name, job_id = await run_in_threadpool(job_result, session["id"], payload)
+                return await store_clip(session["id"], data, name, None, "job", source_job=job_id)
+            request_print = fingerprint(payload.model_dump())
         else:
             if media_type == "multipart/form-data":
                 form = await request.form(max_files=2, max_fields=16)
@@ -468,13 +486,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 if not name:
                     raise _invalid(["query", "name"], "a raw BVH body needs the clip name as ?name=")
                 name = clean_name(name)
-            clip_id, document = await store_clip(session["id"], data, name, parse_roles(roles), "upload")
-        return json_response(document, 201, headers={"Location": f"/v1/sessions/{session['id']}/clips/{clip_id}"})
+            role_map = parse_roles(roles)
+            work = partial(store_clip, session["id"], data, name, role_map, "upload")
+            request_print = fingerprint("upload", name, role_map, data)
+        with idempotent(store, session["id"], "clips", idempotency_key, request_print) as slot:
+            if slot.replay is not None:
+                return slot.replay
+            clip_id, document = await work()
+            return slot.keep(json_response(document, 201, headers={
+                "Location": f"/v1/sessions/{session['id']}/clips/{clip_id}"}))
 
     @api.get("/sessions/{sid}/clips", tags=["clips"], summary="List the clips", response_model=ClipList,
-             responses={**ok(ClipList), **problems(401, 404, 422)})
-    async def list_clips(session: SessionRow) -> Response:
-        return json_response({"items": [clip_summary(row) for row in store.list_clips(session["id"])]})
+             description=f"Oldest first, {DEFAULT_PAGE_SIZE} per page unless `limit` says (at most "
+                         f"{MAX_PAGE_SIZE}); `next` is the URL of the next page.",
+             responses={**ok(ClipList, headers=LINK_HEADER), **problems(401, 404, 422)})
+    async def list_clips(request: Request, session: SessionRow, limit: Limit = DEFAULT_PAGE_SIZE,
+                         offset: Offset = 0) -> Response:
+        rows = store.list_clips(session["id"], limit + 1, offset)
+        return page_response(request, [clip_summary(row) for row in rows], limit, offset)
 
     @api.get("/sessions/{sid}/clips/{cid}", tags=["clips"], summary="Get a clip with its analysis",
              response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422)})
@@ -482,16 +511,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return json_response(clip_json(clip_row(session["id"], cid)))
 
     @api.get("/sessions/{sid}/clips/{cid}/bvh", tags=["clips"], summary="Download a clip's BVH",
-             response_class=FileResponse, responses={**bvh_response("The BVH file"), **problems(401, 404, 422)})
-    async def get_clip_bvh(session: SessionRow, cid: str) -> Response:
+             response_class=Response, responses={**bvh_response("The BVH file"), **problems(401, 404, 422)})
+    async def get_clip_bvh(request: Request, session: SessionRow, cid: str, layout: BvhLayout = "source") -> Response:
         row = clip_row(session["id"], cid)
-        return bvh_file(store.clip_path(session["id"], cid), f"{row['name']}.bvh")
+        path = await ctx.derived.bvh_in_layout(store.clip_path(session["id"], cid), session["id"], cid, row["name"],
+                                               layout)
+        return bvh_file(request, path, f"{row['name']}.bvh")
 
     @api.patch("/sessions/{sid}/clips/{cid}/keytimes", tags=["clips"], summary="Override a clip's key times",
                description="Replace the detected stances (SS, MS, ES per foot, in frames); the phases and the "
                            "loop cycle are recomputed from them. `{\"stances\": null}` goes back to detection.",
-               response_model=Clip, responses={**ok(Clip), **problems(401, 404, 422, 503)})
-    async def patch_keytimes(session: SessionRow, cid: str, patch: Annotated[KeytimesPatch, Body()]) -> Response:
+               response_model=Clip, responses={**ok(Clip), **problems(401, 404, 415, 422, 503)})
+    async def patch_keytimes(session: SessionRow, _: Annotated[None, Depends(require_json)], cid: str,
+                             patch: Annotated[KeytimesPatch, Body()]) -> Response:
         row = clip_row(session["id"], cid)
         stances = None if patch.stances is None else [s.model_dump(exclude_none=True) for s in patch.stances]
         frames = json.loads(row["info"]).get("frames", 0)
@@ -509,6 +541,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def delete_clip(session: SessionRow, cid: str) -> Response:
         clip_row(session["id"], cid)
         store.delete_clip(session["id"], cid)
+        ctx.derived.forget(session["id"], cid)
         return Response(status_code=204)
 
     @api.post("/sessions/{sid}/jobs", tags=["jobs"], status_code=202, summary="Start a job",
@@ -520,9 +553,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
               response_model=JobAccepted,
               responses={**ok(JobAccepted, 202, "Queued", headers={"Location": {
                   "description": "URL of the job", "schema": {"type": "string"}}}),
-                  **problems(401, 404, 422, 429)})
-    def create_job(session: SessionRow, job: Annotated[JobRequest, Body()], response: Response) -> dict:
-        session_id = session["id"]
+                  **problems(401, 404, 409, 415, 422, 429)})
+    def create_job(session: SessionRow, _: Annotated[None, Depends(require_json)],
+                   job: Annotated[JobRequest, Body()], idempotency_key: IdempotencyKey = None) -> Response:
+        request_print = fingerprint(job.model_dump(mode="json", exclude_none=True))
+        with idempotent(store, session["id"], "jobs", idempotency_key, request_print) as slot:
+            return slot.replay or slot.keep(start_job(session["id"], job))
+
+    def start_job(session_id: str, job: JobRequest) -> Response:
+        """Check the job's clips and the session's limit, queue it; the 202 answer."""
         sources: list[dict] = []
         run: dict[str, Any] = {"input": job.input}
         if job.kind == "transfer":
@@ -533,6 +572,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             run["schedule"] = job.schedule
             run["timing_clips"] = [str(key) for key in pipeline().schedule_clip_keys(job.schedule)]
         run["options"] = {k: v for k, v in job.options().items() if v is not None}
+        run["layout"] = job.layout or "source"
         named = [job.input] + [s["clip"] for s in sources] + run.get("timing_clips", [])
         rows = {clip_id: clip_row(session_id, clip_id) for clip_id in dict.fromkeys(named)}
         try:  # every parameter and the job's cost are checked now: a job past its budget is never queued
@@ -551,13 +591,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                              params={"request": job.model_dump(mode="json", exclude_none=True), "run": run})
             db.execute("UPDATE jobs SET result_name = ? WHERE id = ?", (f"{input_name}_{job.kind}", job_id))
         ctx.runner.submit(job_id)
-        response.headers["Location"] = f"/v1/sessions/{session_id}/jobs/{job_id}"
-        return {"id": job_id, "status": "queued"}
+        return json_response({"id": job_id, "status": "queued"}, 202,
+                             headers={"Location": f"/v1/sessions/{session_id}/jobs/{job_id}"})
 
     @api.get("/sessions/{sid}/jobs", tags=["jobs"], summary="List the jobs", response_model=JobList,
-             responses={**ok(JobList), **problems(401, 404, 422)})
-    def list_jobs(session: SessionRow) -> dict:
-        return {"items": [job_document(row) for row in store.list_jobs(session["id"])]}
+             description=f"Oldest first, {DEFAULT_PAGE_SIZE} per page unless `limit` says (at most "
+                         f"{MAX_PAGE_SIZE}); `next` is the URL of the next page.",
+             responses={**ok(JobList, headers=LINK_HEADER), **problems(401, 404, 422)})
+    def list_jobs(request: Request, session: SessionRow, limit: Limit = DEFAULT_PAGE_SIZE,
+                  offset: Offset = 0) -> Response:
+        rows = store.list_jobs(session["id"], limit + 1, offset)
+        return page_response(request, [job_document(row) for row in rows], limit, offset)
 
     @api.get("/sessions/{sid}/jobs/{jid}", tags=["jobs"], summary="Get a job's status and progress",
              response_model=Job, responses={**ok(Job), **problems(401, 404, 422)})
@@ -572,13 +616,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return row
 
     @api.get("/sessions/{sid}/jobs/{jid}/result", tags=["jobs"], summary="Download a job's result BVH",
-             response_class=FileResponse, responses={**bvh_response("The result BVH"), **problems(401, 404, 409, 422)})
-    def get_job_result(session: SessionRow, jid: str) -> FileResponse:
+             response_class=Response, responses={**bvh_response("The result BVH"), **problems(401, 404, 409, 422)})
+    async def get_job_result(request: Request, session: SessionRow, jid: str, layout: BvhLayout = "source") -> Response:
         row = finished_job(session["id"], jid)
         path = store.result_path(session["id"], jid)
         if not path.is_file():
             raise ApiError("not-found", f"the result file of job {jid} is missing")
-        return bvh_file(path, f"{row['result_name'] or jid}.bvh")
+        path = await ctx.derived.bvh_in_layout(path, session["id"], jid, row["result_name"] or jid, layout)
+        return bvh_file(request, path, f"{row['result_name'] or jid}.bvh")
 
     @api.get("/sessions/{sid}/jobs/{jid}/report", tags=["jobs"], summary="Get a job's report",
              response_model=JobReport, responses={**ok(JobReport), **problems(401, 404, 409, 422)})
@@ -600,11 +645,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return job_document(row)
 
     app.include_router(api)
+    app.include_router(plot_routes(ctx, SessionRow, problems))
 
     def openapi() -> dict:
         if app.openapi_schema is None:
             schema = get_openapi(title=app.title, version=app.version, summary=app.summary,
-                                 description=app.description, routes=app.routes)
+                                 description=app.description, routes=app.routes, servers=SERVERS)
             components = schema.setdefault("components", {}).setdefault("schemas", {})
             components["Problem"] = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
             app.openapi_schema = schema

@@ -56,27 +56,36 @@ class ClipFacts:
     cycle: dict | None
     cycle_error: str | None
     stances: int
+    frames: int = 0
 
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> "ClipFacts":
         info, analysis = json.loads(row["info"]), json.loads(row["analysis"])
         return cls(row["id"], float(info.get("fps") or 0.0), float(info.get("leg_length") or 0.0),
-                   analysis.get("cycle"), analysis.get("cycle_error"), len(analysis.get("stances") or []))
+                   analysis.get("cycle"), analysis.get("cycle_error"), len(analysis.get("stances") or []),
+                   int(info.get("frames") or 0))
 
-    def needs_cycle(self, loc: list[str], what: str) -> dict:
+    def needs_cycle(self, loc: list[str], what: str, mirror: bool = False) -> dict | None:
+        """The clip's loop cycle; None where it has none but the job may loop half a cycle mirrored."""
         if not self.cycle or not self.cycle.get("frames"):
+            if mirror:
+                return None
             reason = self.cycle_error or "no loop cycle was found"
             raise OverBudget(loc, f"{what} {self.clip_id} has no loop cycle, which the job needs: {reason}")
         return self.cycle
 
-    def cycle_seconds(self, loc: list[str], what: str) -> float:
-        return self.needs_cycle(loc, what)["frames"] / self.fps
+    def cycle_seconds(self, loc: list[str], what: str, mirror: bool = False) -> float:
+        """Seconds of one loop cycle (a mirrored half cycle: at most twice the clip)."""
+        cycle = self.needs_cycle(loc, what, mirror)
+        return (cycle["frames"] if cycle else 2 * self.frames) / self.fps
 
     def labels(self) -> list[str]:
         return [f"{k['kind']}_{k['foot'][0].upper()}" for k in (self.cycle or {}).get("keytimes", [])]
 
     def stride_legs(self) -> float:
-        """How far one loop cycle travels, in leg lengths."""
+        """How far one loop cycle travels, in leg lengths (half a leg length where the clip has no cycle)."""
+        if not self.cycle:
+            return 0.5
         displacement = np.asarray((self.cycle or {}).get("displacement") or [0.0], dtype=float)
         return float(np.linalg.norm(displacement)) / self.leg_length if self.leg_length > 0 else 0.0
 
@@ -106,10 +115,14 @@ class BudgetCheck:
         """The largest phase factor of a stretch (1 without one); each factor within the limit."""
         if not stretch:
             return 1.0
-        try:
-            factors = parse_stretch(stretch, labels)
-        except (TransferError, OverflowError) as error:
-            raise OverBudget(loc, str(error)) from None
+        if not labels:  # no stored cycle (a mirrored half cycle): bound by every span overlapping
+            values = np.array([float(v) for v in stretch.values()])
+            factors = np.array([np.prod(np.maximum(values, 1.0)), np.prod(np.minimum(values, 1.0))])
+        else:
+            try:
+                factors = parse_stretch(stretch, labels)
+            except (TransferError, OverflowError) as error:
+                raise OverBudget(loc, str(error)) from None
         largest, smallest = float(factors.max()), float(factors.min())
         limit = self.budget.max_stretch
         if largest > limit:
@@ -121,20 +134,23 @@ class BudgetCheck:
 
     def cycle(self, job) -> None:
         clip = self.clips[job.input]
-        cycle = clip.needs_cycle(["body", "input"], "clip")
-        if job.start_stance is not None and job.start_stance >= clip.stances:
+        mirror = bool(getattr(job, "mirror_half", False))
+        cycle = clip.needs_cycle(["body", "input"], "clip", mirror)
+        if cycle and job.start_stance is not None and job.start_stance >= clip.stances:
             raise OverBudget(["body", "start_stance"], f"start_stance {job.start_stance}: clip {job.input} has "
                                                        f"{clip.stances} stances (0 to {clip.stances - 1})")
-        self.output_frames(cycle["frames"] * job.repeat, ["body", "repeat"])
+        frames = cycle["frames"] if cycle else 2 * clip.frames
+        self.output_frames(frames * job.repeat, ["body", "repeat"])
 
     def transfer(self, job, sources: list[dict]) -> None:
         clip = self.clips[job.input]
-        seconds = clip.cycle_seconds(["body", "input"], "clip")
+        mirror = bool(getattr(job, "mirror_half", False))
+        seconds = clip.cycle_seconds(["body", "input"], "clip", mirror)
         if len(sources) > self.budget.max_blend_sources:
             raise _over(["body", "timing"], "the number of blend sources", len(sources),
                         self.budget.max_blend_sources, "max_blend_sources")
         if sources:
-            seconds = max(self.clips[s["clip"]].cycle_seconds(["body", "timing", str(k)], "timing source")
+            seconds = max(self.clips[s["clip"]].cycle_seconds(["body", "timing", str(k)], "timing source", mirror)
                           for k, s in enumerate(sources))
         factor = self.stretch(job.stretch, clip.labels(), ["body", "stretch"])
         fps = job.fps or clip.fps
@@ -142,10 +158,11 @@ class BudgetCheck:
 
     def synthesize(self, job) -> list[Segment]:
         clip = self.clips[job.input]
-        clip.needs_cycle(["body", "input"], "clip")
+        mirror = bool(getattr(job, "mirror_half", False))
+        clip.needs_cycle(["body", "input"], "clip", mirror)
         legs = self.path_legs(job.path, clip)
         segments = self.schedule(job.schedule)
-        seconds = max(self.clips[c].cycle_seconds(["body", "schedule", str(k), "timing"], "timing clip")
+        seconds = max(self.clips[c].cycle_seconds(["body", "schedule", str(k), "timing"], "timing clip", mirror)
                       for k, s in enumerate(segments) for c, _ in s.timing)
         factor = max(self.stretch(s.stretch, clip.labels(), ["body", "schedule", str(k), "stretch"])
                      for k, s in enumerate(segments))

@@ -10,10 +10,9 @@ DEFAULT_DATA_DIR = "./var"
 
 
 def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
+    """The affinity mask capped by a cgroup CPU quota (`docker run --cpus`): see service/cpus.py."""
+    from .cpus import usable_cpus
+    return usable_cpus()
 
 
 @dataclass(frozen=True)
@@ -55,6 +54,7 @@ class Settings:
     session_burst: int = 60
     examples: bool = True            # bundle the example library at all
     examples_dir: Path | None = None  # where the generated examples live (default: data_dir/examples)
+    cors_origins: str = ""           # comma-separated origins (or *) allowed to call the API; empty: CORS off
 
     @classmethod
     def from_env(cls, data_dir: str | os.PathLike | None = None, **overrides) -> "Settings":
@@ -66,6 +66,8 @@ class Settings:
                 continue
             if f.name in ("data_dir", "examples_dir"):
                 values[f.name] = Path(raw)
+            elif f.name == "cors_origins":
+                values[f.name] = raw
             elif f.name == "examples":
                 values[f.name] = raw.strip().lower() not in ("0", "false", "no", "off")
             elif isinstance(f.default, float):

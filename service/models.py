@@ -6,7 +6,19 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+NEXT_DESCRIPTION = "URL of the next page (absent on the last page; also in the `Link: rel=\"next\"` header)"
+
 ClipId = Annotated[str, Field(min_length=1, max_length=64, examples=["c_3f9a01b2c4d5e6f7"])]
+# `input` is a Python builtin, so generated Python clients (openapi-python-client) name the field `input_`;
+# the JSON name stays `input` (and `locomotion.client` takes it as `input`).
+InputClip = Annotated[str, Field(min_length=1, max_length=64, examples=["c_3f9a01b2c4d5e6f7"],
+                                 description="id of the clip to work on (generated Python clients call this "
+                                             "field `input_`: `input` is a Python builtin)")]
+BvhLayout = Literal["source", "rotations"]
+ResultLayout = Annotated[BvhLayout | None, Field(description="BVH layout of the result: source (the input's channels, "
+                                                             "the default) or rotations (root 6 channels, OFFSET 0; "
+                                                             "other joints rotations only: three.js, Blender and "
+                                                             "bvhio read it alike)")]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 Origin = Literal["upload", "example", "job"]
 
@@ -99,16 +111,20 @@ class Stance(BaseModel):
     ms: int
     es: int
     strike: str | None = None
+    steady: bool | None = Field(None, description="part of a regular run of stances (steady walking)")
 
 
 class Cycle(BaseModel):
-    """The loop cycle: from one stance start of `foot` to its next, in frames."""
+    """The loop cycle: from one stance start of `foot` to its next, in frames; `reason` says which stances
+    it was built from and why."""
 
     model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [_ANALYSIS_EXAMPLE["cycle"]]})
 
     foot: str
     start: int
     end: int
+    reason: str | None = None
+    mirrored: bool = False
 
 
 class Analysis(BaseModel):
@@ -175,9 +191,11 @@ class Clip(ClipSummary):
 class ClipList(BaseModel):
     """The session's clips, oldest first."""
 
-    model_config = _examples({"items": [_CLIP_SUMMARY_EXAMPLE]})
+    model_config = _examples({"items": [_CLIP_SUMMARY_EXAMPLE],
+                              "next": "/v1/sessions/s_1a2b3c4d5e6f7a8b/clips?limit=1&offset=1"})
 
     items: list[ClipSummary]
+    next: str | None = Field(None, description=NEXT_DESCRIPTION)
 
 
 class ClipFromJob(BaseModel):
@@ -239,12 +257,16 @@ class CycleJob(BaseModel):
         {"kind": "cycle", "input": "c_3f9a01b2c4d5e6f7", "repeat": 3}]})
 
     kind: Literal["cycle"]
-    input: ClipId
+    input: InputClip
     repeat: int = Field(1, ge=1, le=1000, description="copies of the cycle laid end to end")
     start_stance: int | None = Field(None, ge=0, le=10000, description="index of the stance the cycle starts at")
+    layout: ResultLayout = None
+    mirror_half: bool | None = Field(None, description="where a clip holds only half a gait cycle, loop it with "
+                                                        "its left-right mirror (the report warns: the gait becomes "
+                                                        "symmetric); off by default")
 
     def options(self) -> dict:
-        return {"repeat": self.repeat, "start_stance": self.start_stance}
+        return {"repeat": self.repeat, "start_stance": self.start_stance, "mirror_half": bool(self.mirror_half)}
 
 
 class TransferJob(BaseModel):
@@ -256,18 +278,29 @@ class TransferJob(BaseModel):
          "timing": [{"clip": "c_0a1b2c3d4e5f6a7b", "weight": 0.7}, {"clip": "c_5e6f7a8b9c0d1e2f", "weight": 0.3}]}]})
 
     kind: Literal["transfer"]
-    input: ClipId
+    input: InputClip
     timing: ClipId | Annotated[list[TimingSource], Field(max_length=16)] = Field(
         default_factory=list, description="timing source clip id, or a weighted blend of several (none: `stretch` "
                                           "alone edits the input's own timing)")
-    method: Literal["ratio", "arclength"] = Field("ratio", description="global timing transfer (phase "
-                                                  "ratios, paper Eq. 1) or the arc-length baseline")
+    method: Literal["ratio", "shares", "arclength"] = Field("ratio", description="global timing transfer (phase "
+                                                            "ratios, paper Eq. 1), the source's phase shares, "
+                                                            "or the arc-length baseline")
+    succession: Literal["natural", "paper"] = Field("natural", description="upper-body step: each joint's phase "
+                                                    "relative to the gait cycle made the source's, amplitudes "
+                                                    "bounded, head steadied (natural), or the paper's Eq. 3-4 "
+                                                    "read literally (paper)")
+    warp: Literal["smooth", "linear"] = Field("smooth", description="time warp: monotone C1 with each phase's "
+                                              "share kept within a bound (smooth), or piecewise linear (linear)")
     shift: bool = Field(True, description="transfer the upper-body peak shifts")
     scale: bool = Field(True, description="transfer the upper-body amplitude ratios")
     cycles: int = Field(1, ge=1, le=100, description="output cycles")
     stretch: dict[str, Annotated[float, Field(gt=0, le=100)]] | None = Field(
         None, description="phase edits: phase -> duration factor, e.g. {\"MS-ES\": 1.5}")
     fps: float | None = Field(None, gt=0, le=1000, description="output frame rate (default: the input's)")
+    layout: ResultLayout = None
+    mirror_half: bool | None = Field(None, description="where a clip holds only half a gait cycle, loop it with "
+                                                        "its left-right mirror (the report warns: the gait becomes "
+                                                        "symmetric); off by default")
 
     @model_validator(mode="after")
     def _something_to_do(self) -> "TransferJob":
@@ -282,7 +315,8 @@ class TransferJob(BaseModel):
 
     def options(self) -> dict:
         return {"method": self.method, "shift": self.shift, "scale": self.scale, "cycles": self.cycles,
-                "stretch": self.stretch, "fps": self.fps}
+                "stretch": self.stretch, "fps": self.fps, "succession": self.succession, "warp": self.warp,
+                "mirror_half": bool(self.mirror_half)}
 
 
 class SynthesizeJob(BaseModel):
@@ -298,7 +332,7 @@ class SynthesizeJob(BaseModel):
          "schedule": [{"timing": "c_0a1b2c3d4e5f6a7b", "until": 0.5}, {"timing": "c_5e6f7a8b9c0d1e2f"}]}]})
 
     kind: Literal["synthesize"]
-    input: ClipId
+    input: InputClip
     path: dict[str, Any] = Field(description="the path on the ground plane, in the clip's units")
     schedule: list[dict[str, Any]] | dict[str, Any] = Field(description="which timing source (clip id) drives "
                                                                          "which part of the path")
@@ -306,9 +340,14 @@ class SynthesizeJob(BaseModel):
     end: Literal["finish", "trim"] = Field("finish", description="finish the last cycle, or trim at the path end")
     handover: float | None = Field(None, ge=0, le=10, description="blend window between timing sources, seconds "
                                                                  "(default 0.25)")
+    layout: ResultLayout = None
+    mirror_half: bool | None = Field(None, description="where a clip holds only half a gait cycle, loop it with "
+                                                        "its left-right mirror (the report warns: the gait becomes "
+                                                        "symmetric); off by default")
 
     def options(self) -> dict:
-        return {"foot_lock": self.foot_lock, "end": self.end, "handover": self.handover}
+        return {"foot_lock": self.foot_lock, "end": self.end, "handover": self.handover,
+                "mirror_half": bool(self.mirror_half)}
 
 
 JobRequest = Annotated[Union[CycleJob, TransferJob, SynthesizeJob], Field(discriminator="kind")]
@@ -353,6 +392,7 @@ class JobList(BaseModel):
     model_config = _examples({"items": [Job.model_config["json_schema_extra"]["examples"][0]]})
 
     items: list[Job]
+    next: str | None = Field(None, description=NEXT_DESCRIPTION)
 
 
 class JobReport(BaseModel):

@@ -15,9 +15,10 @@ import resource
 import signal
 import threading
 import time
+import warnings
 from pathlib import Path
 
-from locomotion.bvh import BvhLimits, read_bvh, write_bvh
+from locomotion.bvh import BvhLayoutWarning, BvhLimits, read_bvh, write_bvh
 from locomotion.skeleton import Motion
 
 from .analysis import describe, jsonable, parse_bvh, pipeline, user_errors, with_clip_meta
@@ -195,14 +196,21 @@ def run_job(db_path: str, sessions_dir: str, job_id: str, limits: dict, memory_l
     try:
         with limit:
             motion, report = _execute(store, session_id, kind, params, progress, BvhLimits(**limits))
-            text = write_bvh(motion)
+            with warnings.catch_warnings(record=True) as layout_notes:
+                warnings.simplefilter("always", BvhLayoutWarning)
+                text = write_bvh(motion, layout=params["run"].get("layout", "source"))
             del motion
+        if layout_notes:  # joints that keep moving position channels in the rotations layout
+            report = {**report, "layout_warnings": [str(note.message) for note in layout_notes]}
         result = store.result_path(session_id, job_id)
         store.write_file(result, text.encode("utf-8"))
+        # Naturalness warnings (report["quality"]) are what a user should see first: they name what failed.
+        quality_warnings = (report.get("quality") or {}).get("warnings") or []
+        message = "; ".join(quality_warnings)[:1000]
         done = db.execute(
-            "UPDATE jobs SET status = 'succeeded', progress = 1, message = '', report = ?, finished_at = ? "
+            "UPDATE jobs SET status = 'succeeded', progress = 1, message = ?, report = ?, finished_at = ? "
             "WHERE id = ? AND status = 'running'",
-            (json.dumps(jsonable(report)), time.time(), job_id)).rowcount
+            (message, json.dumps(jsonable(report)), time.time(), job_id)).rowcount
         if not done:
             result.unlink(missing_ok=True)
             return "cancelled"

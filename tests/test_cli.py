@@ -74,7 +74,7 @@ def test_cycle_command_writes_a_loop(shared_data, tmp_path, capsys):
 def test_cycle_of_a_bow_fails_with_the_reason(shared_data, capsys):
     result = run("cycle", str(shared_data / "bandai" / "bow_normal_001.bvh"), "-o", "/dev/null")
     assert result.returncode == 1
-    assert "a loop cycle needs two complete stances of the same foot" in result.stderr
+    assert "not locomotion" in result.stderr
 
 
 def test_table_lists_every_clip(shared_data, capsys):
@@ -88,7 +88,7 @@ def test_table_lists_every_clip(shared_data, capsys):
 def test_zero_fps_and_empty_clips_are_clear_errors(shared_data, tmp_path):
     clip = shared_data / "bandai" / "walk_normal_001.bvh"
     result = run("convert", str(clip), "--fps", "0", "-o", str(tmp_path / "out.bvh"))
-    assert result.returncode == 1 and "--fps must be positive" in result.stderr
+    assert result.returncode == 2 and "--fps must be positive" in result.stderr
     text = clip.read_text()
     header, motion = text.split("MOTION", 1)
     empty = tmp_path / "empty.bvh"
