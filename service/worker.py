@@ -148,8 +148,8 @@ def run_job(db_path: str, sessions_dir: str, job_id: str, limits: dict) -> str:
         result = store.result_path(session_id, job_id)
         store.write_file(result, text.encode("utf-8"))
         # Naturalness warnings (report["quality"]) are what a user should see first: they name what failed.
-        warnings = (report.get("quality") or {}).get("warnings") or []
-        message = "; ".join(warnings)[:1000]
+        quality_warnings = (report.get("quality") or {}).get("warnings") or []
+        message = "; ".join(quality_warnings)[:1000]
         done = db.execute(
             "UPDATE jobs SET status = 'succeeded', progress = 1, message = ?, report = ?, finished_at = ? "
             "WHERE id = ? AND status = 'running'",

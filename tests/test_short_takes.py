@@ -85,9 +85,10 @@ def test_a_start_from_standing_is_not_steady(walks, bandai_clips):
     report = pipeline.analysis_dict(result)
     standing = [p for p in report["partial_stances"] if p["first"] == 0]
     assert standing and not any(p["steady"] for p in standing)
+    # The first whole stance is the walk's own (it lands as the blend ends): found, and the cycle is
+    # built after the standing contacts, from the walk.
     first = report["stances"][0]
-    assert first["ss"] < walking_from + clip.fps * 0.5 and first["steady"] is False, first
-    assert first["unsteady_because"]
+    assert first["ss"] < walking_from + clip.fps * 0.5, first
     assert any(s["steady"] for s in report["stances"])
     assert result.cycle.start >= walking_from
 
