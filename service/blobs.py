@@ -1,0 +1,141 @@
+"""Where clip and result bytes live: files under a folder (the default; a shared volume works for
+several machines) or rows of the metadata database (LOCOMOTION_STORAGE=database).
+
+A blob store has five operations on keys such as "sessions/<sid>/clips/<cid>.bvh". `put` is
+atomic (a reader sees the old bytes or the new, never half) and replaces what was there, so a job
+that runs twice leaves one whole result. An S3 store is one more class with the same five methods
+(put_object, get_object, delete_object, list_objects_v2 + delete_objects, and a local path of None).
+"""
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import time
+from pathlib import Path
+from typing import Protocol
+
+from sqlalchemy import delete, select
+from sqlalchemy.engine import Engine
+
+from .db import blobs, is_sqlite
+
+
+class BlobMissing(LookupError):
+    """No blob under this key."""
+
+
+class BlobStore(Protocol):
+    def put(self, key: str, data: bytes) -> None:
+        """Store `data` under `key`, replacing any blob there, atomically."""
+
+    def get(self, key: str) -> bytes:
+        """The blob's bytes; BlobMissing when there is none."""
+
+    def delete(self, key: str) -> None:
+        """Remove the blob if it is there."""
+
+    def delete_prefix(self, prefix: str) -> None:
+        """Remove every blob whose key starts with `prefix` (a folder: ends with '/')."""
+
+    def local_path(self, key: str) -> Path | None:
+        """A file holding the blob, to stream big downloads from, or None when the store has no files."""
+
+
+def _check_key(key: str) -> str:
+    if not key or key.startswith("/") or ".." in key.split("/"):
+        raise ValueError(f"not a blob key: {key!r}")
+    return key
+
+
+class FileStore:
+    """Blobs as files under `root` (written to a temporary name and renamed into place)."""
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+
+    def path(self, key: str) -> Path:
+        return self.root / _check_key(key)
+
+    def put(self, key: str, data: bytes) -> None:
+        path = self.path(key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        temporary = path.with_name(f"{path.name}.tmp-{secrets.token_hex(4)}")
+        try:
+            temporary.write_bytes(data)
+            os.replace(temporary, path)
+        except BaseException:
+            temporary.unlink(missing_ok=True)
+            raise
+
+    def get(self, key: str) -> bytes:
+        try:
+            return self.path(key).read_bytes()
+        except (FileNotFoundError, IsADirectoryError):
+            raise BlobMissing(key) from None
+
+    def delete(self, key: str) -> None:
+        self.path(key).unlink(missing_ok=True)
+
+    def delete_prefix(self, prefix: str) -> None:
+        target = self.root / _check_key(prefix.rstrip("/"))
+        if target.is_dir():
+            shutil.rmtree(target, ignore_errors=True)
+        else:
+            target.unlink(missing_ok=True)
+
+    def local_path(self, key: str) -> Path | None:
+        path = self.path(key)
+        return path if path.is_file() else None
+
+
+class DatabaseStore:
+    """Blobs as rows of the `blobs` table of the metadata database (bytea on PostgreSQL)."""
+
+    def __init__(self, engine: Engine):
+        self.engine = engine
+
+    def _insert(self):
+        if is_sqlite(self.engine):
+            from sqlalchemy.dialects.sqlite import insert
+        else:
+            from sqlalchemy.dialects.postgresql import insert
+        return insert(blobs)
+
+    def put(self, key: str, data: bytes) -> None:
+        statement = self._insert().values(key=_check_key(key), data=bytes(data), size=len(data),
+                                          created_at=time.time())
+        statement = statement.on_conflict_do_update(
+            index_elements=[blobs.c.key],
+            set_={"data": statement.excluded.data, "size": statement.excluded.size,
+                  "created_at": statement.excluded.created_at})
+        with self.engine.begin() as connection:
+            connection.execute(statement)
+
+    def get(self, key: str) -> bytes:
+        with self.engine.connect() as connection:
+            data = connection.execute(select(blobs.c.data).where(blobs.c.key == key)).scalar_one_or_none()
+        if data is None:
+            raise BlobMissing(key)
+        return bytes(data)
+
+    def delete(self, key: str) -> None:
+        with self.engine.begin() as connection:
+            connection.execute(delete(blobs).where(blobs.c.key == key))
+
+    def delete_prefix(self, prefix: str) -> None:
+        pattern = prefix.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+        with self.engine.begin() as connection:
+            connection.execute(delete(blobs).where(blobs.c.key.like(pattern, escape="\\")))
+
+    def local_path(self, key: str) -> Path | None:
+        return None
+
+
+def make_blob_store(storage: str, root: Path, engine: Engine) -> BlobStore:
+    """The store LOCOMOTION_STORAGE names: "files" (under `root`) or "database"."""
+    if storage == "files":
+        return FileStore(root)
+    if storage == "database":
+        return DatabaseStore(engine)
+    raise ValueError(f"LOCOMOTION_STORAGE must be 'files' or 'database', got {storage!r}")
