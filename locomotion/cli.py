@@ -1,4 +1,4 @@
-"""`locomotion` command line: info, convert, synth, analyze, cycle, table, transfer, synthesize, serve, remote.
+"""`locomotion` command line: info, convert, synth, analyze, cycle, table, transfer, synthesize, serve, worker, remote.
 
 Exit codes: 0 success, 1 a clear error on stderr (bad input, impossible request), 2 bad usage.
 A clip argument of `-` reads standard input and `-o -` writes standard output; an existing
@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -368,6 +369,15 @@ def cmd_serve(args) -> None:
     serve(args.host, args.port, args.data_dir)
 
 
+def cmd_worker(args) -> None:
+    from service.queue import run_worker, worker_answers
+    if args.ping:
+        sys.exit(0 if worker_answers() else 1)
+    if args.data_dir:
+        os.environ["LOCOMOTION_DATA_DIR"] = args.data_dir
+    run_worker(args.concurrency, args.loglevel)
+
+
 CLIP_HELP = "BVH file (- reads standard input)"
 OUTPUT_HELP = "output BVH file (- writes standard output)"
 ROLES_HELP = "JSON object (or file) mapping roles to joint names; wins over detection"
@@ -479,6 +489,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=8000, help="port to listen on (default 8000)")
     p.add_argument("--data-dir", default=None, help="default: $LOCOMOTION_DATA_DIR or ./var")
     p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("worker", parents=common, help="run service jobs from the queue (LOCOMOTION_BROKER_URL, "
+                                                      "LOCOMOTION_DATABASE_URL: the API's settings)")
+    p.add_argument("--concurrency", type=int, default=None, help="jobs at once (default: $LOCOMOTION_WORKERS, "
+                                                                  "or the cores)")
+    p.add_argument("--data-dir", default=None, help="the shared data directory (files storage); default: "
+                                                    "$LOCOMOTION_DATA_DIR or ./var")
+    p.add_argument("--loglevel", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+                   help="log level (default INFO)")
+    p.add_argument("--ping", action="store_true", help="exit 0 when a worker on this host answers through the "
+                                                       "broker, else 1 (a container health check)")
+    p.set_defaults(func=cmd_worker)
 
     remote = sub.add_parser("remote", help="run a command on a locomotion server (see `remote transfer -h`)")
     remote_sub = remote.add_subparsers(dest="remote_command", required=True)

@@ -11,14 +11,13 @@ import json
 import logging
 import re
 import shutil
-import sqlite3
 import time
 import unicodedata
 from functools import partial
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Mapping
 
 from fastapi import APIRouter, Body, Depends, FastAPI, Header, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
@@ -45,7 +44,7 @@ from .models import (Clip, ClipFromJob, ClipList, Health, Job, JobAccepted, JobL
                      JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
 from .problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
 from .ratelimit import RateLimit
-from .store import IN_FLIGHT, Store, new_id
+from .store import IN_FLIGHT, BlobMissing, LimitReached, SessionGone, Store, new_id
 from .upload_pool import UploadAnalyser
 
 log = logging.getLogger("service")
@@ -174,7 +173,7 @@ def iso(seconds: float | None) -> str | None:
     return None if seconds is None else timestamp(seconds).isoformat().replace("+00:00", "Z")
 
 
-def clip_summary(row: sqlite3.Row) -> dict:
+def clip_summary(row: Mapping) -> dict:
     info = json.loads(row["info"])
     return {"id": row["id"], "name": row["name"], "origin": row["origin"], "created_at": iso(row["created_at"]),
             "size": row["size"], "frames": info.get("frames", 0), "fps": info.get("fps", 0.0),
@@ -182,15 +181,23 @@ def clip_summary(row: sqlite3.Row) -> dict:
             "keytimes_overridden": bool(row["overridden"] if "overridden" in row.keys() else row["stances"])}
 
 
-def clip_json(row: sqlite3.Row) -> bytes:
+def clip_json(row: Mapping) -> bytes:
     """The Clip document; the stored info and analysis JSON go in verbatim (reads are the hot path)."""
     head = json.dumps({**clip_summary(row), "roles": _loads(row["roles"])}, separators=(",", ":"))
     return f'{head[:-1]},"info":{row["info"]},"analysis":{row["analysis"]}}}'.encode()
 
 
-def bvh_file(request: Request, path: Path, filename: str) -> Response:
-    """A BVH download: immutable, so cacheable (ETag), conditional (304) and resumable (Range)."""
-    return immutable_download(request, path, filename=filename, media_type=BVH_MEDIA_TYPE)
+def bvh_file(request: Request, store: Store, key: str, filename: str, created_at: float) -> Response:
+    """A BVH download: immutable, so cacheable (ETag), conditional (304) and resumable (Range).
+    Streamed from its file when the blobs are files; else the bytes from the blob store."""
+    path = store.local_file(key)
+    if path is not None:
+        return immutable_download(request, path, filename=filename, media_type=BVH_MEDIA_TYPE)
+    try:
+        data = store.blobs.get(key)
+    except BlobMissing:
+        raise ApiError("not-found", f"the BVH file {filename} is missing from the store") from None
+    return immutable_download(request, data, filename=filename, media_type=BVH_MEDIA_TYPE, last_modified=created_at)
 
 
 def json_response(body: bytes | dict, status: int = 200, headers: dict | None = None) -> Response:
@@ -199,13 +206,24 @@ def json_response(body: bytes | dict, status: int = 200, headers: dict | None = 
     return Response(body, status_code=status, headers=headers, media_type="application/json")
 
 
+def make_runner(settings: Settings, store: Store):
+    """Jobs on `locomotion worker`s through the broker when one is set, else in this process's pool."""
+    if settings.broker_url:
+        if not settings.shared:
+            raise ValueError("LOCOMOTION_BROKER_URL needs LOCOMOTION_DATABASE_URL=postgresql://...: workers on "
+                             "other machines cannot reach the embedded SQLite")
+        from .queue import QueueRunner
+        return QueueRunner(settings, store)
+    return JobRunner(settings, store)
+
+
 @dataclass
 class Context:
     """What the routes share: settings, store, job runner, the example library."""
 
     settings: Settings
     store: Store
-    runner: JobRunner
+    runner: Any  # JobRunner (in-process pool) or service.queue.QueueRunner (LOCOMOTION_BROKER_URL)
     examples: list[ExampleClip] = field(default_factory=list)
     lock_file: Any = None
     analyser: UploadAnalyser | None = None
@@ -215,8 +233,8 @@ class Context:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The ASGI app for `settings` (default: from the environment)."""
     settings = settings or Settings.from_env()
-    store = Store(settings.db_path, settings.sessions_dir)
-    ctx = Context(settings, store, JobRunner(settings, store))
+    store = Store(settings)
+    ctx = Context(settings, store, make_runner(settings, store))
     limits = bvh_limits(settings)
     ctx.analyser = UploadAnalyser(settings, limits)
     ctx.session_rate = RateLimit(settings.session_rate_per_minute, settings.session_burst)
@@ -225,13 +243,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        ctx.lock_file = open(settings.data_dir / "server.lock", "a")
-        try:
-            fcntl.flock(ctx.lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise RuntimeError(f"another server is using the data directory {settings.data_dir}") from None
-        store.initialise()
-        await run_in_threadpool(remove_orphan_files)
+        if not settings.shared:  # SQLite and the in-process pool: one server per data directory
+            ctx.lock_file = open(settings.data_dir / "server.lock", "a")
+            try:
+                fcntl.flock(ctx.lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise RuntimeError(f"another server is using the data directory {settings.data_dir}") from None
+        await run_in_threadpool(store.initialise)
+        if not settings.shared:  # with several API processes a file may be one whose row is on its way
+            await run_in_threadpool(remove_orphan_files)
         warming = asyncio.ensure_future(ctx.analyser.start())
         await run_in_threadpool(pipeline)  # import the library now, not in the first upload
         if settings.examples:
@@ -249,7 +269,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             task.cancel()
             ctx.analyser.shutdown()
             ctx.runner.shutdown()
-            ctx.lock_file.close()
+            if ctx.lock_file is not None:
+                ctx.lock_file.close()
+            store.close()
 
     def remove_orphan_files() -> None:
         """Start-up recovery: files a killed server wrote without their row (nothing is in flight yet)."""
@@ -296,7 +318,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     async def current_session(sid: str,
                               credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
-                              ) -> sqlite3.Row:
+                              ) -> Mapping:
         # On the event loop: one indexed SQLite read is cheaper than a hop to the thread pool.
         if credentials is None or not credentials.credentials:
             raise ApiError("unauthorized", "send the session token as 'Authorization: Bearer <token>'",
@@ -309,21 +331,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise ApiError("not-found", f"no session {sid}")
         return session
 
-    SessionRow = Annotated[sqlite3.Row, Depends(current_session)]
+    SessionRow = Annotated[Mapping, Depends(current_session)]
 
-    def clip_row(session_id: str, clip_id: str) -> sqlite3.Row:
+    def clip_row(session_id: str, clip_id: str) -> Mapping:
         row = store.get_clip(session_id, clip_id)
         if row is None:
             raise ApiError("not-found", f"no clip {clip_id} in this session")
         return row
 
-    def job_row(session_id: str, job_id: str) -> sqlite3.Row:
+    def job_row(session_id: str, job_id: str) -> Mapping:
         row = store.get_job(session_id, job_id)
         if row is None:
             raise ApiError("not-found", f"no job {job_id} in this session")
         return row
 
-    def job_document(row: sqlite3.Row) -> dict:
+    def job_document(row: Mapping) -> dict:
         base = f"/v1/sessions/{row['session_id']}/jobs/{row['id']}"
         succeeded = row["status"] == "succeeded"
         return {"id": row["id"], "kind": row["kind"], "status": row["status"],
@@ -333,12 +355,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 "params": json.loads(row["params"])["request"],
                 "result": f"{base}/result" if succeeded else None, "report": f"{base}/report" if succeeded else None}
 
-    def check_clip_room(session_id: str, db: sqlite3.Connection | None = None) -> None:
-        count = (db or store.db).execute("SELECT COUNT(*) FROM clips WHERE session_id = ?",
-                                         (session_id,)).fetchone()[0]
+    def clip_limit_error(count: int) -> ApiError:
+        return ApiError("clip-limit", f"the session holds {count} clips, the limit is "
+                        f"{settings.max_clips_per_session}: delete some first")
+
+    def check_clip_room(session_id: str) -> None:
+        """An early answer before the analysis; the insert checks again, atomically."""
+        count = store.count_clips(session_id)
         if count >= settings.max_clips_per_session:
-            raise ApiError("clip-limit", f"the session holds {count} clips, the limit is "
-                           f"{settings.max_clips_per_session}: delete some first")
+            raise clip_limit_error(count)
 
     async def store_clip(session_id: str, data: bytes, name: str, roles: dict | None, origin: str,
                          source_job: str | None = None) -> tuple[str, bytes]:
@@ -350,17 +375,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def keep_clip(session_id: str, data: bytes, name: str, roles: dict | None, origin: str,
                   source_job: str | None, info: dict, analysis: dict) -> tuple[str, bytes]:
         clip_id = new_id("c")
-        path = store.clip_path(session_id, clip_id)
-        store.write_file(path, data)
+        key = store.clip_key(session_id, clip_id)
+        store.blobs.put(key, data)  # bytes first, then the row: a row never names missing bytes
         try:
-            with store.transaction() as db:
-                if db.execute("SELECT 1 FROM sessions WHERE id = ?", (session_id,)).fetchone() is None:
-                    raise ApiError("not-found", f"no session {session_id}")
-                check_clip_room(session_id, db)
-                store.insert_clip(db, clip_id=clip_id, session_id=session_id, name=name, origin=origin,
-                                  size=len(data), info=info, analysis=analysis, roles=roles, source_job=source_job)
+            store.add_clip(settings.max_clips_per_session, clip_id=clip_id, session_id=session_id, name=name,
+                           origin=origin, size=len(data), info=info, analysis=analysis, roles=roles,
+                           source_job=source_job)
+        except SessionGone:
+            store.blobs.delete(key)
+            raise ApiError("not-found", f"no session {session_id}") from None
+        except LimitReached as error:
+            store.blobs.delete(key)
+            raise clip_limit_error(error.count) from None
         except BaseException:
-            path.unlink(missing_ok=True)
+            store.blobs.delete(key)
             raise
         return clip_id, clip_json(store.get_clip(session_id, clip_id))
 
@@ -369,17 +397,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         job = store.get_job(session_id, request.from_job)
         if job is None:
             raise ApiError("not-found", f"no job {request.from_job} in this session")
-        result = store.result_path(session_id, job["id"])
-        if job["status"] != "succeeded" or not result.is_file():
+        data = None
+        if job["status"] == "succeeded":
+            try:
+                data = store.blobs.get(store.result_key(session_id, job["id"]))
+            except BlobMissing:
+                pass
+        if data is None:
             raise ApiError("job-not-finished", f"job {job['id']} is {job['status']}: only a succeeded job's "
                            "result can become a clip")
         name = clean_name(request.name or job["result_name"], fallback=job["id"])
-        return result.read_bytes(), name, job["id"]
+        return data, name, job["id"]
 
     # --- routes ---------------------------------------------------------------------------------
     @app.get("/healthz", tags=["service"], summary="Liveness check", response_model=Health, responses=ok(Health))
     def healthz() -> dict:
-        running = store.db.execute("SELECT COUNT(*) FROM jobs WHERE status = 'running'").fetchone()[0]
+        running = store.count_running()
         return {"status": "ok", "version": __version__, "workers": settings.workers, "jobs_running": running,
                 "examples": len(ctx.examples)}
 
@@ -400,13 +433,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         session, token = store.create_session(settings.session_ttl_seconds)
         if examples and ctx.examples:
             now = time.time()
+            placed = [(example, new_id("c")) for example in ctx.examples]
+            for example, clip_id in placed:
+                store.put_example(example.path, store.clip_key(session["id"], clip_id))
             with store.transaction() as db:
-                for example in ctx.examples:
-                    clip_id = new_id("c")
-                    store.link_or_copy(example.path, store.clip_path(session["id"], clip_id))
+                for seq, (example, clip_id) in enumerate(placed):
                     store.insert_clip(db, clip_id=clip_id, session_id=session["id"], name=example.name,
                                       origin="example", size=example.size, info=example.info,
-                                      analysis=example.analysis, created_at=now)
+                                      analysis=example.analysis, created_at=now, seq=seq)
         response.headers["Location"] = f"/v1/sessions/{session['id']}"
         return {"id": session["id"], "token": token, "created_at": timestamp(session["created_at"]),
                 "expires_at": timestamp(session["expires_at"]), "clips": store.count_clips(session["id"])}
@@ -495,7 +529,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
              response_class=Response, responses={**bvh_response("The BVH file"), **problems(401, 404, 422)})
     async def get_clip_bvh(request: Request, session: SessionRow, cid: str) -> Response:
         row = clip_row(session["id"], cid)
-        return bvh_file(request, store.clip_path(session["id"], cid), f"{row['name']}.bvh")
+        return bvh_file(request, store, store.clip_key(session["id"], cid), f"{row['name']}.bvh", row["created_at"])
 
     @api.patch("/sessions/{sid}/clips/{cid}/keytimes", tags=["clips"], summary="Override a clip's key times",
                description="Replace the detected stances (SS, MS, ES per foot, in frames); the phases and the "
@@ -510,7 +544,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if stance["es"] > frames:
                 raise _invalid(["body", "stances", str(index), "es"],
                                f"frame {stance['es']} is past the end of the clip ({frames} frames)")
-        data = await run_in_threadpool(store.clip_path(session["id"], cid).read_bytes)
+        try:
+            data = await run_in_threadpool(store.blobs.get, store.clip_key(session["id"], cid))
+        except BlobMissing:
+            raise ApiError("not-found", f"the BVH file of clip {cid} is missing from the store") from None
         _, analysis = await ctx.analyser.describe(data, row["name"], _loads(row["roles"]), stances)
         store.update_clip_analysis(session["id"], cid, analysis, stances)
         return json_response(clip_json(clip_row(session["id"], cid)))
@@ -555,15 +592,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise _invalid(error.loc, str(error)) from None
         input_name = rows[job.input]["name"]
         job_id = new_id("j")
-        with store.transaction() as db:
-            in_flight = store.count_in_flight(db, session_id)
-            if in_flight >= settings.max_jobs_in_flight:
-                raise ApiError("too-many-jobs", f"the session has {in_flight} jobs queued or running (the limit "
-                               f"is {settings.max_jobs_in_flight}); wait for one to finish",
-                               headers={"Retry-After": "5"})
-            store.insert_job(db, job_id=job_id, session_id=session_id, kind=job.kind,
-                             params={"request": job.model_dump(mode="json", exclude_none=True), "run": run})
-            db.execute("UPDATE jobs SET result_name = ? WHERE id = ?", (f"{input_name}_{job.kind}", job_id))
+        try:  # counted and inserted in one transaction with the session row locked: holds across API processes
+            store.add_job(settings.max_jobs_in_flight, job_id=job_id, session_id=session_id, kind=job.kind,
+                          params={"request": job.model_dump(mode="json", exclude_none=True), "run": run},
+                          result_name=f"{input_name}_{job.kind}")
+        except LimitReached as error:
+            raise ApiError("too-many-jobs", f"the session has {error.count} jobs queued or running (the limit "
+                           f"is {settings.max_jobs_in_flight}); wait for one to finish",
+                           headers={"Retry-After": "5"}) from None
+        except SessionGone:
+            raise ApiError("not-found", f"no session {session_id}") from None
         ctx.runner.submit(job_id)
         return json_response({"id": job_id, "status": "queued"}, 202,
                              headers={"Location": f"/v1/sessions/{session_id}/jobs/{job_id}"})
@@ -582,7 +620,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def get_job(session: SessionRow, jid: str) -> Response:
         return json_response(job_document(job_row(session["id"], jid)))
 
-    def finished_job(session_id: str, job_id: str) -> sqlite3.Row:
+    def finished_job(session_id: str, job_id: str) -> Mapping:
         row = job_row(session_id, job_id)
         if row["status"] != "succeeded":
             state = f"failed: {row['error']}" if row["status"] == "failed" else row["status"]
@@ -593,10 +631,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
              response_class=Response, responses={**bvh_response("The result BVH"), **problems(401, 404, 409, 422)})
     def get_job_result(request: Request, session: SessionRow, jid: str) -> Response:
         row = finished_job(session["id"], jid)
-        path = store.result_path(session["id"], jid)
-        if not path.is_file():
-            raise ApiError("not-found", f"the result file of job {jid} is missing")
-        return bvh_file(request, path, f"{row['result_name'] or jid}.bvh")
+        return bvh_file(request, store, store.result_key(session["id"], jid), f"{row['result_name'] or jid}.bvh",
+                        row["finished_at"] or row["created_at"])
 
     @api.get("/sessions/{sid}/jobs/{jid}/report", tags=["jobs"], summary="Get a job's report",
              response_model=JobReport, responses={**ok(JobReport), **problems(401, 404, 409, 422)})

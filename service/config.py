@@ -53,6 +53,15 @@ class Settings:
     max_header_bytes: int = 16384    # all request headers together; past it 431
     session_rate_per_minute: float = 60.0   # new sessions per client address (token bucket)
     session_burst: int = 30
+    # Several machines (README "Running on several machines"): metadata in PostgreSQL, bytes in a
+    # shared store, jobs on a Celery queue. Empty: SQLite in the data directory, files, in-process pool.
+    database_url: str = ""           # postgresql://user@host/db (psycopg 3); default sqlite in data_dir
+    database_schema: str = ""        # PostgreSQL schema for the tables (default: the search_path's)
+    storage: str = "files"           # "files" (under data_dir; a shared volume) or "database"
+    broker_url: str = ""             # redis://host:6379/0 or amqp://...: jobs go to `locomotion worker`s
+    queue_name: str = "locomotion"   # queue name and Redis key prefix (several installations, one Redis)
+    job_lease_seconds: float = 30.0  # a running job whose worker has not beaten for this long is re-run
+    queue_visibility_seconds: float = 600.0  # unacknowledged jobs come back to the queue after this
     examples: bool = True            # bundle the example library at all
     examples_dir: Path | None = None  # where the generated examples live (default: data_dir/examples)
 
@@ -68,6 +77,8 @@ class Settings:
                 values[f.name] = Path(raw)
             elif f.name == "examples":
                 values[f.name] = raw.strip().lower() not in ("0", "false", "no", "off")
+            elif isinstance(f.default, str):
+                values[f.name] = raw.strip()
             elif isinstance(f.default, float):
                 try:
                     values[f.name] = float(raw)
@@ -91,6 +102,16 @@ class Settings:
     @property
     def db_path(self) -> Path:
         return self.data_dir / "locomotion.sqlite3"
+
+    @property
+    def metadata_url(self) -> str:
+        """The database of the metadata: LOCOMOTION_DATABASE_URL, else SQLite in the data directory."""
+        return self.database_url or f"sqlite:///{self.db_path}"
+
+    @property
+    def shared(self) -> bool:
+        """Several processes may serve this installation (the database is not the embedded SQLite)."""
+        return bool(self.database_url) and not self.database_url.startswith("sqlite")
 
     @property
     def sessions_dir(self) -> Path:

@@ -70,6 +70,19 @@ jobs = Table(
     Index("jobs_by_session", "session_id", "status"),
 )
 
+# Idempotency-Key answers (service/idempotency.py); a row without status is a claim in progress.
+idempotency_keys = Table(
+    "idempotency_keys", metadata,
+    Column("session_id", Text, ForeignKey("sessions.id", ondelete="CASCADE"), primary_key=True),
+    Column("scope", Text, primary_key=True),
+    Column("key", Text, primary_key=True),
+    Column("fingerprint", Text, nullable=False),
+    Column("status", Integer),
+    Column("headers", Text),
+    Column("body", LargeBinary),
+    Column("created_at", Double, nullable=False),
+)
+
 # Clip and result bytes when LOCOMOTION_STORAGE=database (service/blobs.py); empty otherwise.
 blobs = Table(
     "blobs", metadata,

@@ -17,8 +17,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator
 
+from sqlalchemy import delete, insert, select, update
 from starlette.responses import Response
 
+from .db import idempotency_keys as keys
 from .problems import ApiError
 from .store import Store
 
@@ -72,14 +74,17 @@ def idempotent(store: Store, session_id: str, scope: str, key: str | None, reque
         return
     _check_key(key)
     now = time.time()
+    this = (keys.c.session_id == session_id, keys.c.scope == scope, keys.c.key == key)
     with store.transaction() as db:
-        row = db.execute("SELECT fingerprint, status, headers, body, created_at FROM idempotency_keys WHERE "
-                         "session_id = ? AND scope = ? AND key = ?", (session_id, scope, key)).fetchone()
+        store.lock_session(db, session_id)  # two API processes claiming the same key take turns
+        found = db.execute(select(keys.c.fingerprint, keys.c.status, keys.c.headers, keys.c.body,
+                                  keys.c.created_at).where(*this)).first()
+        row = None if found is None else found._mapping
         abandoned = row is not None and row["status"] is None and now - row["created_at"] > ABANDONED_SECONDS
         if row is None or abandoned:
-            db.execute("INSERT OR REPLACE INTO idempotency_keys (session_id, scope, key, fingerprint, status, "
-                       "headers, body, created_at) VALUES (?, ?, ?, ?, NULL, NULL, NULL, ?)",
-                       (session_id, scope, key, request_print, now))
+            db.execute(delete(keys).where(*this))
+            db.execute(insert(keys).values(session_id=session_id, scope=scope, key=key, fingerprint=request_print,
+                                           created_at=now))
     if row is not None and not abandoned:
         if row["fingerprint"] != request_print:
             raise ApiError("idempotency-key-reused", f"the Idempotency-Key {key!r} was used for another request "
@@ -93,14 +98,12 @@ def idempotent(store: Store, session_id: str, scope: str, key: str | None, reque
 
     def keep(response: Response) -> None:
         kept = {k: v for k, v in response.headers.items() if k in KEPT_HEADERS}
-        store.db.execute("UPDATE idempotency_keys SET status = ?, headers = ?, body = ? WHERE session_id = ? AND "
-                         "scope = ? AND key = ?", (response.status_code, json.dumps(kept), bytes(response.body),
-                                                   session_id, scope, key))
+        store.run(update(keys).where(*this).values(status=response.status_code, headers=json.dumps(kept),
+                                                   body=bytes(response.body)))
 
     slot = Slot(_keep=keep)
     try:
         yield slot
     finally:
         if not slot.kept:  # the request failed (or answered without keeping): free the key for a retry
-            store.db.execute("DELETE FROM idempotency_keys WHERE session_id = ? AND scope = ? AND key = ? AND "
-                             "status IS NULL", (session_id, scope, key))
+            store.run(delete(keys).where(*this, keys.c.status.is_(None)))

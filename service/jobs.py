@@ -133,8 +133,8 @@ class JobRunner:
         ours, theirs = self._context.Pipe()
         process = self._context.Process(
             target=worker.serve_jobs, name="locomotion-job-worker", daemon=True,
-            args=(theirs, os.getpid(), self.settings.worker_nice, str(self.store.db_path),
-                  str(self.store.sessions_dir), self._limits, self.settings.job_memory_limit_mb))
+            args=(theirs, os.getpid(), self.settings.worker_nice, self.settings, self._limits,
+                  self.settings.job_memory_limit_mb))
         process.start()
         theirs.close()
         return Slot(process, ours)
@@ -220,8 +220,7 @@ class JobRunner:
             if deaths >= 2:
                 self.store.finish_job(job_id, "failed", DEAD_TWICE_REASON, from_statuses=("running", "queued"))
                 self._deaths.pop(job_id, None)
-            elif self.store.db.execute("UPDATE jobs SET status = 'queued', progress = 0, message = '' "
-                                       "WHERE id = ? AND status = 'running'", (job_id,)).rowcount:
+            elif self.store.requeue(job_id):
                 self._queue.appendleft(job_id)
         elif died:
             log.warning("an idle job worker died (exit code %s); starting another", slot.process.exitcode)

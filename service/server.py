@@ -56,8 +56,10 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike
         settings = Settings.from_env(data_dir=data_dir)
     except ValueError as error:  # a LOCOMOTION_* variable that is not a number
         raise SystemExit(f"locomotion serve: {error}") from None
-    _check_data_dir(settings)
-    # One process: the job pool, the SQLite writer and the data-directory lock belong to it.
+    if not settings.shared:
+        _check_data_dir(settings)
+    # One process: the job pool, the SQLite writer and the data-directory lock belong to it. With a shared
+    # database, start more `locomotion serve` processes (on any machines) instead.
     uvicorn.run(create_app(settings), host=host, port=int(port), workers=1, proxy_headers=False,
                 server_header=False, timeout_graceful_shutdown=3,
                 http=bounded_head_protocol(settings.max_header_bytes))

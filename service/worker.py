@@ -13,16 +13,17 @@ import logging
 import os
 import resource
 import signal
+import socket
 import threading
 import time
-from pathlib import Path
 
 from locomotion.bvh import BvhLimits, read_bvh, write_bvh
 from locomotion.skeleton import Motion
 
 from .analysis import describe, jsonable, parse_bvh, pipeline, user_errors, with_clip_meta
 from .problems import ApiError
-from .store import Store
+from .config import Settings
+from .store import BlobMissing, Store
 
 log = logging.getLogger("service.worker")
 PROGRESS_INTERVAL = 0.1  # seconds between progress writes (and cancel checks) when nothing changes much
@@ -112,8 +113,8 @@ class Progress:
     also tells whether the job was cancelled, and then raises JobCancelled.
     """
 
-    def __init__(self, store: Store, job_id: str, interval: float = PROGRESS_INTERVAL):
-        self.store, self.job_id, self.interval = store, job_id, interval
+    def __init__(self, store: Store, job_id: str, attempt: int, interval: float = PROGRESS_INTERVAL):
+        self.store, self.job_id, self.attempt, self.interval = store, job_id, attempt, interval
         self.fraction = 0.0
         self._written = (-1.0, "")
         self._last_write = float("-inf")
@@ -133,19 +134,46 @@ class Progress:
             return
         self._last_write = now
         self._written = (self.fraction, message)
-        updated = self.store.db.execute(
-            "UPDATE jobs SET progress = ?, message = ? WHERE id = ? AND status = 'running'",
-            (self.fraction, message, self.job_id)).rowcount
-        if not updated:
+        if not self.store.record_progress(self.job_id, self.attempt, self.fraction, message):
             raise JobCancelled()
+
+
+class Heartbeat:
+    """Renews the attempt's lease on its job row from a thread while the job computes (a pipeline
+    may go a while between progress reports); another worker takes a job whose lease ran out."""
+
+    def __init__(self, store: Store, job_id: str, attempt: int, lease_seconds: float):
+        self.store, self.job_id, self.attempt = store, job_id, attempt
+        self.interval = max(lease_seconds / 4.0, 0.05)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, name=f"heartbeat-{job_id}", daemon=True)
+
+    def _beat(self) -> None:
+        while not self._stop.wait(self.interval):
+            try:
+                if not self.store.heartbeat(self.job_id, self.attempt):
+                    return  # cancelled or taken over: the next progress report stops the job
+            except Exception:  # the database is away for a moment: beat again next time
+                log.warning("heartbeat of job %s failed", self.job_id, exc_info=True)
+
+    def __enter__(self) -> "Heartbeat":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
 
 
 def _load_clip(store: Store, session_id: str, clip_id: str, limits: BvhLimits):
     row = store.get_clip(session_id, clip_id)
-    path = store.clip_path(session_id, clip_id)
-    if row is None or not path.is_file():
+    try:
+        data = None if row is None else store.blobs.get(store.clip_key(session_id, clip_id))
+    except BlobMissing:
+        data = None
+    if data is None:
         raise ClipMissing(f"clip {clip_id} was deleted before the job could read it")
-    motion = read_bvh(path, limits)
+    motion = read_bvh(data, limits)
     motion = Motion(motion.skeleton, motion.frame_time, motion.channels, name=row["name"])
     roles = json.loads(row["roles"]) if row["roles"] else None
     stances = json.loads(row["stances"]) if row["stances"] else None
@@ -174,58 +202,61 @@ def _execute(store: Store, session_id: str, kind: str, params: dict, progress: P
     raise ValueError(f"unknown job kind {kind!r}")
 
 
-def run_job(db_path: str, sessions_dir: str, job_id: str, limits: dict, memory_limit_mb: int = 0) -> str:
-    """Run one job to its end; returns the final status (also written to the job row), "over-memory"
-    when it failed past `memory_limit_mb` (the worker should then be replaced: its heap is fragmented)."""
-    store = Store(Path(db_path), Path(sessions_dir))
-    db = store.db
-    started = db.execute("UPDATE jobs SET status = 'running', started_at = ?, progress = 0 "
-                         "WHERE id = ? AND status = 'queued'", (time.time(), job_id)).rowcount
-    if not started:
-        return "skipped"  # cancelled (or gone) before a worker picked it up
+def run_job(store: Store, job_id: str, limits: dict, memory_limit_mb: int = 0, worker: str = "") -> str:
+    """Run one attempt at a job to its end; returns the final status (also written to the job row),
+    "over-memory" when it failed past `memory_limit_mb` (the worker should then be replaced: its heap
+    is fragmented), "skipped" when there was nothing to run (cancelled, finished, or running elsewhere).
+
+    The result goes under one key per job, written whole (blob `put` is atomic) before the row says
+    succeeded, and only the attempt that owns the row may say so: a job run twice leaves one result."""
+    attempt = store.claim_job(job_id, worker or f"{socket.gethostname()}:{os.getpid()}",
+                              store.settings.job_lease_seconds)
+    if attempt is None:
+        return "skipped"
     row = store.get_job_any(job_id)
     session_id, kind, params = row["session_id"], row["kind"], json.loads(row["params"])
-    progress = Progress(store, job_id)
+    progress = Progress(store, job_id, attempt)
     limit = address_space_limit(memory_limit_mb) if memory_limit_mb else contextlib.nullcontext()
+
+    def fail(reason: str) -> None:
+        store.finish_job(job_id, "failed", reason, from_statuses=("running",), attempt=attempt)
+
     try:
-        with limit:
-            motion, report = _execute(store, session_id, kind, params, progress, BvhLimits(**limits))
-            text = write_bvh(motion)
-            del motion
-        result = store.result_path(session_id, job_id)
-        store.write_file(result, text.encode("utf-8"))
-        done = db.execute(
-            "UPDATE jobs SET status = 'succeeded', progress = 1, message = '', report = ?, finished_at = ? "
-            "WHERE id = ? AND status = 'running'",
-            (json.dumps(jsonable(report)), time.time(), job_id)).rowcount
-        if not done:
-            result.unlink(missing_ok=True)
-            return "cancelled"
-        return "succeeded"
+        with Heartbeat(store, job_id, attempt, store.settings.job_lease_seconds):
+            with limit:
+                motion, report = _execute(store, session_id, kind, params, progress, BvhLimits(**limits))
+                text = write_bvh(motion)
+                del motion
+            key = store.result_key(session_id, job_id)
+            store.blobs.put(key, text.encode("utf-8"))
+            if store.complete_job(job_id, attempt, jsonable(report)):
+                return "succeeded"
+        if (store.get_job_any(job_id) or {}).get("status") != "succeeded":
+            store.blobs.delete(key)  # cancelled meanwhile (or the session is gone)
+        return "cancelled"
     except JobCancelled:
         return "cancelled"
     except ClipMissing as error:
-        store.finish_job(job_id, "failed", str(error), from_statuses=("running",))
+        fail(str(error))
     except user_errors() as error:
-        store.finish_job(job_id, "failed", str(error), from_statuses=("running",))
+        fail(str(error))
     except MemoryError:
-        reason = memory_limit_message(memory_limit_mb) if memory_limit_mb else "the job ran out of memory"
-        store.finish_job(job_id, "failed", reason, from_statuses=("running",))
+        fail(memory_limit_message(memory_limit_mb) if memory_limit_mb else "the job ran out of memory")
         return "over-memory"
     except Exception as error:  # a bug: log it fully, answer without a traceback
         log.exception("job %s (%s) failed", job_id, kind)
-        store.finish_job(job_id, "failed", f"the job failed unexpectedly ({type(error).__name__}); "
-                         "the error is in the server log", from_statuses=("running",))
+        fail(f"the job failed unexpectedly ({type(error).__name__}); the error is in the server log")
     return "failed"
 
 
-def serve_jobs(connection, parent_pid: int, nice: int, db_path: str, sessions_dir: str, limits: dict,
+def serve_jobs(connection, parent_pid: int, nice: int, settings: Settings, limits: dict,
                memory_limit_mb: int) -> None:
     """Main loop of a job worker process: run the job ids the supervisor sends, one at a time,
     and answer each with its final status. Leaves when the pipe closes or after a job went over
     its memory limit (a fresh process then takes this one's place)."""
     init_worker(parent_pid, nice)
     warm_up()
+    store = Store(settings, pool_size=1)
     connection.send(("ready",))
     while True:
         try:
@@ -236,7 +267,7 @@ def serve_jobs(connection, parent_pid: int, nice: int, db_path: str, sessions_di
             return
         job_id = message[1]
         try:
-            status = run_job(db_path, sessions_dir, job_id, limits, memory_limit_mb)
+            status = run_job(store, job_id, limits, memory_limit_mb)
         except Exception:  # a failure around the job (the store, say): the supervisor settles the row
             log.exception("job %s could not run", job_id)
             status = "crashed"

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import json
-import sqlite3
+import secrets
+import threading
 import time
 from types import SimpleNamespace
 
@@ -15,8 +16,11 @@ from locomotion.skeleton import Motion, Skeleton
 from service import worker
 from service.analysis import jsonable
 from service.app import clean_name, parse_roles
+from service.blobs import BlobMissing, DatabaseStore, FileStore
 from service.config import Settings
-from service.store import Store, hash_token
+from service.db import jobs, sessions
+from service.store import LimitReached, Store, hash_token
+from sqlalchemy import select, text, update
 
 
 def tiny_motion(frames: int = 10) -> Motion:
@@ -28,25 +32,46 @@ def tiny_motion(frames: int = 10) -> Motion:
     return Motion(skeleton, 1 / 30, channels, name="tiny")
 
 
-@pytest.fixture
-def store(tmp_path) -> Store:
-    store = Store(tmp_path / "db.sqlite3", tmp_path / "sessions")
+@pytest.fixture(params=["sqlite+files", "postgresql+database"])
+def store(request, tmp_path) -> Store:
+    """The embedded store, and the distributed one (PostgreSQL, bytes in the database: skips without it)."""
+    if request.param == "sqlite+files":
+        settings = Settings.from_env(data_dir=tmp_path, database_url="", storage="files")
+    else:
+        database_url, _ = request.getfixturevalue("services")
+        settings = Settings.from_env(data_dir=tmp_path, database_url=database_url, storage="database",
+                                     database_schema=f"locomotion_units_{secrets.token_hex(3)}")
+    store = Store(settings)
     store.initialise()
-    return store
+    yield store
+    if settings.database_schema:
+        with store.engine.begin() as connection:
+            connection.execute(text(f'DROP SCHEMA "{settings.database_schema}" CASCADE'))
+    store.close()
 
 
 def add_job(store: Store, kind: str = "cycle") -> tuple[str, str]:
     session, _ = store.create_session(3600)
     clip_id = "c_0000000000000001"
-    path = store.clip_path(session["id"], clip_id)
-    text = write_bvh(tiny_motion())
-    store.write_file(path, text.encode())
-    with store.transaction() as db:
-        store.insert_clip(db, clip_id=clip_id, session_id=session["id"], name="tiny", origin="upload",
-                          size=len(text), info={}, analysis={}, roles={"pelvis": "Hips"})
-        store.insert_job(db, job_id="j_0000000000000001", session_id=session["id"], kind=kind,
-                         params={"request": {}, "run": {"input": clip_id, "options": {"repeat": 2}}})
+    bvh = write_bvh(tiny_motion())
+    store.blobs.put(store.clip_key(session["id"], clip_id), bvh.encode())
+    store.add_clip(10, clip_id=clip_id, session_id=session["id"], name="tiny", origin="upload",
+                   size=len(bvh), info={}, analysis={}, roles={"pelvis": "Hips"})
+    store.add_job(8, job_id="j_0000000000000001", session_id=session["id"], kind=kind,
+                  params={"request": {}, "run": {"input": clip_id, "options": {"repeat": 2}}})
     return session["id"], "j_0000000000000001"
+
+
+def set_status(store: Store, job_id: str, status: str) -> None:
+    store.run(update(jobs).where(jobs.c.id == job_id).values(status=status, error=None))
+
+
+def has_result(store: Store, session_id: str, job_id: str) -> bool:
+    try:
+        store.blobs.get(store.result_key(session_id, job_id))
+    except BlobMissing:
+        return False
+    return True
 
 
 def fake_pipeline(run_cycle) -> SimpleNamespace:
@@ -70,10 +95,12 @@ def test_settings_from_environment(monkeypatch, tmp_path):
 
 
 def test_store_uses_wal_and_keeps_only_token_hashes(store, tmp_path):
-    assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    if store.engine.dialect.name == "sqlite":
+        with store.engine.connect() as connection:
+            assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
     session, token = store.create_session(3600)
     assert len(token) >= 43  # 256 random bits, url-safe base64
-    rows = sqlite3.connect(store.db_path).execute("SELECT token_hash FROM sessions").fetchall()
+    rows = [tuple(r.values()) for r in store.all(select(sessions.c.token_hash))]
     assert rows == [(hash_token(token),)] and token not in rows[0][0]
     assert store.session_for_token(token)["id"] == session["id"]
     assert store.session_for_token(token + "x") is None
@@ -84,8 +111,8 @@ def test_store_uses_wal_and_keeps_only_token_hashes(store, tmp_path):
 
 def test_progress_is_monotonic_clamped_and_stops_a_cancelled_job(store):
     _, job_id = add_job(store)
-    store.db.execute("UPDATE jobs SET status = 'running' WHERE id = ?", (job_id,))
-    progress = worker.Progress(store, job_id, interval=0.0)
+    attempt = store.claim_job(job_id, "test", 30.0)
+    progress = worker.Progress(store, job_id, attempt, interval=0.0)
     progress(0.4, "halfway")
     assert tuple(store.get_job_any(job_id)[k] for k in ("progress", "message")) == (0.4, "halfway")
     progress(0.2)
@@ -109,13 +136,14 @@ def test_run_job_writes_result_report_and_progress(store, monkeypatch):
         return motion.with_channels(np.vstack([motion.channels] * params["repeat"])), {"frames": np.int64(20)}
 
     monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(run_cycle))
-    assert worker.run_job(str(store.db_path), str(store.sessions_dir), job_id, {}) == "succeeded"
+    assert worker.run_job(store, job_id, {}) == "succeeded"
     row = store.get_job_any(job_id)
     assert row["status"] == "succeeded" and row["progress"] == 1.0 and row["error"] is None
     assert json.loads(row["report"]) == {"frames": 20}
     assert seen["progress"] == 0.5 and seen["name"] == "tiny"
     assert seen["params"] == {"repeat": 2} and seen["meta"]["roles"] == {"pelvis": "Hips"}
-    assert read_bvh(store.result_path(session_id, job_id)).frame_count == 20
+    assert read_bvh(store.blobs.get(store.result_key(session_id, job_id))).frame_count == 20
+    assert row["attempt"] == 1 and row["worker"]
 
 
 def test_run_job_failures_give_reasons_without_internals(store, monkeypatch):
@@ -125,19 +153,19 @@ def test_run_job_failures_give_reasons_without_internals(store, monkeypatch):
         raise real_pipeline.PipelineError("no loop cycle: only one stance of the left foot")
 
     monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(refuse))
-    assert worker.run_job(str(store.db_path), str(store.sessions_dir), job_id, {}) == "failed"
+    assert worker.run_job(store, job_id, {}) == "failed"
     assert store.get_job_any(job_id)["error"] == "no loop cycle: only one stance of the left foot"
 
-    store.db.execute("UPDATE jobs SET status = 'queued', error = NULL WHERE id = ?", (job_id,))
+    set_status(store, job_id, "queued")
 
     def crash(motion, params, progress):
         raise KeyError("secret internal detail")
 
     monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(crash))
-    assert worker.run_job(str(store.db_path), str(store.sessions_dir), job_id, {}) == "failed"
+    assert worker.run_job(store, job_id, {}) == "failed"
     error = store.get_job_any(job_id)["error"]
     assert "KeyError" in error and "secret" not in error
-    assert not store.result_path(session_id, job_id).exists()
+    assert not has_result(store, session_id, job_id)
 
 
 def test_run_job_honours_a_cancel(store, monkeypatch):
@@ -150,19 +178,88 @@ def test_run_job_honours_a_cancel(store, monkeypatch):
         raise AssertionError("progress should have stopped the job")
 
     monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(cancelled_midway))
-    assert worker.run_job(str(store.db_path), str(store.sessions_dir), job_id, {}) == "cancelled"
+    assert worker.run_job(store, job_id, {}) == "cancelled"
     assert store.get_job_any(job_id)["status"] == "cancelled"
     # A job cancelled before a worker took it is not started at all.
-    assert worker.run_job(str(store.db_path), str(store.sessions_dir), job_id, {}) == "skipped"
+    assert worker.run_job(store, job_id, {}) == "skipped"
 
     def finishes(motion, params, progress):
         store.finish_job(job_id, "cancelled")
         return motion, {}
 
-    store.db.execute("UPDATE jobs SET status = 'queued' WHERE id = ?", (job_id,))
+    set_status(store, job_id, "queued")
     monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(finishes))
-    assert worker.run_job(str(store.db_path), str(store.sessions_dir), job_id, {}) == "cancelled"
-    assert not store.result_path(session_id, job_id).exists()
+    assert worker.run_job(store, job_id, {}) == "cancelled"
+    assert not has_result(store, session_id, job_id)
+
+
+def test_a_job_runs_in_one_attempt_at_a_time_and_a_dead_one_is_taken_over(store):
+    _, job_id = add_job(store)
+    first = store.claim_job(job_id, "worker-a", lease_seconds=30.0)
+    assert first == 1 and store.claim_job(job_id, "worker-b", lease_seconds=30.0) is None  # alive elsewhere
+    assert store.heartbeat(job_id, first)
+    store.run(update(jobs).where(jobs.c.id == job_id).values(heartbeat_at=time.time() - 60))  # worker-a died
+    second = store.claim_job(job_id, "worker-b", lease_seconds=30.0)
+    assert second == 2 and store.get_job_any(job_id)["worker"] == "worker-b"
+    # The first attempt, should it still be computing somewhere, can no longer write anything.
+    assert not store.record_progress(job_id, first, 0.5, "late")
+    assert not store.complete_job(job_id, first, {})
+    assert store.complete_job(job_id, second, {"ok": True})
+    assert store.get_job_any(job_id)["status"] == "succeeded"
+
+
+def test_stale_jobs_are_queued_again_once_then_failed(store):
+    _, job_id = add_job(store)
+    for attempt in (1, 2):
+        assert store.claim_job(job_id, "w", lease_seconds=30.0) == attempt
+        store.run(update(jobs).where(jobs.c.id == job_id).values(heartbeat_at=time.time() - 60))
+        again, failed = store.requeue_stale(30.0, max_attempts=2, reason="lost twice")
+        assert (again, failed) == (([job_id], []) if attempt == 1 else ([], [job_id]))
+    row = store.get_job_any(job_id)
+    assert row["status"] == "failed" and row["error"] == "lost twice"
+
+
+def test_the_in_flight_limit_holds_under_concurrent_inserts(store):
+    session, _ = store.create_session(3600)
+    outcomes: list[str] = []
+
+    def insert(n: int) -> None:
+        try:
+            store.add_job(8, job_id=f"j_{n:016d}", session_id=session["id"], kind="cycle", params={"run": {}})
+            outcomes.append("queued")
+        except LimitReached:
+            outcomes.append("refused")
+
+    threads = [threading.Thread(target=insert, args=(n,)) for n in range(16)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert sorted(outcomes) == ["queued"] * 8 + ["refused"] * 8
+    assert len(store.list_jobs(session["id"])) == 8
+
+
+@pytest.mark.parametrize("kind", ["files", "database"])
+def test_blob_stores_replace_whole_blobs_and_delete_by_prefix(kind, tmp_path):
+    if kind == "files":
+        blobs = FileStore(tmp_path)
+    else:
+        engine_store = Store(Settings.from_env(data_dir=tmp_path, database_url=""))
+        engine_store.initialise()
+        blobs = DatabaseStore(engine_store.engine)
+    blobs.put("sessions/s_1/clips/c_1.bvh", b"first")
+    blobs.put("sessions/s_1/clips/c_1.bvh", b"second, longer")
+    blobs.put("sessions/s_1_other/clips/c_2.bvh", b"other session")
+    assert blobs.get("sessions/s_1/clips/c_1.bvh") == b"second, longer"
+    assert (blobs.local_path("sessions/s_1/clips/c_1.bvh") is not None) == (kind == "files")
+    blobs.delete_prefix("sessions/s_1/")
+    with pytest.raises(BlobMissing):
+        blobs.get("sessions/s_1/clips/c_1.bvh")
+    assert blobs.get("sessions/s_1_other/clips/c_2.bvh") == b"other session"  # a prefix is a folder
+    with pytest.raises(ValueError):
+        blobs.put("../outside", b"x")
+    if kind == "files":
+        assert not list(tmp_path.rglob("*.tmp-*"))
 
 
 def test_clip_names_and_roles():

@@ -1,11 +1,27 @@
-"""Fixtures of the end-to-end service tests (servers are real uvicorn processes)."""
+"""Fixtures of the end-to-end service tests (servers are real uvicorn processes).
+
+Every test that uses `server` or `start_server` runs in both modes: embedded (SQLite, files, the
+in-process pool) and distributed (PostgreSQL, a Celery queue on Redis, `locomotion worker`
+processes). Distributed tests skip when PostgreSQL or Redis cannot be reached; with
+LOCOMOTION_REQUIRE_SERVICES=1 (as in CI) that is a failure. Each distributed server gets its own
+PostgreSQL schema and Redis key prefix, dropped at the end of the run.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
 
-from service_support import Server
+from service_support import Namespaces, Server, Worker, distributed_env
+
+MODES = ["embedded", "distributed"]
+
+
+@pytest.fixture(scope="session")
+def namespaces(services):
+    spaces = Namespaces(*services)
+    yield spaces
+    spaces.drop()
 
 
 @pytest.fixture(scope="session")
@@ -14,11 +30,21 @@ def examples_dir(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("examples")
 
 
+@pytest.fixture(scope="session", params=MODES)
+def service_mode(request) -> str:
+    """Which mode the servers of this test run in; distributed needs PostgreSQL and Redis (see `services`)."""
+    if request.param == "distributed":
+        request.getfixturevalue("services")
+    return request.param
+
+
 @pytest.fixture(scope="session")
-def start_server(tmp_path_factory, examples_dir):
+def start_server(request, tmp_path_factory, examples_dir, service_mode):
     """Factory: start_server(data_dir=None, examples=False, **settings) -> a running Server, stopped at the end.
 
-    Servers start without the example library unless asked (generating it takes a while)."""
+    Servers start without the example library unless asked (generating it takes a while). In
+    distributed mode a server is an API process and one `locomotion worker` with LOCOMOTION_WORKERS
+    pool processes."""
     servers: list[Server] = []
 
     def start(data_dir: Path | None = None, examples: bool = False, **settings) -> Server:
@@ -26,13 +52,17 @@ def start_server(tmp_path_factory, examples_dir):
         env = {"LOCOMOTION_EXAMPLES_DIR": str(examples_dir), "LOCOMOTION_WORKERS": "2",
                "LOCOMOTION_EXAMPLES": str(examples).lower()}
         env.update({f"LOCOMOTION_{k.upper()}": str(v) for k, v in settings.items()})
-        server = Server(data_dir, env).start()
+        workers = []
+        if service_mode == "distributed":
+            env.update(distributed_env(request.getfixturevalue("namespaces"), data_dir))
+            workers = [Worker(env, data_dir.with_suffix(".worker.log"), concurrency=int(env["LOCOMOTION_WORKERS"]))]
+        server = Server(data_dir, env, workers=workers).start()
         servers.append(server)
         return server
 
     yield start
     for server in servers:
-        server.stop()
+        server.close()
 
 
 @pytest.fixture(scope="session")

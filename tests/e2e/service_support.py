@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -20,15 +21,66 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-class Server:
-    """`python -m service` in a subprocess, with its own data directory and LOCOMOTION_* settings."""
+class Worker:
+    """`locomotion worker` in a subprocess (distributed mode): runs the jobs of the queue in `env`."""
 
-    def __init__(self, data_dir: Path, env: dict[str, str] | None = None, log_path: Path | None = None):
+    def __init__(self, env: dict[str, str], log_path: Path, concurrency: int = 1):
+        self.env = {**os.environ, **env}
+        self.log_path = log_path
+        self.concurrency = concurrency
+        self.process: subprocess.Popen | None = None
+
+    def start(self) -> "Worker":
+        log = open(self.log_path, "ab")
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "locomotion.cli", "worker", "--concurrency", str(self.concurrency)],
+            cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        return self
+
+    @property
+    def pid(self) -> int:
+        assert self.process is not None
+        return self.process.pid
+
+    def alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def stop(self) -> None:
+        if self.alive():
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+    def kill9(self) -> None:
+        assert self.process is not None
+        os.kill(self.process.pid, signal.SIGKILL)
+        self.process.wait()
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+
+
+class Server:
+    """`python -m service` in a subprocess, with its own data directory and LOCOMOTION_* settings.
+
+    In distributed mode (`workers` given) the jobs run in those `locomotion worker` processes."""
+
+    def __init__(self, data_dir: Path, env: dict[str, str] | None = None, log_path: Path | None = None,
+                 workers: list[Worker] | None = None):
         self.data_dir = data_dir
         self.env = {**os.environ, **(env or {})}
         self.log_path = log_path or data_dir.with_suffix(".log")
         self.process: subprocess.Popen | None = None
         self.port = 0
+        self.workers = workers or []
+
+    @property
+    def distributed(self) -> bool:
+        return bool(self.workers)
 
     @property
     def url(self) -> str:
@@ -47,6 +99,9 @@ class Server:
                 raise RuntimeError(f"server exited with {self.process.returncode}:\n{self.log()}")
             try:
                 if httpx.get(f"{self.url}/healthz", timeout=1.0).status_code == 200:
+                    for worker in self.workers:
+                        if not worker.alive():
+                            worker.start()
                     return self
             except httpx.HTTPError:
                 pass
@@ -70,8 +125,15 @@ class Server:
         os.kill(self.process.pid, signal.SIGKILL)
         self.process.wait()
 
+    def close(self) -> None:
+        """Stop the API process and its workers."""
+        self.stop()
+        for worker in self.workers:
+            worker.stop()
+
     def log(self) -> str:
-        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+        text = self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+        return text + "".join(f"\n--- worker {i} ---\n{w.log()}" for i, w in enumerate(self.workers))
 
     def client(self, token: str | None = None, timeout: float = 30.0) -> httpx.Client:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
@@ -113,3 +175,41 @@ def assert_problem(answer: httpx.Response, status: int) -> dict:
     assert {"type", "title", "detail"} <= set(body)
     assert "Traceback" not in answer.text
     return body
+
+
+class Namespaces:
+    """PostgreSQL schemas and Redis prefixes made by this test run, removed at its end."""
+
+    def __init__(self, database_url: str, broker_url: str):
+        self.database_url, self.broker_url = database_url, broker_url
+        self.run = secrets.token_hex(3)
+        self.by_data_dir: dict[Path, tuple[str, str]] = {}
+
+    def for_data_dir(self, data_dir: Path) -> tuple[str, str]:
+        """(schema, queue name) of a data directory: the same on a restart of its server."""
+        if data_dir not in self.by_data_dir:
+            n = len(self.by_data_dir)
+            self.by_data_dir[data_dir] = (f"locomotion_test_{self.run}_{n}", f"locomotion-test-{self.run}-{n}")
+        return self.by_data_dir[data_dir]
+
+    def drop(self) -> None:
+        if not self.by_data_dir:
+            return
+        import psycopg
+        import redis
+        with psycopg.connect(self.database_url, autocommit=True) as connection:
+            for schema, _ in self.by_data_dir.values():
+                connection.execute(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE')
+        client = redis.Redis.from_url(self.broker_url)
+        for _, queue in self.by_data_dir.values():
+            keys = list(client.scan_iter(match=f"{queue}:*", count=1000))
+            if keys:
+                client.delete(*keys)
+
+
+def distributed_env(namespaces: Namespaces, data_dir: Path) -> dict[str, str]:
+    schema, queue = namespaces.for_data_dir(data_dir)
+    return {"LOCOMOTION_DATABASE_URL": namespaces.database_url, "LOCOMOTION_DATABASE_SCHEMA": schema,
+            "LOCOMOTION_BROKER_URL": namespaces.broker_url, "LOCOMOTION_QUEUE_NAME": queue,
+            "LOCOMOTION_DATA_DIR": str(data_dir), "LOCOMOTION_JOB_LEASE_SECONDS": "8",
+            "LOCOMOTION_QUEUE_VISIBILITY_SECONDS": "30"}

@@ -5,6 +5,8 @@
 - clips.seq / jobs.seq: a stable order for rows made in the same instant (SQLite's rowid did this;
   PostgreSQL has none). Existing SQLite rows keep their order (seq = rowid).
 - blobs: clip and result bytes when LOCOMOTION_STORAGE=database.
+- idempotency_keys: the answers kept for Idempotency-Key (created here unless a build between the
+  first release and migrations made it already with CREATE TABLE IF NOT EXISTS).
 
 Revision ID: 0002
 Revises: 0001
@@ -36,7 +38,22 @@ def upgrade() -> None:
     )
 
 
+    if "idempotency_keys" not in sa.inspect(op.get_bind()).get_table_names():
+        op.create_table(
+            "idempotency_keys",
+            sa.Column("session_id", sa.Text, sa.ForeignKey("sessions.id", ondelete="CASCADE"), primary_key=True),
+            sa.Column("scope", sa.Text, primary_key=True),
+            sa.Column("key", sa.Text, primary_key=True),
+            sa.Column("fingerprint", sa.Text, nullable=False),
+            sa.Column("status", sa.Integer),
+            sa.Column("headers", sa.Text),
+            sa.Column("body", sa.LargeBinary),
+            sa.Column("created_at", sa.Double, nullable=False),
+        )
+
+
 def downgrade() -> None:
+    op.drop_table("idempotency_keys")
     op.drop_table("blobs")
     for table, column in (("clips", "seq"), ("jobs", "seq"), ("jobs", "heartbeat_at"), ("jobs", "worker"),
                           ("jobs", "attempt")):

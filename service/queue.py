@@ -1,0 +1,179 @@
+"""Jobs on a distributed task queue (Celery on Redis or RabbitMQ) when LOCOMOTION_BROKER_URL is set.
+
+The API process only queues job ids (`QueueRunner`, the same interface as the in-process
+JobRunner); `locomotion worker` processes on any machine with the same settings run them
+(service.worker.run_job). The database stays the truth: a worker claims the job row before it
+runs and only the claiming attempt may write progress or the result.
+
+Delivery: a message is acknowledged after the job ran (acks_late) and given back when the process
+running it dies (reject_on_worker_lost); a message whose worker vanished with it (kill -9 of the
+whole machine) comes back after the visibility timeout. Independently, every API process looks
+for running jobs whose worker stopped renewing its lease and queues them again (once: a job whose
+worker dies twice fails). Cancel sets the row (the worker stops at its next progress report) and
+revokes the message.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+from dataclasses import asdict
+
+from celery import Celery, signals
+
+from .config import Settings
+from .jobs import bvh_limits
+from .store import Store
+
+log = logging.getLogger("service.queue")
+TASK = "locomotion.run_job"
+MAX_ATTEMPTS = 2
+DEAD_WORKER_REASON = ("the worker running the job stopped (killed, or its machine went away) twice; "
+                      "the job was run again once and not a third time")
+
+
+def make_celery(settings: Settings) -> Celery:
+    """The Celery app of this installation (broker, queue and key prefix from the settings)."""
+    app = Celery("locomotion", broker=settings.broker_url, set_as_current=False)
+    prefix = f"{settings.queue_name}:"
+    app.conf.update(
+        task_acks_late=True,
+        task_reject_on_worker_lost=True,
+        task_acks_on_failure_or_timeout=True,
+        worker_prefetch_multiplier=1,       # a worker holds only the job it runs: the others stay free to take
+        task_ignore_result=True,            # results and status are in the database
+        task_serializer="json", accept_content=["json"],
+        task_default_queue=settings.queue_name,
+        broker_connection_retry_on_startup=True,
+        broker_transport_options={
+            "visibility_timeout": settings.queue_visibility_seconds,
+            "global_keyprefix": prefix,
+            "unacked_restore_interval": min(10.0, max(1.0, settings.queue_visibility_seconds / 3)),
+            "unacked_restore_throttle": 1,
+        },
+        broker_pool_limit=4,
+        worker_hijack_root_logger=False,
+        worker_send_task_events=False,
+        worker_enable_remote_control=True,  # revoke reaches the workers
+    )
+    app.task(name=TASK, bind=True, acks_late=True, reject_on_worker_lost=True)(_run_task)
+    return app
+
+
+# The worker process's store, opened once per process (a Celery task gets only its arguments).
+_worker_store: Store | None = None
+
+
+def _store() -> Store:
+    global _worker_store
+    if _worker_store is None:
+        _worker_store = Store(Settings.from_env(), pool_size=2)
+    return _worker_store
+
+
+def _run_task(task, job_id: str) -> str:
+    from . import worker
+
+    store = _store()
+    settings = store.settings
+    status = worker.run_job(store, job_id, asdict(bvh_limits(settings)), settings.job_memory_limit_mb,
+                            worker=f"{socket.gethostname()}:{os.getppid()}/{os.getpid()}")
+    log.info("job %s: %s", job_id, status)
+    if status == "over-memory":  # a fragmented heap: let Celery start a fresh process for the next job
+        os._exit(0)
+    return status
+
+
+@signals.worker_process_init.connect
+def _child_started(**_) -> None:
+    """A pool process dies with its worker: after kill -9 of `locomotion worker` its job must not go on."""
+    from . import worker
+
+    settings = Settings.from_env()
+    worker.init_worker(os.getppid(), settings.worker_nice)
+    worker.warm_up()
+
+
+class QueueRunner:
+    """The API side of the queue: submit, cancel, and re-queue jobs whose worker stopped beating."""
+
+    def __init__(self, settings: Settings, store: Store):
+        self.settings = settings
+        self.store = store
+        self.celery = make_celery(settings)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        """Send jobs left queued (an API process died between the row and the message), then watch leases."""
+        for row in self.store.jobs_with_status(("queued",)):
+            self.submit(row["id"])
+        self._thread = threading.Thread(target=self._watch, name="lease-watch", daemon=True)
+        self._thread.start()
+
+    def submit(self, job_id: str) -> None:
+        self.celery.send_task(TASK, args=[job_id], task_id=job_id)
+
+    def cancel(self, job_id: str) -> None:
+        """The row already says cancelled: drop the queued message; a running job stops at its next report."""
+        try:
+            self.celery.control.revoke(job_id)
+        except Exception:  # the row decides; revoke only saves a worker the look at it
+            log.warning("could not revoke job %s", job_id, exc_info=True)
+
+    def reap(self) -> None:
+        """Jobs whose worker stopped renewing the lease: queue them again (or fail them after MAX_ATTEMPTS)."""
+        again, failed = self.store.requeue_stale(self.settings.job_lease_seconds, MAX_ATTEMPTS, DEAD_WORKER_REASON)
+        for job_id in again:
+            log.warning("job %s lost its worker; queued again", job_id)
+            self.submit(job_id)
+        for job_id in failed:
+            log.warning("job %s lost its worker twice; failed", job_id)
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self.settings.job_lease_seconds / 2):
+            try:
+                self.reap()
+            except Exception:  # the database or broker is away for a moment: look again next time
+                log.warning("lease check failed", exc_info=True)
+
+    def busy_workers(self) -> int:
+        return self.store.count_running()
+
+    def shutdown(self) -> None:
+        """Stop watching; jobs keep running on the workers (they are not this process's)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        self.celery.pool.force_close_all()
+
+
+def worker_answers(timeout: float = 5.0) -> bool:
+    """Whether a `locomotion worker` on this host answers a ping through the broker (its health check)."""
+    settings = Settings.from_env()
+    if not settings.broker_url:
+        return False
+    replies = make_celery(settings).control.ping(timeout=timeout) or []
+    mine = f"locomotion@{socket.gethostname()}."
+    return any(name.startswith(mine) for reply in replies for name in reply)
+
+
+def run_worker(concurrency: int | None = None, loglevel: str = "INFO") -> None:
+    """`locomotion worker`: a Celery worker for this installation's queue (settings from LOCOMOTION_*)."""
+    settings = Settings.from_env()
+    if not settings.broker_url:
+        raise SystemExit("locomotion worker: set LOCOMOTION_BROKER_URL (redis://... or amqp://...) and "
+                         "LOCOMOTION_DATABASE_URL (postgresql://...) to the API's values")
+    if not settings.shared:
+        raise SystemExit("locomotion worker: LOCOMOTION_DATABASE_URL must name a shared database "
+                         "(postgresql://...), not the embedded SQLite")
+    store = Store(settings)
+    store.initialise()  # the schema is current before the first job (migrations are idempotent)
+    store.close()       # the pool processes fork from this one: they open their own connections
+    app = make_celery(settings)
+    # prefork: each job in a pool process (its memory limit and a kill stay with it); the worker
+    # process itself stays small and keeps talking to the broker.
+    app.worker_main(["worker", f"--concurrency={concurrency or settings.workers}", "--pool=prefork",
+                     f"--loglevel={loglevel}", f"--hostname=locomotion@{socket.gethostname()}.{os.getpid()}",
+                     "--without-gossip", "--without-mingle", "-Q", settings.queue_name])
