@@ -18,6 +18,7 @@ import logging
 import os
 import socket
 import threading
+import time
 from dataclasses import asdict
 
 from celery import Celery, signals
@@ -83,6 +84,31 @@ def _run_task(task, job_id: str) -> str:
     if status == "over-memory":  # a fragmented heap: let Celery start a fresh process for the next job
         os._exit(0)
     return status
+
+
+@signals.worker_ready.connect
+def _start_lease_renewal(sender=None, **_) -> None:
+    """In the worker's main process: renew the lease of every job its pool runs. A pool process busy
+    in a long C call (writing 40 MB of BVH text) may hold its GIL for seconds, so its own heartbeat
+    thread can miss a lease; this process only talks to the broker and the database, and dies with
+    the machine, which is what the lease is there to notice."""
+    settings = Settings.from_env()
+    store = Store(settings, pool_size=1)
+    interval = max(settings.job_lease_seconds / 4.0, 0.05)
+
+    def renew() -> None:
+        from celery.worker import state
+
+        while True:
+            time.sleep(interval)
+            running = [request.id for request in list(state.active_requests)]
+            if running:
+                try:
+                    store.renew_leases(running)
+                except Exception:  # the database is away for a moment: renew next time
+                    log.warning("lease renewal failed", exc_info=True)
+
+    threading.Thread(target=renew, name="lease-renewal", daemon=True).start()
 
 
 @signals.worker_process_init.connect

@@ -267,6 +267,11 @@ class Repository:
         """Renew the attempt's lease; False once the attempt no longer owns a running job."""
         return self.run(update(jobs).where(self._owned(job_id, attempt)).values(heartbeat_at=time.time())) > 0
 
+    def renew_leases(self, job_ids: list[str]) -> int:
+        """Renew the lease of these running jobs (whatever attempt runs them): their worker is alive."""
+        return self.run(update(jobs).where(jobs.c.id.in_(job_ids), jobs.c.status == "running")
+                        .values(heartbeat_at=time.time()))
+
     def record_progress(self, job_id: str, attempt: int, fraction: float, message: str) -> bool:
         return self.run(update(jobs).where(self._owned(job_id, attempt)).values(
             progress=fraction, message=message, heartbeat_at=time.time())) > 0

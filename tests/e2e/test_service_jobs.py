@@ -145,8 +145,11 @@ def test_restart_keeps_sessions_clips_and_finished_jobs(start_server, shared_dat
     assert client.get(f"/v1/sessions/{session_id}/clips/{clip['id']}").json() == clip
     assert client.get(f"/v1/sessions/{session_id}/jobs/{done_id}").json()["status"] == "succeeded"
     assert client.get(f"/v1/sessions/{session_id}/jobs/{done_id}/result").content == result_before
-    interrupted = client.get(f"/v1/sessions/{session_id}/jobs/{long_id}").json()
-    assert interrupted["status"] == "failed" and "server stopped" in interrupted["error"]
+    if server.distributed:  # the job runs in a `locomotion worker`, which an API restart does not touch
+        assert wait_job(client, session_id, long_id, timeout=120)["status"] == "succeeded"
+    else:
+        interrupted = client.get(f"/v1/sessions/{session_id}/jobs/{long_id}").json()
+        assert interrupted["status"] == "failed" and "server stopped" in interrupted["error"]
     # A job that had not started yet is run after the restart.
     assert wait_job(client, session_id, queued_id)["status"] == "succeeded"
     assert client.get("/healthz").json()["jobs_running"] == 0
