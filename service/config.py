@@ -52,7 +52,7 @@ class Settings:
     # Requests.
     max_header_bytes: int = 16384    # all request headers together; past it 431
     session_rate_per_minute: float = 60.0   # new sessions per client address (token bucket)
-    session_burst: int = 30
+    session_burst: int = 60
     # Several machines (README "Running on several machines"): metadata in PostgreSQL, bytes in a
     # shared store, jobs on a Celery queue. Empty: SQLite in the data directory, files, in-process pool.
     database_url: str = ""           # postgresql://user@host/db (psycopg 3); default sqlite in data_dir

@@ -104,10 +104,6 @@ class JobRunner:
         with self._lock:
             return sum(1 for slot in self._slots if slot.job_id is not None)
 
-    def worker_pids(self) -> list[int]:
-        with self._lock:
-            return [slot.process.pid for slot in self._slots if slot.process.pid is not None]
-
     def shutdown(self) -> None:
         """Stop taking jobs and stop the workers now; jobs that were running are marked failed (a restart
         would say the same), queued ones stay queued for the next start."""
@@ -179,9 +175,11 @@ class JobRunner:
                     log.warning("job %s is over its time limit; killing its worker", slot.job_id)
                     self.store.finish_job(slot.job_id, "failed", time_limit_message(
                         self.settings.job_time_limit_seconds), from_statuses=("running", "queued"))
+                    self._deaths.pop(slot.job_id, None)
                     self._slots[index] = self._replace(slot, died=False)
                 elif slot.kill_at is not None and now >= slot.kill_at:
                     log.info("cancelled job %s did not stop in time; killing its worker", slot.job_id)
+                    self._deaths.pop(slot.job_id, None)
                     self._slots[index] = self._replace(slot, died=False)
             for slot in self._slots:
                 if slot.ready and slot.job_id is None and self._queue:
@@ -193,6 +191,7 @@ class JobRunner:
                         continue
                     slot.job_id, slot.kill_at = job_id, None
                     slot.deadline = now + self.settings.job_time_limit_seconds
+                    log.info("job %s runs in worker process %s", job_id, slot.process.pid)
 
     def _read_messages(self, slot: Slot) -> None:
         try:
@@ -220,8 +219,8 @@ class JobRunner:
             if deaths >= 2:
                 self.store.finish_job(job_id, "failed", DEAD_TWICE_REASON, from_statuses=("running", "queued"))
                 self._deaths.pop(job_id, None)
-            elif self.store.requeue(job_id):
-                self._queue.appendleft(job_id)
+            elif self.store.requeue(job_id, from_statuses=("running", "queued")):
+                self._queue.appendleft(job_id)  # (still queued: the worker died before it started the job)
         elif died:
             log.warning("an idle job worker died (exit code %s); starting another", slot.process.exitcode)
         return self._new_slot()

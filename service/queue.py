@@ -22,9 +22,10 @@ import time
 from dataclasses import asdict
 
 from celery import Celery, signals
+from celery.exceptions import SoftTimeLimitExceeded
 
 from .config import Settings
-from .jobs import bvh_limits
+from .jobs import bvh_limits, time_limit_message
 from .store import Store
 
 log = logging.getLogger("service.queue")
@@ -58,7 +59,11 @@ def make_celery(settings: Settings) -> Celery:
         worker_send_task_events=False,
         worker_enable_remote_control=True,  # revoke reaches the workers
     )
-    app.task(name=TASK, bind=True, acks_late=True, reject_on_worker_lost=True)(_run_task)
+    # The job's wall-time limit: a soft limit raised inside the job (it fails with the reason), and a
+    # hard one a little later that kills a pool process stuck in C code.
+    app.task(name=TASK, bind=True, acks_late=True, reject_on_worker_lost=True,
+             soft_time_limit=settings.job_time_limit_seconds,
+             time_limit=settings.job_time_limit_seconds + 30)(_run_task)
     return app
 
 
@@ -79,7 +84,9 @@ def _run_task(task, job_id: str) -> str:
     store = _store()
     settings = store.settings
     status = worker.run_job(store, job_id, asdict(bvh_limits(settings)), settings.job_memory_limit_mb,
-                            worker=f"{socket.gethostname()}:{os.getppid()}/{os.getpid()}")
+                            worker=f"{socket.gethostname()}:{os.getppid()}/{os.getpid()}",
+                            time_limit=(SoftTimeLimitExceeded,),
+                            time_limit_reason=time_limit_message(settings.job_time_limit_seconds))
     log.info("job %s: %s", job_id, status)
     if status == "over-memory":  # a fragmented heap: let Celery start a fresh process for the next job
         os._exit(0)

@@ -79,9 +79,9 @@ class Store(Repository):
         self.blobs.delete(self.clip_key(session_id, clip_id))
         return deleted
 
-    def requeue(self, job_id: str) -> bool:
-        """running -> queued (its worker died; it runs again)."""
-        return self.run(update(jobs).where(jobs.c.id == job_id, jobs.c.status == "running").values(
+    def requeue(self, job_id: str, from_statuses: tuple[str, ...] = ("running",)) -> bool:
+        """Back to queued (its worker died; it runs again)."""
+        return self.run(update(jobs).where(jobs.c.id == job_id, jobs.c.status.in_(from_statuses)).values(
             status="queued", progress=0, message="")) > 0
 
     # --- recovery of the embedded store (files under data_dir/sessions) -------------------

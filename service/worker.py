@@ -57,8 +57,13 @@ def init_worker(parent_pid: int, nice: int) -> None:
 
 
 def warm_up() -> None:
-    """Import the pipeline in a fresh worker, so the first job does not pay for it."""
+    """Import the pipeline in a fresh worker, so the first job does not pay for it, and let OpenBLAS
+    allocate its buffers now: under a job's address-space limit it would abort the process instead
+    of raising MemoryError."""
     pipeline()
+    import numpy as np
+    np.ones((256, 256)) @ np.ones((256, 256))
+    np.linalg.svd(np.ones((64, 64)))
 
 
 def memory_limit_message(megabytes: int) -> str:
@@ -202,10 +207,12 @@ def _execute(store: Store, session_id: str, kind: str, params: dict, progress: P
     raise ValueError(f"unknown job kind {kind!r}")
 
 
-def run_job(store: Store, job_id: str, limits: dict, memory_limit_mb: int = 0, worker: str = "") -> str:
+def run_job(store: Store, job_id: str, limits: dict, memory_limit_mb: int = 0, worker: str = "",
+            time_limit: tuple[type[BaseException], ...] = (), time_limit_reason: str = "") -> str:
     """Run one attempt at a job to its end; returns the final status (also written to the job row),
     "over-memory" when it failed past `memory_limit_mb` (the worker should then be replaced: its heap
     is fragmented), "skipped" when there was nothing to run (cancelled, finished, or running elsewhere).
+    An exception of `time_limit` (the queue's soft time limit) fails the job with `time_limit_reason`.
 
     The result goes under one key per job, written whole (blob `put` is atomic) before the row says
     succeeded, and only the attempt that owns the row may say so: a job run twice leaves one result."""
@@ -236,6 +243,8 @@ def run_job(store: Store, job_id: str, limits: dict, memory_limit_mb: int = 0, w
         return "cancelled"
     except JobCancelled:
         return "cancelled"
+    except time_limit:
+        fail(time_limit_reason)
     except ClipMissing as error:
         fail(str(error))
     except user_errors() as error:
