@@ -29,8 +29,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "e2e"))
+sys.path.insert(0, str(ROOT / "tests"))  # first: `conftest` is tests/conftest.py
 
 from conftest import TEST_BROKER_URL, TEST_DATABASE_URL, services_unreachable  # noqa: E402
 from service_support import Namespaces, Server, Worker, distributed_env, new_session, upload  # noqa: E402

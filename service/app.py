@@ -31,7 +31,7 @@ from . import __version__
 from .analysis import pipeline
 from .budget import JobBudget, OverBudget, check_job
 from .config import Settings
-from .downloads import BINARY_MEDIA_TYPE, content_disposition, download_responses, immutable_download
+from .downloads import BINARY_MEDIA_TYPE, download_responses, immutable_download
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
 from .limits import BodyLimitMiddleware, HeaderLimitMiddleware
