@@ -122,6 +122,16 @@ def throughput(workdir: Path, namespaces: Namespaces, jobs: int, repeat: int) ->
                                          [{"kind": "cycle", "input": clip["id"], "repeat": repeat}] * jobs)
             assert all(job and job["status"] == "succeeded" for job in done), done
             figures[label] = {"jobs": jobs, "seconds": round(seconds, 2), "jobs_per_second": round(jobs / seconds, 3)}
+            if workers:
+                store = installation.store()
+                rows = [store.get_job_any(job["id"]) for job in done]
+                store.close()
+                by_worker: dict[str, int] = {}
+                for row in rows:
+                    by_worker[row["worker"].rsplit("/", 1)[0]] = by_worker.get(row["worker"].rsplit("/", 1)[0], 0) + 1
+                figures[label]["jobs_per_worker"] = sorted(by_worker.values())
+                figures[label]["mean_job_seconds"] = round(float(np.mean([r["finished_at"] - r["started_at"]
+                                                                          for r in rows])), 2)
     figures["speedup_two_workers_over_one"] = round(figures["two_workers"]["jobs_per_second"]
                                                     / figures["one_worker"]["jobs_per_second"], 2)
     return figures

@@ -117,8 +117,9 @@ def make_engine(url: str, schema: str = "", pool_size: int = 5) -> Engine:
         return engine
     if schema and not _SCHEMA_NAME.match(schema):
         raise ValueError(f"LOCOMOTION_DATABASE_SCHEMA must be a lower-case identifier, got {schema!r}")
-    engine = create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True,
-                           pool_recycle=1800)
+    # No pre-ping: it would double the round trips of every read; a connection PostgreSQL closed (a
+    # restart) fails one request and is replaced (pool_recycle bounds a connection's age).
+    engine = create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_recycle=1800)
     if schema:
         @event.listens_for(engine, "connect")
         def set_search_path(dbapi_connection, _record) -> None:

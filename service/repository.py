@@ -66,6 +66,10 @@ class Repository:
 
     def __init__(self, engine: Engine):
         self.engine = engine
+        # Reads on PostgreSQL run in autocommit: one round trip each instead of BEGIN, SELECT, ROLLBACK
+        # (a read is one statement; SQLite's reads are in-process and keep their snapshot transaction).
+        self._reader = engine if engine.dialect.name == "sqlite" else engine.execution_options(
+            isolation_level="AUTOCOMMIT")
 
     # --- plumbing -------------------------------------------------------------------------
     @contextmanager
@@ -77,7 +81,7 @@ class Repository:
 
     @contextmanager
     def reading(self) -> Iterator[Connection]:
-        with self.engine.connect() as connection:
+        with self._reader.connect() as connection:
             yield connection
 
     def one(self, statement) -> Row | None:
