@@ -11,7 +11,7 @@ import pytest
 
 from locomotion.bvh import read_bvh, write_bvh
 from locomotion.cli import main
-from locomotion.client import AsyncClient, Client, JobFailed, ProblemError
+from locomotion.client import AsyncClient, Client, ProblemError
 from locomotion.synth import synth_walk
 
 BROKEN = (b"HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Xposition Yposition Wrotation\n}\n"
@@ -78,10 +78,9 @@ def test_problems_become_exceptions_with_status_type_detail_and_line(server, wal
         assert missing.value.status == 404 and missing.value.type == "/problems/not-found"
         walk = api.upload(walks["basic"])["id"]
         short = api.upload(write_bvh(synth_walk("basic", cycles=1, fps=30).motion).encode(), "short")
-        job = api.submit({"kind": "cycle", "input": short["id"], "repeat": 2})
-        with pytest.raises(JobFailed) as failed:  # one stance per foot: no loop cycle
-            api.wait(job["id"])
-        assert failed.value.job["status"] == "failed" and "two complete stances" in failed.value.job["error"]
+        with pytest.raises(ProblemError) as no_cycle:  # one stance per foot: no loop cycle (the budget check)
+            api.submit({"kind": "cycle", "input": short["id"], "repeat": 2})
+        assert no_cycle.value.status == 422 and "two complete stances" in no_cycle.value.detail
         with pytest.raises(ProblemError) as invalid:
             api.submit({"kind": "cycle", "input": walk, "repeat": 0})
         assert invalid.value.status == 422 and invalid.value.errors[0]["loc"][-1] == "repeat"
