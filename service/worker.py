@@ -238,8 +238,10 @@ def run_job(store: Store, job_id: str, limits: dict, memory_limit_mb: int = 0, w
             store.blobs.put(key, text.encode("utf-8"))
             if store.complete_job(job_id, attempt, jsonable(report)):
                 return "succeeded"
-        if (store.get_job_any(job_id) or {}).get("status") != "succeeded":
-            store.blobs.delete(key)  # cancelled meanwhile (or the session is gone)
+        # Not ours any more: cancelled (or the session is gone) -> drop the bytes; another attempt owns
+        # the job -> leave them, that attempt writes the same key whole before it says succeeded.
+        if (store.get_job_any(job_id) or {}).get("status") in (None, "cancelled", "failed"):
+            store.blobs.delete(key)
         return "cancelled"
     except JobCancelled:
         return "cancelled"
