@@ -12,7 +12,7 @@ import re
 from pathlib import Path
 
 from sqlalchemy import (Column, Double, ForeignKey, Index, Integer, LargeBinary, MetaData, Table, Text, create_engine,
-                        event, inspect)
+                        event, inspect, text)
 from sqlalchemy.engine import Connection, Engine
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
@@ -123,8 +123,15 @@ def make_engine(url: str, schema: str = "", pool_size: int = 5) -> Engine:
     if schema:
         @event.listens_for(engine, "connect")
         def set_search_path(dbapi_connection, _record) -> None:
+            import psycopg
+
+            try:
+                with dbapi_connection.cursor() as cursor:
+                    cursor.execute(f'CREATE SCHEMA IF NOT EXISTS "{schema}"')
+                dbapi_connection.commit()
+            except psycopg.errors.UniqueViolation:  # another process created it at the same moment
+                dbapi_connection.rollback()
             with dbapi_connection.cursor() as cursor:
-                cursor.execute(f'CREATE SCHEMA IF NOT EXISTS "{schema}"')
                 cursor.execute(f'SET search_path TO "{schema}"')
             dbapi_connection.commit()
     return engine
@@ -167,13 +174,23 @@ def alembic_config(engine: Engine):
     return config
 
 
+MIGRATION_LOCK = 0x6C6F636F  # PostgreSQL advisory lock key: one process migrates at a time
+
+
 def upgrade(engine: Engine) -> None:
-    """Bring the database to HEAD: create it when empty, upgrade an older one in place."""
+    """Bring the database to HEAD: create it when empty, upgrade an older one in place. On PostgreSQL
+    an advisory lock makes API processes and workers that start together migrate one after another."""
     from alembic import command
 
     config = alembic_config(engine)
-    if revision(engine) == PREVIOUS_RELEASE:
-        with engine.connect() as connection:
-            if "alembic_version" not in inspect(connection).get_table_names():
+    with engine.connect() as lock:
+        if not is_sqlite(engine):
+            lock.execute(text("SELECT pg_advisory_lock(:key)"), {"key": MIGRATION_LOCK})
+        try:
+            if revision(engine) == PREVIOUS_RELEASE:
                 command.stamp(config, PREVIOUS_RELEASE)
-    command.upgrade(config, "head")
+            command.upgrade(config, "head")
+        finally:
+            if not is_sqlite(engine):
+                lock.execute(text("SELECT pg_advisory_unlock(:key)"), {"key": MIGRATION_LOCK})
+                lock.commit()
