@@ -111,9 +111,9 @@ services:
       api-1:
         condition: service_healthy
     healthcheck:
-      test: ["CMD", "locomotion", "worker", "--ping"]
+      test: ["CMD", "locomotion", "worker", "--ping"]  # waits 2 s for the worker's answer
       interval: 30s
-      timeout: 5s
+      timeout: 15s
       retries: 3
     stop_grace_period: 30s
     restart: unless-stopped

@@ -182,7 +182,7 @@ class QueueRunner:
         self.celery.pool.force_close_all()
 
 
-def worker_answers(timeout: float = 5.0) -> bool:
+def worker_answers(timeout: float = 2.0) -> bool:
     """Whether a `locomotion worker` on this host answers a ping through the broker (its health check)."""
     settings = Settings.from_env()
     if not settings.broker_url:
