@@ -55,6 +55,28 @@ class Store(Repository):
         """The file of a blob when the store keeps files (big downloads stream from it)."""
         return self.blobs.local_path(key)
 
+    def file_for(self, key: str) -> Path:
+        """A local file with the blob's bytes, for code that reads files (plots, layout conversion): the
+        file itself with files storage; with database storage a copy under data_dir/blob-cache, written
+        once (blobs under a key never change: ids are not reused). The path may not exist when the
+        blob does not."""
+        if isinstance(self.blobs, FileStore):
+            return self.blobs.path(key)
+        cached = FileStore(self.data_dir / "blob-cache")
+        path = cached.path(key)
+        if not path.is_file():
+            try:
+                cached.put(key, self.blobs.get(key))
+            except BlobMissing:
+                pass
+        return path
+
+    def clip_path(self, session_id: str, clip_id: str) -> Path:
+        return self.file_for(self.clip_key(session_id, clip_id))
+
+    def result_path(self, session_id: str, job_id: str) -> Path:
+        return self.file_for(self.result_key(session_id, job_id))
+
     def put_example(self, source: Path, key: str) -> None:
         """An example clip into a session: a hard link when the blobs are files beside the library."""
         if isinstance(self.blobs, FileStore):
@@ -72,6 +94,8 @@ class Store(Repository):
         """Delete the session's rows and bytes; returns the ids of its jobs that were in flight."""
         in_flight = super().delete_session(session_id)
         self.blobs.delete_prefix(f"sessions/{session_id}/")
+        if not isinstance(self.blobs, FileStore):
+            FileStore(self.data_dir / "blob-cache").delete_prefix(f"sessions/{session_id}/")
         return in_flight
 
     def delete_clip(self, session_id: str, clip_id: str) -> bool:

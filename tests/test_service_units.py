@@ -280,3 +280,14 @@ def test_jsonable_turns_numpy_into_plain_json():
     value = jsonable({"a": np.float32(1.5), "b": np.arange(3), "c": (np.int64(2), float("nan")), 4: np.bool_(True)})
     assert value == {"a": 1.5, "b": [0, 1, 2], "c": [2, None], "4": True}
     json.dumps(value, allow_nan=False)
+
+
+def test_files_for_code_that_reads_paths_in_both_storages(store):
+    session, _ = store.create_session(3600)
+    key = store.clip_key(session["id"], "c_1")
+    store.blobs.put(key, b"HIERARCHY bytes")
+    path = store.clip_path(session["id"], "c_1")
+    assert path.read_bytes() == b"HIERARCHY bytes" and path == store.file_for(key)
+    assert not store.result_path(session["id"], "j_missing").exists()
+    store.delete_session(session["id"])
+    assert not path.exists()
