@@ -25,6 +25,13 @@ CLIP_SUMMARY = [clips.c.id, clips.c.session_id, clips.c.name, clips.c.origin, cl
                 clips.c.source_job, clips.c.stances.is_not(None).label("overridden"), clips.c.info]
 
 
+def new_token() -> str:
+    """256 random bits, URL-safe; never starting with '-', which command lines would read as an option."""
+    while (token := secrets.token_urlsafe(32)).startswith("-"):
+        pass
+    return token
+
+
 def new_id(prefix: str) -> str:
     """A random object id such as "c_3f9a01b2c4d5e6f7" (ids are not secrets; tokens are)."""
     return f"{prefix}_{secrets.token_hex(8)}"
@@ -111,7 +118,7 @@ class Repository:
     # --- sessions -------------------------------------------------------------------------
     def create_session(self, ttl_seconds: float) -> tuple[Row, str]:
         """A new session and its bearer token (256 random bits, only its hash is stored)."""
-        token = secrets.token_urlsafe(32)
+        token = new_token()
         session_id = new_id("s")
         now = time.time()
         self.run(insert(sessions).values(id=session_id, token_hash=hash_token(token), created_at=now,
@@ -280,10 +287,12 @@ class Repository:
         return self.run(update(jobs).where(self._owned(job_id, attempt)).values(
             progress=fraction, message=message, heartbeat_at=time.time())) > 0
 
-    def complete_job(self, job_id: str, attempt: int, report: Any) -> bool:
-        """running -> succeeded for the owning attempt (its result is stored before this)."""
+    def complete_job(self, job_id: str, attempt: int, report: Any, message: str = "") -> bool:
+        """running -> succeeded for the owning attempt (its result is stored before this); `message` is
+        what the job document shows of the report (its warnings)."""
         return self.run(update(jobs).where(self._owned(job_id, attempt)).values(
-            status="succeeded", progress=1, message="", report=json.dumps(report), finished_at=time.time())) > 0
+            status="succeeded", progress=1, message=message, report=json.dumps(report),
+            finished_at=time.time())) > 0
 
     def requeue_stale(self, lease_seconds: float, max_attempts: int, reason: str) -> tuple[list[str], list[str]]:
         """Jobs whose worker stopped beating: back to queued (to be sent again) while they have attempts

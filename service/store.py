@@ -17,9 +17,10 @@ from sqlalchemy import update
 from .blobs import BlobMissing, BlobStore, FileStore, make_blob_store
 from .config import Settings
 from .db import jobs, make_engine, upgrade
-from .repository import FINISHED, IN_FLIGHT, LimitReached, Repository, SessionGone, hash_token, new_id
+from .repository import FINISHED, IN_FLIGHT, LimitReached, Repository, SessionGone, hash_token, new_id, new_token
 
-__all__ = ["Store", "BlobMissing", "LimitReached", "SessionGone", "IN_FLIGHT", "FINISHED", "new_id", "hash_token"]
+__all__ = ["Store", "BlobMissing", "LimitReached", "SessionGone", "IN_FLIGHT", "FINISHED", "new_id", "new_token",
+           "hash_token"]
 
 
 class Store(Repository):
