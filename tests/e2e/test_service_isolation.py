@@ -2,10 +2,12 @@
 start-up recovery, against real servers (small limits through LOCOMOTION_* settings)."""
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
 import signal
+import sqlite3
 import threading
 import time
 from pathlib import Path
@@ -201,9 +203,6 @@ def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start
         f"/v1/sessions/{session_id}/clips", params={"name": "long"}, content=big, timeout=60)))
     sender.start()
     time.sleep(0.5)  # the 30 MB upload is being analysed (several seconds) when SIGTERM comes
-    statuses = {job_id: client.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()["status"]
-                for job_id in job_ids}
-    job_id = next(job_id for job_id, status in statuses.items() if status == "running")
     sent = time.monotonic()
     server.process.send_signal(signal.SIGTERM)
     server.process.wait(timeout=30)
@@ -214,6 +213,10 @@ def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start
     if uploads[0].status_code == 503:
         assert uploads[0].json()["type"] == "/problems/service-busy" and "stopping" in uploads[0].json()["detail"]
     assert all(state(pid) is None for pid in workers), "a worker outlived the server"
+    # A job that was still running when the server stopped (one may finish during the graceful shutdown).
+    with contextlib.closing(sqlite3.connect(server.data_dir / "locomotion.sqlite3")) as db:
+        job_id = db.execute("SELECT id FROM jobs WHERE status = 'failed' ORDER BY created_at").fetchone()[0]
+    assert job_id in job_ids
     folder = server.data_dir / "sessions" / session_id
     orphans = [folder / "clips" / "c_0123456789abcdef.bvh", folder / "clips" / f"{clip['id']}.tmp-1a2b3c4d",
                folder / "results" / "j_0123456789abcdef.bvh", folder / "results" / f"{job_id}.bvh"]
