@@ -157,22 +157,20 @@ def test_the_address_space_limit_turns_an_allocation_past_it_into_memory_error()
 
 
 def test_orphan_files_are_the_files_no_row_stands_for(tmp_path):
-    store = Store(tmp_path / "db.sqlite3", tmp_path / "sessions")
+    store = Store(Settings.from_env(data_dir=tmp_path, database_url="", storage="files"))
     store.initialise()
     session, _ = store.create_session(3600)
     sid = session["id"]
-    kept = store.clip_path(sid, "c_kept")
-    store.write_file(kept, b"HIERARCHY")
-    with store.transaction() as db:
-        store.insert_clip(db, clip_id="c_kept", session_id=sid, name="kept", origin="upload", size=9, info={},
-                          analysis={})
-        store.insert_job(db, job_id="j_done", session_id=sid, kind="cycle", params={})
-        store.insert_job(db, job_id="j_failed", session_id=sid, kind="cycle", params={})
+    store.blobs.put(store.clip_key(sid, "c_kept"), b"HIERARCHY")
+    kept = store.local_file(store.clip_key(sid, "c_kept"))
+    store.add_clip(10, clip_id="c_kept", session_id=sid, name="kept", origin="upload", size=9, info={}, analysis={})
+    store.add_job(10, job_id="j_done", session_id=sid, kind="cycle", params={})
+    store.add_job(10, job_id="j_failed", session_id=sid, kind="cycle", params={})
     store.finish_job("j_done", "succeeded")
     store.finish_job("j_failed", "failed", "no")
-    for path in (store.result_path(sid, "j_done"), store.result_path(sid, "j_failed"),
-                 store.clip_path(sid, "c_gone"), store.result_path(sid, "j_gone")):
-        store.write_file(path, b"x")
+    for key in (store.result_key(sid, "j_done"), store.result_key(sid, "j_failed"),
+                store.clip_key(sid, "c_gone"), store.result_key(sid, "j_gone")):
+        store.blobs.put(key, b"x")
     temporary = kept.with_suffix(".tmp-0a1b2c3d")
     temporary.write_bytes(b"half")
     orphans = sorted(p.name for p in store.orphan_files())

@@ -1,19 +1,36 @@
-"""Idempotency-Key bookkeeping (service/idempotency.py) on a real SQLite store: replay, reuse, in flight."""
+"""Idempotency-Key bookkeeping (service/idempotency.py) on a real store (SQLite, and PostgreSQL when it is
+there): replay, reuse, in flight."""
 from __future__ import annotations
 
+import secrets
+
 import pytest
+from sqlalchemy import func, select, text, update
 from starlette.responses import Response
 
+from service.config import Settings
+from service.db import idempotency_keys
 from service.idempotency import ABANDONED_SECONDS, fingerprint, idempotent
 from service.problems import ApiError
 from service.store import Store
 
 
-@pytest.fixture()
-def store(tmp_path):
-    store = Store(tmp_path / "db.sqlite3", tmp_path / "sessions")
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store(request, tmp_path):
+    schema = ""
+    if request.param == "sqlite":
+        settings = Settings.from_env(data_dir=tmp_path, database_url="")
+    else:
+        schema = f"locomotion_idempotency_{secrets.token_hex(3)}"
+        settings = Settings.from_env(data_dir=tmp_path, database_url=request.getfixturevalue("services")[0],
+                                     database_schema=schema)
+    store = Store(settings)
     store.initialise()
-    return store
+    yield store
+    if schema:
+        with store.engine.begin() as connection:
+            connection.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
+    store.close()
 
 
 def test_fingerprints_name_what_a_request_means():
@@ -52,7 +69,7 @@ def test_a_failed_request_frees_its_key_and_an_abandoned_claim_is_taken_over(sto
             raise ApiError("not-found", "no clip")
     with idempotent(store, sid, "jobs", "k", "print-2") as slot:  # free again, even for another request
         assert slot.replay is None
-        store.db.execute("UPDATE idempotency_keys SET created_at = created_at - ?", (ABANDONED_SECONDS + 1,))
+        store.run(update(idempotency_keys).values(created_at=idempotency_keys.c.created_at - (ABANDONED_SECONDS + 1)))
         with idempotent(store, sid, "jobs", "k", "print-3") as taken_over:  # the first claim looks abandoned
             assert taken_over.replay is None
 
@@ -62,4 +79,4 @@ def test_keys_go_with_their_session(store):
     with idempotent(store, session["id"], "jobs", "k", "p") as slot:
         slot.keep(Response(b"{}", status_code=202))
     store.delete_session(session["id"])
-    assert store.db.execute("SELECT COUNT(*) FROM idempotency_keys").fetchone()[0] == 0
+    assert store.scalar(select(func.count()).select_from(idempotency_keys)) == 0
