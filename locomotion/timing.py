@@ -147,6 +147,24 @@ def _common_order(a: Sequence[str], b: Sequence[str]) -> list[tuple[int, int]]:
     return pairs
 
 
+TIE_SPREAD = 0.25   # frames between key times that fall on one frame, so the warp's knots stay apart
+
+
+def _ties_ordered(keys: list, other_order: list[str], label_of) -> list:
+    """`keys` (sorted by frame) with each run on one frame in the order its labels have in `other_order`."""
+    rank = {label: k for k, label in enumerate(other_order)}
+    return sorted(keys, key=lambda key: (key.frame, rank.get(label_of(key), len(rank))))
+
+
+def _untied(frames: np.ndarray) -> np.ndarray:
+    """Frames with equal neighbours spread TIE_SPREAD apart (they stay in order and inside their frame)."""
+    out = frames.copy()
+    for k in range(1, out.size):
+        if out[k] <= out[k - 1]:
+            out[k] = out[k - 1] + TIE_SPREAD
+    return out
+
+
 def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:
     """Match the two cycles' key times by label, in order; feet mirrored when the cycles start on different feet.
 
@@ -154,11 +172,17 @@ def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:
     in the other) cannot both be kept by a monotonic time warp: the longest common ordered
     subsequence is kept and the rest reported as dropped.
     """
-    a = [k.label for k in input_cycle.keytimes]
-    b_raw = [k.label for k in source_cycle.keytimes]
-    if not a or not b_raw:
-        raise TransferError("a cycle has no key times")
     mirrored = input_cycle.foot != source_cycle.foot
+    input_keys, source_keys = list(input_cycle.keytimes), list(source_cycle.keytimes)
+    if not input_keys or not source_keys:
+        raise TransferError("a cycle has no key times")
+    named = (lambda key: _mirror(key.label)) if mirrored else (lambda key: key.label)
+    # Key times on one frame (an ES on the other foot's SS: no double support) have no order of their
+    # own: take the other cycle's, so that neither is dropped for it.
+    input_keys = _ties_ordered(input_keys, [named(k) for k in source_keys], lambda key: key.label)
+    source_keys = _ties_ordered(source_keys, [k.label for k in input_keys], named)
+    a = [k.label for k in input_keys]
+    b_raw = [k.label for k in source_keys]
     b = [_mirror(x) for x in b_raw] if mirrored else b_raw
     if a[0].split("_")[0] != b[0].split("_")[0] or a[0] != b[0]:
         raise TransferError(f"key times cannot be matched: the input cycle starts at {a[0]}, the source cycle at "
@@ -171,8 +195,8 @@ def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:
         raise TransferError(f"key times cannot be matched: input order {' '.join(a)} vs source order "
                             f"{' '.join(b)}{' (feet mirrored)' if mirrored else ''} share too few key times in the "
                             "same order")
-    input_frames = np.array([input_cycle.keytimes[i].frame for i, _ in pairs], dtype=float)
-    source_frames = np.array([source_cycle.keytimes[j].frame for _, j in pairs], dtype=float)
+    input_frames = _untied(np.array([input_keys[i].frame for i, _ in pairs], dtype=float))
+    source_frames = _untied(np.array([source_keys[j].frame for _, j in pairs], dtype=float))
     dropped_a = tuple(x for x in a if x not in kept)
     dropped_b = tuple(b_raw[j] for j in range(len(b)) if b[j] not in kept)
     return Correspondence(tuple(a[i] for i, _ in pairs), input_frames, source_frames, mirrored, dropped_a, dropped_b)

@@ -168,11 +168,12 @@ def test_a_transfer_started_from_the_page_finishes_and_its_output_plays(page, sh
     driver.execute_script("""
         document.querySelector('#transfer-form select[name=input]').value = arguments[0];
         document.querySelector('#sources select').value = arguments[1];
-        const slider = document.querySelector('#stretch input[data-phase="MS-ES"]');
+        // SS-MS: every cycle has it (MS-ES goes where a source orders ES against the other foot's SS otherwise)
+        const slider = document.querySelector('#stretch input[data-phase="SS-MS"]');
         slider.value = "1.2"; slider.dispatchEvent(new Event('input'));""", ids["walk_normal_001"], ids["walk_tired_001"])
     request = driver.execute_script("return window.preview.transferRequest()")
     assert request["timing"] == [{"clip": ids["walk_tired_001"], "weight": 1}]
-    assert request["stretch"] == {"MS-ES": 1.2} and request["method"] == "ratio"
+    assert request["stretch"] == {"SS-MS": 1.2} and request["method"] == "ratio"
     driver.find_element("css selector", "#transfer-form button[type=submit]").click()
     wait_for(driver, "const j = window.preview.state.job; return j && j.status === 'succeeded' "
                      "&& window.preview.state.view.kind === 'job'", timeout=120)
