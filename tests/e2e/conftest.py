@@ -1,13 +1,16 @@
 """Fixtures of the end-to-end service tests (servers are real uvicorn processes).
 
-Every test that uses `server` or `start_server` runs in both modes: embedded (SQLite, files, the
-in-process pool) and distributed (PostgreSQL, a Celery queue on Redis, `locomotion worker`
-processes). Distributed tests skip when PostgreSQL or Redis cannot be reached; with
+Every test that uses `server` or `start_server` runs embedded (SQLite, files, the in-process pool);
+the API, job, HTTP, client and short-take tests also run distributed (PostgreSQL, a Celery queue on
+Redis, `locomotion worker` processes), and LOCOMOTION_E2E_ALL_MODES=1 runs every one of them in both
+modes (it takes the suite past 10 minutes on 2 cores: the browser, plot, fuzz and hostile-request
+tests add about 4 minutes distributed, and what they test is above the store and the queue). Distributed tests skip when PostgreSQL or Redis cannot be reached; with
 LOCOMOTION_REQUIRE_SERVICES=1 (as in CI) that is a failure. Each distributed server gets its own
 PostgreSQL schema and Redis key prefix, dropped at the end of the run.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -15,6 +18,21 @@ import pytest
 from service_support import Namespaces, Server, Worker, distributed_env
 
 MODES = ["embedded", "distributed"]
+DISTRIBUTED_MODULES = {"test_service_api", "test_service_jobs", "test_service_http", "test_client",
+                       "test_service_short_takes", "test_service_scale"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Deselect the distributed runs of the modules outside DISTRIBUTED_MODULES (unless all modes are asked)."""
+    if os.environ.get("LOCOMOTION_E2E_ALL_MODES", "").lower() not in ("", "0", "false", "no"):
+        return
+    dropped = [item for item in items
+               if getattr(item, "callspec", None) is not None
+               and item.callspec.params.get("service_mode") == "distributed"
+               and item.module.__name__.rsplit(".", 1)[-1] not in DISTRIBUTED_MODULES]
+    if dropped:
+        config.hook.pytest_deselected(items=dropped)
+        items[:] = [item for item in items if item not in set(dropped)]
 
 
 @pytest.fixture(scope="session")
