@@ -122,19 +122,25 @@ def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, s
         scale = float(row.get("scale") or 1.0)
         axes.set_title(f"{row['child']} (parent {row['parent']})\nshift {shift:+d} frames "
                        f"({shift / max(output_rot.shape[0], 1):+.2f} cycle), scale ×{scale:.2f}", fontsize="medium")
+    return _finished(figure, panels, len(rows), lines, columns, "loop cycle (fraction)",
+                     "Upper-body succession: child joint curves (dot: the child's peak; tick at the bottom: the "
+                     "parent's peak; arrow: parent's peak to child's)")
+
+
+def _finished(figure, panels, used: int, lines: int, columns: int, xlabel: str, title: str):
+    """Common panel styling, the shared axis labels, one legend below and the title."""
+    for axes in panels[:used]:
         axes.set_xlim(0, 1)
         axes.grid(True, color="#e8e8e8", linewidth=0.6)
         axes.tick_params(labelsize="small")
-    for axes in panels[len(rows):]:
+    for axes in panels[used:]:
         axes.set_visible(False)
     figure.supylabel("rotation about the joint's main swing axis, from its mean (degrees)", fontsize="medium")
     for axes in panels[(lines - 1) * columns:]:
-        axes.set_xlabel("loop cycle (fraction)")
+        axes.set_xlabel(xlabel)
     handles, labels = panels[0].get_legend_handles_labels()
     figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize="small")
-    figure.suptitle(fit_title("Upper-body succession: child joint curves (dot: the child's peak; tick at the "
-                              "bottom: the parent's peak; arrow: parent's peak to child's)",
-                              figure.get_figwidth() * figure.dpi))
+    figure.suptitle(fit_title(title, figure.get_figwidth() * figure.dpi))
     return figure
 
 
@@ -186,16 +192,6 @@ def joint_phase_figure(report: dict, clips: dict[str, Motion], names: dict[str, 
         shift, scale = float(row.get("shift_frames") or 0.0), float(row.get("scale") or 1.0)
         why = f"; {row['limited_by']}" if row.get("limited_by") else ""
         axes.set_title(f"{name}: shift {shift:+.1f} frames, scale ×{scale:.2f}{why}", fontsize="medium")
-        axes.set_xlim(0, 1)
-        axes.grid(True, color="#e8e8e8", linewidth=0.6)
-        axes.tick_params(labelsize="small")
-    for axes in panels[len(rows):]:
-        axes.set_visible(False)
-    figure.supylabel("rotation about the joint's main swing axis, from its mean (degrees)", fontsize="medium")
-    for axes in panels[(lines - 1) * columns:]:
-        axes.set_xlabel("loop cycle (fraction, from the cycle foot's SS)")
-    handles, labels = panels[0].get_legend_handles_labels()
-    figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize="small")
-    figure.suptitle(fit_title("Upper-body timing: each joint's curve (dotted lines: the swing phase of input and "
-                              "source; the output takes the source's)", figure.get_figwidth() * figure.dpi))
-    return figure
+    return _finished(figure, panels, len(rows), lines, columns, "loop cycle (fraction, from the cycle foot's SS)",
+                     "Upper-body timing: each joint's curve (dotted lines: the swing phase of input and source; "
+                     "the output takes the source's)")
