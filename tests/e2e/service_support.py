@@ -21,8 +21,34 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-class Worker:
+class _Process:
+    """A child process of a test, stopped with SIGTERM (then SIGKILL after `stop_timeout` s) or kill -9."""
+
+    process: subprocess.Popen | None = None
+    stop_timeout = 15.0
+
+    def alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def stop(self) -> None:
+        if self.alive():
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=self.stop_timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+    def kill9(self) -> None:
+        assert self.process is not None
+        os.kill(self.process.pid, signal.SIGKILL)
+        self.process.wait()
+
+
+class Worker(_Process):
     """`locomotion worker` in a subprocess (distributed mode): runs the jobs of the queue in `env`."""
+
+    stop_timeout = 20.0   # a worker finishes or hands back its job first
 
     def __init__(self, env: dict[str, str], log_path: Path, concurrency: int = 1):
         self.env = {**os.environ, **env}
@@ -43,28 +69,11 @@ class Worker:
         assert self.process is not None
         return self.process.pid
 
-    def alive(self) -> bool:
-        return self.process is not None and self.process.poll() is None
-
-    def stop(self) -> None:
-        if self.alive():
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-
-    def kill9(self) -> None:
-        assert self.process is not None
-        os.kill(self.process.pid, signal.SIGKILL)
-        self.process.wait()
-
     def log(self) -> str:
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
 
 
-class Server:
+class Server(_Process):
     """`python -m service` in a subprocess, with its own data directory and LOCOMOTION_* settings.
 
     In distributed mode (`workers` given) the jobs run in those `locomotion worker` processes."""
@@ -108,22 +117,6 @@ class Server:
             time.sleep(0.1)
         raise RuntimeError(f"server did not come up in {timeout} s:\n{self.log()}")
 
-    def alive(self) -> bool:
-        return self.process is not None and self.process.poll() is None
-
-    def stop(self) -> None:
-        if self.alive():
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-
-    def kill9(self) -> None:
-        assert self.process is not None
-        os.kill(self.process.pid, signal.SIGKILL)
-        self.process.wait()
 
     def close(self) -> None:
         """Stop the API process and its workers."""
