@@ -11,10 +11,11 @@ Every threshold is in leg lengths and seconds.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
-from scipy.ndimage import binary_closing, binary_opening, gaussian_filter1d, gaussian_laplace
-from scipy.signal import savgol_filter
+from scipy.ndimage import binary_closing, binary_opening, convolve1d, gaussian_filter1d, gaussian_laplace
+from scipy.signal import savgol_coeffs, savgol_filter
 
 from .kinematics import Pose, global_pose
 from .rig import SIDES, BodyMeasures, Rig, find_rig, foot_positions, measure_body
@@ -194,8 +195,31 @@ def _velocity_and_smooth(track: np.ndarray, fps: float, params: KeyTimeParams) -
         velocity = np.gradient(track, axis=0) * fps if track.shape[0] > 1 else np.zeros_like(track)
         return velocity, track
     velocity_degree = min(params.velocity_degree, window - 2)
-    velocity = savgol_filter(track, window, velocity_degree, deriv=1, axis=0, mode="interp") * fps
-    return velocity, savgol_filter(track, window, degree, axis=0, mode="interp")
+    return _savgol(track, window, velocity_degree, 1) * fps, _savgol(track, window, degree, 0)
+
+
+@lru_cache(maxsize=64)
+def _savgol_operator(window: int, degree: int, deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """scipy's savgol_filter(mode="interp") as a linear map: its interior kernel and its two edge matrices
+    (window // 2, window), read off the filter's own response to unit impulses."""
+    impulses = savgol_filter(np.eye(window), window, degree, deriv=deriv, axis=0, mode="interp")
+    half = window // 2
+    return savgol_coeffs(window, degree, deriv=deriv), impulses[:half], impulses[window - half:]
+
+
+def _savgol(track: np.ndarray, window: int, degree: int, deriv: int) -> np.ndarray:
+    """savgol_filter(track, window, degree, deriv, axis=0, mode="interp") for track (F, D), F >= window.
+
+    The same numbers (to rounding): scipy fits a polynomial to each edge on every call, which costs
+    more than the filtering itself on the few hundred frames of a loop cycle, and key times filter
+    some hundred tracks per transfer.
+    """
+    kernel, first, last = _savgol_operator(window, degree, deriv)
+    out = convolve1d(track, kernel, axis=0, mode="constant")
+    half = first.shape[0]
+    out[:half] = first @ track[:window]
+    out[track.shape[0] - half:] = last @ track[track.shape[0] - window:]
+    return out
 
 
 def foot_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasures, fps: float,
