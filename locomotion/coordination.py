@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .kinematics import chain_joints, forward_kinematics
+from .kinematics import chain_joints, forward_kinematics, rotation_of_matrices
 from .quality import RANGE_MARGIN_DEG, Hinge, find_hinges, head_range_deg, relative_rotvec, signed_bend
 from .quat import continuous, slerp
 from .succession import UpperBodyResult, joint_curve, mean_rotation, upper_pairs, with_rotations
@@ -317,10 +317,10 @@ def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: "An
     row.update({"range_before_deg": round(current, 3), "allowed_deg": round(allowed, 3)})
     if current <= allowed:
         return row
-    world = continuous(Rotation.from_matrix(pose.rotations[:, head]).as_quat(), axis=0)
+    world = continuous(rotation_of_matrices(pose.rotations[:, head]).as_quat(), axis=0)
     mean = mean_rotation(world)
     steady = Rotation.from_quat(mean) * Rotation.from_rotvec(relative_rotvec(world, mean) * (allowed / current))
-    parent = Rotation.from_matrix(pose.rotations[:, int(skeleton.parents[head])])
+    parent = rotation_of_matrices(pose.rotations[:, int(skeleton.parents[head])])
     rotations[:, head] = continuous((parent.inv() * steady).as_quat(), axis=0)
     changed.add(head)
     row.update({"stabilised": True, "factor": round(allowed / current, 4)})

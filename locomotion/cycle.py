@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from .ik import solve_leg
 from .keytimes import KeyTimeParams, KeyTimes, PartialStance, Stance, foot_signals
-from .kinematics import Pose, end_site_positions, forward_kinematics, global_pose
+from .kinematics import Pose, end_site_positions, forward_kinematics, global_pose, rotation_of_matrices
 from .metrics import planted_speeds, track_planted_speeds
 from .ops import sample_track, smoothstep
 from .quat import continuous, multiply, slerp
@@ -201,7 +201,7 @@ def move_root(rotations: np.ndarray, translations: np.ndarray, joint: int, paren
     global_pos = parent_pos + translations[:, joint] @ parent_rot.T
     moved = transform.apply(global_pos)
     translations[:, joint] = (moved - parent_pos) @ parent_rot
-    conjugated = Rotation.from_matrix(parent_rot.T @ transform.rotation.as_matrix() @ parent_rot)
+    conjugated = rotation_of_matrices(parent_rot.T @ transform.rotation.as_matrix() @ parent_rot)
     rotations[:, joint] = multiply(np.broadcast_to(conjugated.as_quat(), rotations[:, joint].shape),
                                    rotations[:, joint])
     return rotations, translations

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .kinematics import forward_kinematics
+from .kinematics import forward_kinematics, rotation_of_matrices
 from .skeleton import Skeleton
 
 
@@ -23,7 +23,7 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _slerp_matrices(a: np.ndarray, b: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    delta = Rotation.from_matrix(np.swapaxes(a, -1, -2) @ b).as_rotvec()
+    delta = rotation_of_matrices(np.swapaxes(a, -1, -2) @ b).as_rotvec()
     return a @ Rotation.from_rotvec(delta * weight[:, None]).as_matrix()
 
 
@@ -74,6 +74,7 @@ def solve_leg(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarra
     ankle_goal = g_rot[:, ankle] if target_rotation is None else _slerp_matrices(g_rot[:, ankle], target_rotation, weight)
     ankle_parent_new = swing @ bend @ g_rot[:, skeleton.parents[ankle]]
     ankle_local = np.swapaxes(ankle_parent_new, -1, -2) @ ankle_goal
-    for joint, local in ((hip, hip_local), (knee, knee_local), (ankle, ankle_local)):
-        out[frames, joint] = Rotation.from_matrix(local).as_quat()
+    # One conversion for the three joints: per call, scipy's overhead outweighs the few frames' work.
+    local = np.stack([hip_local, knee_local, ankle_local], axis=1)
+    out[frames[:, None], np.array([hip, knee, ankle])] = rotation_of_matrices(local).as_quat()
     return out

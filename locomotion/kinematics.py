@@ -1,9 +1,11 @@
 """Forward kinematics for all frames at once (a loop over joints, never over frames)."""
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .skeleton import Motion, Skeleton
 
@@ -20,6 +22,17 @@ def quat_to_matrix(quaternions: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (x, y, z, w) to (..., 3, 3) rotation matrices."""
     components = np.moveaxis(np.asarray(quaternions, dtype=np.float64), -1, 0)
     return np.moveaxis(_component_matrices(np.ascontiguousarray(components)), (0, 1), (-2, -1))
+
+
+# Since scipy 1.16 from_matrix checks each matrix (determinant, Gram matrix) and orthogonalises what is not,
+# several times the cost of the conversion; scipy's own `assume_valid` skips that where it exists.
+_VALID = {"assume_valid": True} if "assume_valid" in inspect.signature(Rotation.from_matrix).parameters else {}
+
+
+def rotation_of_matrices(matrices: np.ndarray) -> Rotation:
+    """Rotation.from_matrix of (..., 3, 3) matrices that are rotations to rounding (products of rotation
+    matrices, as kinematics makes them), without the checks meant for arbitrary matrices."""
+    return Rotation.from_matrix(matrices, **_VALID)
 
 
 def _component_matrices(q: np.ndarray) -> np.ndarray:

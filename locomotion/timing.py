@@ -521,9 +521,12 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
 
 def _detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
     """Key times detected on three copies of a loop cycle, label -> frames relative to the middle copy."""
-    tripled = repeat(cycle, 3)
     # The copies' pose follows from the cycle's own by the ground transform: one cycle of kinematics, not three.
     pose = repeated_pose(cycle, global_pose(cycle.motion), 3)
+    # Detection reads that pose; of the motion it needs only the skeleton, frame rate, length and the toes'
+    # local offsets, which all copies share: tiled channels stand in for repeat(cycle, 3), whose Euler
+    # round trip of the root-motion joint cost a third of the detection.
+    tripled = cycle.motion.with_channels(np.tile(cycle.motion.channels, (3, 1)))
     keytimes = detect_keytimes(tripled, rig, body, pose=pose)
     events: dict[str, list[int]] = {}
     for s in keytimes.stances:
