@@ -274,7 +274,7 @@ def _planted_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasure
     return heights, speeds, planted, contact
 
 
-def _median(values: np.ndarray) -> np.ndarray:
+def median_rows(values: np.ndarray) -> np.ndarray:
     """np.median over axis 0 of finite values (the same numbers: the middle one, or the mean of the middle
     two), without its per-call overhead, which dominates on the short runs here."""
     ordered = np.sort(values, axis=0)
@@ -302,13 +302,13 @@ def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, fps: fl
         offset = max(run_start - margin, 0)
         stretch = track[offset:min(run_stop + margin, track.shape[0])]
         start, stop = run_start - offset, run_stop - offset
-        spot = _median(stretch[start:stop])
+        spot = median_rows(stretch[start:stop])
         distance = np.linalg.norm(stretch - spot, axis=1) / leg_length
         if sigma >= 0.5:
             distance = gaussian_filter1d(distance, sigma, mode="nearest")
         resting = distance[start:stop]
-        floor = float(_median(resting))
-        spread = 1.4826 * float(_median(np.abs(resting - floor)))
+        floor = float(median_rows(resting))
+        spread = 1.4826 * float(median_rows(np.abs(resting - floor)))
         tolerance = max(params.spot_distance, floor + params.spot_noise * spread)
         near = distance < tolerance
         first, last = start, stop - 1
@@ -431,13 +431,13 @@ def _landed_before(partial: PartialStance, tracks: tuple[np.ndarray, np.ndarray]
         if inside.size == 0 or before.size == 0:
             continue
         start, stop = before[-1]
-        spot = _median(track[start:stop])
+        spot = median_rows(track[start:stop])
         resting = np.linalg.norm(track[start:stop] - spot, axis=1) / leg_length
-        floor = float(_median(resting))
-        spread = 1.4826 * float(_median(np.abs(resting - floor)))
+        floor = float(median_rows(resting))
+        spread = 1.4826 * float(median_rows(np.abs(resting - floor)))
         tolerance = max(params.spot_distance, floor + params.spot_noise * spread)
         landed = int(inside[0, 0])
-        final = _median(track[landed:])
+        final = median_rows(track[landed:])
         distance = np.linalg.norm(track - final, axis=1) / leg_length
         sigma = params.spot_smoothing * fps
         if sigma >= 0.5:   # smoothed as the at-spot test smooths it

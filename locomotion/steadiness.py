@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .keytimes import KeyTimes, Stance
+from .keytimes import KeyTimes, Stance, median_rows
 from .kinematics import Pose
 from .rig import SIDES, BodyMeasures, Rig
 from .skeleton import Skeleton
@@ -137,7 +137,10 @@ def stance_features(keytimes: KeyTimes, skeleton: Skeleton, pose: Pose, rig: Rig
 
 
 def _alike(features: dict, feet: np.ndarray, members: np.ndarray, fps: float, params: SteadyParams) -> np.ndarray:
-    """(len(members),) whether each member stance is alike the medians of the members (per foot where it matters)."""
+    """(len(members),) whether each member stance is alike the medians of the members (per foot where it matters).
+
+    Called for every run the search grows, so medians are taken by median_rows (np.median's numbers without
+    its per-call overhead)."""
     ok = np.ones(members.size, dtype=bool)
     for side in SIDES:
         mine = members[feet[members] == side]
@@ -148,22 +151,22 @@ def _alike(features: dict, feet: np.ndarray, members: np.ndarray, fps: float, pa
             values = features[key][mine]
             known = np.isfinite(values)
             if known.sum() >= 2:
-                median = np.median(values[known])
+                median = median_rows(values[known])
                 bad = known & (np.abs(values - median) > params.duration * median + params.duration_frames / fps)
                 ok[np.flatnonzero(mask)[bad]] = False
         values = features["step"][mine]
         known = np.isfinite(values)
         if known.sum() >= 2:
-            median = np.median(values[known])
+            median = median_rows(values[known])
             ok[np.flatnonzero(mask)[known & (np.abs(values - median) > params.step * median)]] = False
         posture = features["posture"][mine]
-        typical = np.median(posture, axis=0)
+        typical = median_rows(posture)
         spread = np.linalg.norm((posture - typical).reshape(mine.size, -1, 3), axis=2).mean(axis=1)
         ok[np.flatnonzero(mask)[spread > params.posture]] = False
     turns = features["turn"][members]
     known = np.isfinite(turns)
     if known.sum() >= 2:
-        median = np.median(turns[known])
+        median = median_rows(turns[known])
         ok[known & (np.abs(turns - median) > params.heading)] = False
     return ok
 
