@@ -11,6 +11,7 @@ The cycle comes from the most regular run of steady stances (steadiness.assess).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Sequence
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -208,24 +209,41 @@ def move_root(rotations: np.ndarray, translations: np.ndarray, joint: int, paren
 
 
 def dtw_path(cost: np.ndarray) -> tuple[np.ndarray, float]:
-    """Dynamic time warping over an (A, B) cost matrix: for each row, the mean matched column; mean path cost.
+    """Dynamic time warping over an (A, B) cost matrix: for each row, the mean matched column; mean path cost."""
+    return dtw_paths([cost])[0]
 
-    The accumulated cost is filled one anti-diagonal at a time, so the Python loop runs A + B times.
+
+def dtw_paths(costs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, float]]:
+    """dtw_path of several cost matrices at once.
+
+    The accumulated costs are filled one anti-diagonal at a time for all matrices together (each padded
+    with inf to the largest, which leaves its own cells as they are), so the Python loop runs A + B times
+    for all of a clip's candidate cycles, not for each: its per-step overhead is what DTW costs here.
     """
-    rows, cols = cost.shape
-    # Skewed layout: skew[d, i] is total[i, d - i], so each anti-diagonal and both of its predecessors
+    rows = max(cost.shape[0] for cost in costs)
+    cols = max(cost.shape[1] for cost in costs)
+    padded = np.full((len(costs), rows, cols), np.inf)
+    for k, cost in enumerate(costs):
+        padded[k, :cost.shape[0], :cost.shape[1]] = cost
+    # Skewed layout: skew[:, d, i] is total[i, d - i], so each anti-diagonal and both of its predecessors
     # are contiguous slices (no fancy indexing in the loop).
-    skew = np.full((rows + cols + 1, rows + 1), np.inf)
-    skew[0, 0] = 0.0
-    flat = cost.ravel()
+    skew = np.full((len(costs), rows + cols + 1, rows + 1), np.inf)
+    skew[:, 0, 0] = 0.0
+    flat = padded.reshape(len(costs), -1)
     for diagonal in range(2, rows + cols + 1):
         lo, hi = max(1, diagonal - cols), min(rows, diagonal - 1)
         # cost[i - 1, j - 1] with j = diagonal - i, for i = lo..hi: a strided slice of the flat matrix.
         first = (lo - 1) * cols + (diagonal - lo - 1)
-        local = flat[first:first + (hi - lo) * (cols - 1) + 1:cols - 1] if hi > lo else flat[first:first + 1]
-        best = np.minimum(np.minimum(skew[diagonal - 2, lo - 1:hi], skew[diagonal - 1, lo - 1:hi]),
-                          skew[diagonal - 1, lo:hi + 1])
-        skew[diagonal, lo:hi + 1] = local + best
+        local = flat[:, first:first + (hi - lo) * (cols - 1) + 1:cols - 1] if hi > lo else flat[:, first:first + 1]
+        best = np.minimum(np.minimum(skew[:, diagonal - 2, lo - 1:hi], skew[:, diagonal - 1, lo - 1:hi]),
+                          skew[:, diagonal - 1, lo:hi + 1])
+        skew[:, diagonal, lo:hi + 1] = local + best
+    return [_walk_back(skew[k, :cost.shape[0] + cost.shape[1] + 1, :cost.shape[0] + 1], *cost.shape)
+            for k, cost in enumerate(costs)]
+
+
+def _walk_back(skew: np.ndarray, rows: int, cols: int) -> tuple[np.ndarray, float]:
+    """The optimal path through a skewed accumulated-cost table: mean matched column per row, mean cost."""
     table = skew.tolist()  # the walk back is scalar work: plain floats are several times faster
     i, j = rows, cols
     matched: list[list[int]] = [[] for _ in range(rows)]
@@ -243,7 +261,7 @@ def dtw_path(cost: np.ndarray) -> tuple[np.ndarray, float]:
             j -= 1
     # Column indices are small integers: their float sum is exact, so this equals np.mean.
     mapping = np.array([sum(m) / len(m) if m else 0.0 for m in matched])
-    return mapping, float(skew[rows + cols, rows] / max(steps, 1))
+    return mapping, float(table[rows + cols][rows] / max(steps, 1))
 
 
 def _events(stances: list[Stance], start: int, end: int, partial: list[PartialStance] = ()) -> list[KeyTime]:
@@ -500,13 +518,11 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
     clip_skate = max(float(speeds[planted].mean()) if planted.any() else 0.0, 1e-9)
     periods = np.array([c.period for c in candidates], dtype=float)
     typical = float(np.median(periods))
+    windows = [c.window(keytimes.frames) for c in candidates]
+    costs = [np.sqrt(cdist(relative[c.first.ss:c.first.ss + window], relative[c.second.ss:c.second.ss + window],
+                           "sqeuclidean") / relative.shape[1] * 3) for c, window in zip(candidates, windows)]
     scored = []
-    for c, period in zip(candidates, periods):
-        window = c.window(keytimes.frames)
-        a = relative[c.first.ss:c.first.ss + window]
-        b = relative[c.second.ss:c.second.ss + window]
-        cost = np.sqrt(cdist(a, b, "sqeuclidean") / relative.shape[1] * 3)
-        mapping, path_cost = dtw_path(cost)
+    for c, period, window, (mapping, path_cost) in zip(candidates, periods, windows, dtw_paths(costs)):
         events = _events(keytimes.stances, c.first.ss, c.second.ss, keytimes.partial)
         missing = 6 - len(events)
         score = path_cost / body.leg_length + abs(period - typical) / typical + 0.5 * max(missing, 0)
