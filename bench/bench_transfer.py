@@ -5,7 +5,9 @@
 1. Speed (target < 200 ms on one core): both analyses (rig, body, key times, loop cycle), global
    and upper-body transfer and writing BVH text, for two 10-second 120 fps clips: a synthetic pair
    and a pair of shared clips resampled to 120 fps (cut or looped to 10 s). Best and median of
-   several runs, without and with measuring the output's key times (the report's output_phases).
+   several runs, without and with measuring the output (the report's output key times and quality
+   block; measure=True is what the CLI and the service's jobs run), wall clock and CPU time (on a
+   shared machine the wall clock also counts other jobs' work), with the load average.
 2. All ordered pairs of shared walks: failures (with their messages), time per pair, key-time
    errors on the output (frames at 30 fps, against Eq. (1)'s targets), foot skate of the output
    over the input cycle's, and how many key times had to be dropped because the two cycles order
@@ -50,14 +52,17 @@ def ten_seconds(motion, fps=120.0):
     return sample(motion, index.astype(float))
 
 
-def time_pair(a, b, repeats: int, measure: bool) -> list[float]:
-    times = []
+def time_pair(a, b, repeats: int, measure: bool) -> tuple[list[float], list[float]]:
+    """Wall-clock and CPU seconds of `repeats` transfers (after one warm-up run)."""
+    transfer(a, [(b, 1.0)], measure=measure)
+    times, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         output, _ = transfer(a, [(b, 1.0)], measure=measure)
         write_bvh(output)
         times.append(time.perf_counter() - start)
-    return times
+        cpu.append(time.process_time() - start_cpu)
+    return times, cpu
 
 
 def speed(repeats: int) -> None:
@@ -70,10 +75,11 @@ def speed(repeats: int) -> None:
         a = a.with_channels(a.channels[:1200])
         b = b.with_channels(b.channels[:1200])
         for measure in (False, True):
-            times = np.array(time_pair(a, b, repeats, measure)) * 1000
+            times, cpu = (np.array(values) * 1000 for values in time_pair(a, b, repeats, measure))
             print(f"{label}: {a.frame_count} + {b.frame_count} frames, measure={measure}: "
                   f"best {times.min():.0f} ms, median {np.median(times):.0f} ms "
-                  f"({'meets' if times.min() < 200 else 'misses'} the 200 ms target)")
+                  f"({'meets' if np.median(times) < 200 else 'misses'} the 200 ms target); "
+                  f"CPU best {cpu.min():.0f} ms, median {np.median(cpu):.0f} ms; load average {os.getloadavg()[0]:.1f}")
 
 
 def all_pairs() -> None:

@@ -21,7 +21,7 @@ from . import analysis
 from .analysis import Analysis
 from .cycle import Cycle, KeyTime, move_root, parent_transform, repeat, repeated_pose
 from .keytimes import detect_keytimes
-from .kinematics import Pose, global_pose
+from .kinematics import Pose, forward_kinematics, global_pose
 from .ops import sample_track
 from .quat import continuous
 from .rig import SIDES, BodyMeasures, Rig, RigError
@@ -521,8 +521,11 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
 
 def _detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
     """Key times detected on three copies of a loop cycle, label -> frames relative to the middle copy."""
-    # The copies' pose follows from the cycle's own by the ground transform: one cycle of kinematics, not three.
-    pose = repeated_pose(cycle, global_pose(cycle.motion), 3)
+    # The copies' pose follows from the cycle's own by the ground transform: one cycle of kinematics, not three,
+    # and of the feet alone (detection reads ankles and toes; the other joints stay NaN).
+    motion = cycle.motion
+    feet = [rig[f"{side}_{role}"] for side in SIDES for role in ("ankle", "toe") if rig[f"{side}_{role}"] is not None]
+    pose = repeated_pose(cycle, forward_kinematics(motion.skeleton, motion.rotations, motion.translations, feet), 3)
     # Detection reads that pose; of the motion it needs only the skeleton, frame rate, length and the toes'
     # local offsets, which all copies share: tiled channels stand in for repeat(cycle, 3), whose Euler
     # round trip of the root-motion joint cost a third of the detection.
