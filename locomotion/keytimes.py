@@ -180,11 +180,12 @@ def _runs(flags: np.ndarray) -> np.ndarray:
 
 
 def _clean(flags: np.ndarray, frames: int) -> np.ndarray:
+    """Flags (F,) or (F, C) (each column on its own) without gaps or blips shorter than `frames`."""
     if frames < 2:
         return flags
-    structure = np.ones(frames, dtype=bool)
+    structure = np.ones((frames,) + (1,) * (flags.ndim - 1), dtype=bool)
     # Closing fills short gaps, opening removes short blips; pad so clip edges are not eroded.
-    padded = np.pad(flags, frames, mode="edge")
+    padded = np.concatenate([np.repeat(flags[:1], frames, axis=0), flags, np.repeat(flags[-1:], frames, axis=0)])
     padded = binary_opening(binary_closing(padded, structure), structure)
     return padded[frames:-frames]
 
@@ -248,8 +249,8 @@ def _planted_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasure
         velocity, smooth = _velocity_and_smooth(track, fps, params)
         speed = np.linalg.norm(velocity, axis=1) / body.leg_length
         height = body.height(smooth)
-        height = (height - np.percentile(height, 5)) / body.leg_length
-        fast.append(float(np.percentile(speed, 95)))
+        height = (height - percentile(height, 5)) / body.leg_length
+        fast.append(percentile(speed, 95))
         threshold = max(params.speed, params.relative_speed * fast[-1])
         low_and_slow = (speed < threshold) & (height < params.height)
         if params.acceleration > 0:
@@ -270,8 +271,27 @@ def _planted_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasure
             local = heights[k][start:stop]
             fine = (local - local.min() < params.planted_height) & (speeds[k][start:stop] < fine_speed[k])
             planted[k][start:stop] = fine
-    planted = [_clean(p, min_run) & contact for p in planted]
+    cleaned = _clean(np.stack(planted, axis=1), min_run) & contact[:, None]   # both joints in one pass
+    planted = [cleaned[:, 0], cleaned[:, 1]]
     return heights, speeds, planted, contact
+
+
+def percentile(values: np.ndarray, q: float) -> float:
+    """np.percentile(values, q) of a 1-D finite array: the same number (numpy's linear method, step by step)
+    without its per-call overhead, several times the work on the few hundred frames of a loop cycle."""
+    count = values.size
+    quantile = q / 100
+    virtual = (count - 1) * quantile   # numpy's virtual index for the linear method
+    if virtual >= count - 1:
+        return float(values.max())
+    if virtual < 0:
+        return float(values.min())
+    low = int(np.floor(virtual))
+    ordered = np.partition(values, [low, low + 1])
+    below, above = ordered[low], ordered[low + 1]
+    gamma = virtual - low
+    difference = above - below
+    return float(above - difference * (1 - gamma) if gamma >= 0.5 else below + difference * gamma)
 
 
 def median_rows(values: np.ndarray) -> np.ndarray:
@@ -567,8 +587,7 @@ def _only_shuffles(signals: dict, tracks, body: BodyMeasures, params: KeyTimePar
     for side in SIDES:
         ankle = body.horizontal(tracks[side][0])
         travel = float(np.ptp(ankle, axis=0).max()) / body.leg_length
-        lift = max(float(np.percentile(signals[side].ankle_height, 98)),
-                   float(np.percentile(signals[side].toe_height, 98)))
+        lift = max(percentile(signals[side].ankle_height, 98), percentile(signals[side].toe_height, 98))
         if travel >= params.min_swing_travel or lift >= params.min_swing_lift:
             return False
     return True

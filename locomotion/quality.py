@@ -114,9 +114,10 @@ def make_reference(input_cycle: Cycle, input_rig: Rig, source_cycles: list[Cycle
 
 def _looped_pose(cycle: Cycle) -> Pose:
     """Global pose of the cycle plus its wrap frame (N + 1 frames)."""
-    pose = repeated_pose(cycle, global_pose(cycle.motion), 2)
-    n = cycle.frames + 1
-    return Pose(pose.positions[:n], pose.rotations[:n])
+    pose = global_pose(cycle.motion)
+    # The wrap frame is frame 0 of the second copy: move that one frame, not a whole copy.
+    wrap = repeated_pose(cycle, Pose(pose.positions[:1], pose.rotations[:1]), 2)
+    return Pose(np.concatenate([pose.positions, wrap.positions[1:]]), np.concatenate([pose.rotations, wrap.rotations[1:]]))
 
 
 def frame_change_ratio(pose: Pose, pelvis: int) -> float:
