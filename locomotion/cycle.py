@@ -18,7 +18,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.distance import cdist
 from scipy.spatial.transform import Rotation
 
-from .ik import solve_leg
+from .ik import Leg, solve_legs
 from .keytimes import KeyTimeParams, KeyTimes, PartialStance, Stance, foot_signals
 from .kinematics import Pose, end_site_positions, forward_kinematics, global_pose, rotation_of_matrices
 from .metrics import planted_speeds, track_planted_speeds
@@ -657,13 +657,14 @@ def _lock_blended_feet(motion: Motion, pose: Pose, rig: Rig, signals: dict, rota
     frames = np.arange(start, start + rotations.shape[0])
     ramp_in = max(2, int(round(params.min_run * motion.fps)) + 1)
     ramp = np.clip(np.arange(frames.size) / ramp_in, 0.0, 1.0) * (np.arange(frames.size) < window)
+    legs = []
     for side in SIDES:
         contact = (signals[side].ankle_planted | signals[side].toe_planted)[frames].astype(float)
         weight = np.minimum(gaussian_filter1d(contact, max(1.0, 0.02 * motion.fps)), contact) * ramp
         ankle = rig[f"{side}_ankle"]
-        rotations = solve_leg(motion.skeleton, rotations, translations, rig[f"{side}_hip"], rig[f"{side}_knee"],
-                              ankle, pose.positions[frames, ankle], weight, pose.rotations[frames, ankle])
-    return rotations
+        legs.append(Leg(rig[f"{side}_hip"], rig[f"{side}_knee"], ankle, pose.positions[frames, ankle], weight,
+                        pose.rotations[frames, ankle]))
+    return solve_legs(motion.skeleton, rotations, translations, legs)
 
 
 def repeat(cycle: Cycle, count: int) -> Motion:

@@ -1,6 +1,9 @@
 """Analytic two-bone IK on hip-knee-ankle, vectorised over frames, for foot locking."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Sequence
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -35,21 +38,69 @@ def solve_leg(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarra
     the target, and the ankle keeps its global orientation (or turns toward
     `target_rotation` (F, 3, 3) by the same weight) so the foot stays level.
     """
-    weight = np.clip(np.asarray(weight, dtype=np.float64), 0.0, 1.0)
-    active = weight > 0
+    return solve_legs(skeleton, rotations, translations, [Leg(hip, knee, ankle, target, weight, target_rotation)])
+
+
+@dataclass(frozen=True)
+class Leg:
+    """One solve_leg request: the chain's joints, the ankle target (F, 3), weights (F,), optional orientations."""
+
+    hip: int
+    knee: int
+    ankle: int
+    target: np.ndarray
+    weight: np.ndarray
+    target_rotation: np.ndarray | None = None
+
+
+def solve_legs(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray, legs: Sequence[Leg]) -> np.ndarray:
+    """solve_leg for several legs with disjoint chains (left and right) in one pass: the same rotations as one
+    call per leg, since neither leg's chain holds the other's joints, with the per-call overhead paid once."""
     out = np.array(rotations, copy=True)
-    if not active.any():
+    weights = [np.clip(np.asarray(leg.weight, dtype=np.float64), 0.0, 1.0) for leg in legs]
+    chosen = [(leg, w, np.flatnonzero(w > 0)) for leg, w in zip(legs, weights)]
+    chosen = [(leg, w, frames) for leg, w, frames in chosen if frames.size]
+    if not chosen:
         return out
-    # Every step is per frame: work on the frames that move only, and on the leg's chain only.
-    frames = np.flatnonzero(active)
-    pose = forward_kinematics(skeleton, np.asarray(rotations)[frames], np.asarray(translations)[frames],
-                              joints=[hip, knee, ankle])
-    g_rot, g_pos = pose.rotations, pose.positions
-    weight = weight[frames]
-    target = np.asarray(target)[frames]
-    if target_rotation is not None:
-        target_rotation = np.asarray(target_rotation)[frames]
-    hip_pos, knee_pos, ankle_pos = g_pos[:, hip], g_pos[:, knee], g_pos[:, ankle]
+    if any((leg.target_rotation is None) != (chosen[0][0].target_rotation is None) for leg, _, _ in chosen):
+        raise ValueError("give target rotations for every leg or for none")
+    # Every step is per frame: work on the frames that move only, and on the legs' chains only; the legs'
+    # frames are stacked into one batch.
+    union = np.unique(np.concatenate([frames for _, _, frames in chosen]))
+    pose = forward_kinematics(skeleton, np.asarray(rotations)[union], np.asarray(translations)[union],
+                              joints=[j for leg, _, _ in chosen for j in (leg.hip, leg.knee, leg.ankle)])
+    rows = [np.searchsorted(union, frames) for _, _, frames in chosen]
+
+    def stacked(select) -> np.ndarray:
+        return np.concatenate([select(leg, row) for (leg, _, _), row in zip(chosen, rows)])
+
+    g_pos = {role: stacked(lambda leg, row: pose.positions[row, getattr(leg, role)]) for role in ("hip", "knee", "ankle")}
+    g_rot = {role: stacked(lambda leg, row: pose.rotations[row, getattr(leg, role)]) for role in ("hip", "knee", "ankle")}
+    parent_rot = {role: stacked(lambda leg, row: _parent_rotation(skeleton, pose.rotations, row, getattr(leg, role)))
+                  for role in ("hip", "knee", "ankle")}
+    weight = np.concatenate([w[frames] for _, w, frames in chosen])
+    target = np.concatenate([np.asarray(leg.target)[frames] for leg, _, frames in chosen])
+    target_rotation = (None if chosen[0][0].target_rotation is None else
+                       np.concatenate([np.asarray(leg.target_rotation)[frames] for leg, _, frames in chosen]))
+    local = _leg_locals(g_pos["hip"], g_pos["knee"], g_pos["ankle"], g_rot, parent_rot, target, weight,
+                        target_rotation)
+    quaternions = rotation_of_matrices(local).as_quat()   # one conversion for every joint of every leg
+    offset = 0
+    for leg, _, frames in chosen:
+        out[frames[:, None], np.array([leg.hip, leg.knee, leg.ankle])] = quaternions[offset:offset + frames.size]
+        offset += frames.size
+    return out
+
+
+def _parent_rotation(skeleton: Skeleton, rotations: np.ndarray, rows: np.ndarray, joint: int) -> np.ndarray:
+    """(R, 3, 3) global rotation of the joint's parent on the given rows of (F, J, 3, 3) (identity for a root)."""
+    parent = skeleton.parents[joint]
+    return rotations[rows, parent] if parent >= 0 else np.broadcast_to(np.eye(3), (rows.size, 3, 3))
+
+
+def _leg_locals(hip_pos: np.ndarray, knee_pos: np.ndarray, ankle_pos: np.ndarray, g_rot: dict, parent_rot: dict,
+                target: np.ndarray, weight: np.ndarray, target_rotation: np.ndarray | None) -> np.ndarray:
+    """(F, 3, 3, 3) new local rotation matrices of hip, knee and ankle, per frame (the law of cosines step)."""
     goal = ankle_pos + (target - ankle_pos) * weight[:, None]
     thigh = np.linalg.norm(knee_pos - hip_pos, axis=-1)
     shin = np.linalg.norm(ankle_pos - knee_pos, axis=-1)
@@ -61,20 +112,14 @@ def solve_leg(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarra
     bend_axis = np.cross(upper, lower)
     straight = np.linalg.norm(bend_axis, axis=-1) < 1e-6 * thigh * shin
     # A straight leg has no bend plane: bend about the knee's own first local axis.
-    bend_axis[straight] = g_rot[straight, knee][:, :, 0]
+    bend_axis[straight] = g_rot["knee"][straight][:, :, 0]
     bend = Rotation.from_rotvec(_normalise(bend_axis) * (current - wanted)[:, None]).as_matrix()
     new_ankle = knee_pos + np.einsum("fij,fj->fi", bend, lower)
     swing = _rotation_between(new_ankle - hip_pos, goal - hip_pos)
 
-    hip_parent = skeleton.parents[hip]
-    parent_rot = g_rot[:, hip_parent] if hip_parent >= 0 else np.broadcast_to(np.eye(3), g_rot[:, hip].shape)
-    hip_local = np.swapaxes(parent_rot, -1, -2) @ swing @ g_rot[:, hip]
-    knee_parent_rot = g_rot[:, skeleton.parents[knee]]
-    knee_local = np.swapaxes(knee_parent_rot, -1, -2) @ bend @ g_rot[:, knee]
-    ankle_goal = g_rot[:, ankle] if target_rotation is None else _slerp_matrices(g_rot[:, ankle], target_rotation, weight)
-    ankle_parent_new = swing @ bend @ g_rot[:, skeleton.parents[ankle]]
+    hip_local = np.swapaxes(parent_rot["hip"], -1, -2) @ swing @ g_rot["hip"]
+    knee_local = np.swapaxes(parent_rot["knee"], -1, -2) @ bend @ g_rot["knee"]
+    ankle_goal = g_rot["ankle"] if target_rotation is None else _slerp_matrices(g_rot["ankle"], target_rotation, weight)
+    ankle_parent_new = swing @ bend @ parent_rot["ankle"]
     ankle_local = np.swapaxes(ankle_parent_new, -1, -2) @ ankle_goal
-    # One conversion for the three joints: per call, scipy's overhead outweighs the few frames' work.
-    local = np.stack([hip_local, knee_local, ankle_local], axis=1)
-    out[frames[:, None], np.array([hip, knee, ankle])] = rotation_of_matrices(local).as_quat()
-    return out
+    return np.stack([hip_local, knee_local, ankle_local], axis=1)

@@ -478,7 +478,7 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
     the detector count frames as planted that still move: both raise foot skate per second.
     Contacts are found on three copies of the loop so that a stance over the seam is one contact.
     """
-    from .ik import solve_leg
+    from .ik import Leg, solve_legs
     from .keytimes import KeyTimeParams, planted_flags
     from .rig import foot_positions
 
@@ -496,6 +496,7 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
     translations = np.array(motion.translations)
     largest = 0.0
     locked_frames = 0
+    requests = []
     for side in SIDES:
         # Three copies laid end to end, from the ground transform alone (no second forward kinematics).
         ankle, toe = foot_positions(motion, pose, rig, side)
@@ -511,9 +512,9 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
             continue
         largest = max(largest, float(size.max()) / body.leg_length)
         locked_frames += int(active.sum())
-        ankle_joint = rig[f"{side}_ankle"]
-        rotations = solve_leg(motion.skeleton, rotations, translations, rig[f"{side}_hip"], rig[f"{side}_knee"],
-                              ankle_joint, ankle + shifts, active.astype(float))
+        requests.append(Leg(rig[f"{side}_hip"], rig[f"{side}_knee"], rig[f"{side}_ankle"], ankle + shifts,
+                            active.astype(float)))
+    rotations = solve_legs(motion.skeleton, rotations, translations, requests)   # both legs in one pass
     legs = sorted({rig[f"{side}_{role}"] for side in SIDES for role in ("hip", "knee", "ankle")})
     locked = with_rotations(motion, legs, rotations) if locked_frames else motion
     return locked, {"largest_correction": round(largest, 6), "frames": locked_frames}
