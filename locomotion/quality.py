@@ -48,15 +48,16 @@ class Reference:
 
 
 def relative_rotvec(quaternions: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """(N, 3) rotation vectors of (N, 4) rotations relative to the (4,) rotation `mean`."""
+    """(N, ..., 3) rotation vectors of (N, ..., 4) rotations relative to the rotation(s) `mean` ((4,), or (..., 4)
+    one per column: several joints at once)."""
     conjugate = np.asarray(mean) * np.array([-1.0, -1.0, -1.0, 1.0])
     relative = multiply(np.broadcast_to(conjugate, quaternions.shape), quaternions)
-    relative = relative * np.where(relative[:, 3:] < 0, -1.0, 1.0)
-    sine = np.linalg.norm(relative[:, :3], axis=1)
-    angle = 2.0 * np.arctan2(sine, relative[:, 3])
+    relative = relative * np.where(relative[..., 3:] < 0, -1.0, 1.0)
+    sine = np.linalg.norm(relative[..., :3], axis=-1)
+    angle = 2.0 * np.arctan2(sine, relative[..., 3])
     # angle / sin(angle / 2) -> 2 as the rotation vanishes
     factor = np.where(sine > 1e-12, angle / np.maximum(sine, 1e-12), 2.0)
-    return relative[:, :3] * factor[:, None]
+    return relative[..., :3] * factor[..., None]
 
 
 def _hinge_chain(rig: Rig, side: str) -> list[tuple[str, str, str]]:
@@ -100,15 +101,14 @@ def make_reference(input_cycle: Cycle, input_rig: Rig, source_cycles: list[Cycle
     skeleton = input_cycle.motion.skeleton
     joints = sorted({c for _, c in upper_pairs(input_rig, skeleton.parents)})
     rotations = continuous(np.array(input_cycle.motion.rotations), axis=0)
-    means, ranges = {}, {}
     others = [continuous(np.array(c.motion.rotations), axis=0) for c in source_cycles
               if c.motion.skeleton.same_layout(skeleton)]
-    for joint in joints:
-        mean = mean_rotation(rotations[:, joint])
-        vectors = [relative_rotvec(rotations[:, joint], mean)] + [relative_rotvec(o[:, joint], mean) for o in others]
-        stacked = np.concatenate(vectors)
-        means[joint] = mean
-        ranges[joint] = (stacked.min(axis=0), stacked.max(axis=0))
+    means = {joint: mean_rotation(rotations[:, joint]) for joint in joints}
+    # Every joint at once: relative_rotvec is the same arithmetic per rotation, so the same numbers.
+    mean_rows = np.array([means[joint] for joint in joints]).reshape(len(joints), 4)
+    stacked = np.concatenate([relative_rotvec(r[:, joints], mean_rows) for r in [rotations] + others])
+    low, high = stacked.min(axis=0), stacked.max(axis=0)
+    ranges = {joint: (low[k], high[k]) for k, joint in enumerate(joints)}
     return Reference(find_hinges(input_cycle.motion, input_rig), means, ranges)
 
 
@@ -171,15 +171,16 @@ def range_violations(motion, reference: Reference) -> dict:
     """Upper-body joint axes that leave the reference range by more than the margin: count and worst excess."""
     rotations = continuous(np.array(motion.rotations), axis=0)
     margin = np.radians(RANGE_MARGIN_DEG)
-    count, worst = 0, 0.0
-    for joint, (lo, hi) in reference.ranges.items():
-        vectors = relative_rotvec(rotations[:, joint], reference.means[joint])
-        excess = np.maximum(np.maximum(lo - vectors.min(axis=0), vectors.max(axis=0) - hi), 0.0)
-        bad = excess > margin
-        count += int(bad.sum())
-        if bad.any():
-            worst = max(worst, float(np.degrees(excess.max() - margin)))
-    return {"count": count, "worst_deg": round(worst, 3)}
+    joints = list(reference.ranges)
+    if not joints:
+        return {"count": 0, "worst_deg": 0.0}
+    vectors = relative_rotvec(rotations[:, joints], np.array([reference.means[joint] for joint in joints]))
+    low = np.array([reference.ranges[joint][0] for joint in joints])
+    high = np.array([reference.ranges[joint][1] for joint in joints])
+    excess = np.maximum(np.maximum(low - vectors.min(axis=0), vectors.max(axis=0) - high), 0.0)   # (K, 3)
+    bad = excess > margin
+    worst = float(np.degrees(excess[bad.any(axis=1)].max(axis=1) - margin).max()) if bad.any() else 0.0
+    return {"count": int(bad.sum()), "worst_deg": round(max(worst, 0.0), 3)}
 
 
 def hinge_violations(motion, hinges: tuple[Hinge, ...]) -> dict:
