@@ -161,6 +161,41 @@ def test_an_uploaded_clip_plays_with_its_joints_frames_and_key_times(page, share
     assert console_errors(driver) == []
 
 
+def _framing(driver) -> dict:
+    """Where the primary skeleton's joints land in the view (normalised device coordinates, -1..1)."""
+    return driver.execute_script("""const stage = window.preview.stage; const actor = stage.primary;
+        stage.camera.updateMatrixWorld();
+        const xs = [], ys = [];
+        for (const bone of actor.dots) {
+            const p = actor.worldPosition(bone).add(actor.group.position).project(stage.camera);
+            xs.push(p.x); ys.push(p.y);
+        }
+        return {height: (Math.max(...ys) - Math.min(...ys)) / 2, left: Math.min(...xs), right: Math.max(...xs),
+                bottom: Math.min(...ys), top: Math.max(...ys)};""")
+
+
+@pytest.mark.parametrize("units", ["cm", "m", "inches"])
+def test_the_camera_frames_the_skeleton_in_any_units(page, shared_data, screens, tmp_path, units):
+    """A clip opens with its skeleton filling about half to two thirds of the view's height, inside the view,
+    whether it is in centimetres (a shared take), metres or inches (synthetic walks)."""
+    driver, _ = page
+    from locomotion.bvh import write_bvh
+    from locomotion.synth import synth_walk
+    if units == "cm":
+        path = shared_data / "bandai" / "walk_happy_001.bvh"
+    else:
+        path = tmp_path / f"framed_{units}.bvh"
+        path.write_text(write_bvh(synth_walk("basic", cycles=3, fps=30, units=units).motion))
+    _drop(driver, path)
+    _play_clip(driver, path.stem)
+    driver.execute_script("window.preview.stage.setPlaying(false); window.preview.stage.seekFrame(0);")
+    framing = _framing(driver)
+    assert 0.45 <= framing["height"] <= 0.75, framing
+    assert -1 < framing["left"] < framing["right"] < 1 and -1 < framing["bottom"] < framing["top"] < 1, framing
+    screens(driver, f"preview-framing-{units}")
+    assert _state(driver, "errors") == []
+
+
 def test_a_transfer_started_from_the_page_finishes_and_its_output_plays(page, shared_data, screens):
     driver, server = page
     _drop(driver, shared_data / "bandai" / "walk_normal_001.bvh")

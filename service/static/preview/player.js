@@ -7,6 +7,11 @@ import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 // The same colours as the plots: input, source, output.
 export const ROLE_COLOURS = { clip: "#1f77b4", input: "#1f77b4", source: "#ff7f0e", output: "#2ca02c" };
 const UP_ROTATION = { y: [0, 0, 0], z: [-Math.PI / 2, 0, 0], x: [0, 0, Math.PI / 2] };
+// The camera looks at the walkers from the front right and a little above; they fill this share of the
+// view's height (and at most WIDTH_FILL of its width when several stand side by side).
+const VIEW_DIRECTION = new THREE.Vector3(3.5, 1.3, 4.5).normalize();
+const HEIGHT_FILL = 0.6;
+const WIDTH_FILL = 0.85;
 const GROUND_AXES = { y: [0, 2], z: [0, 1], x: [1, 2] };
 
 function frameTimeOf(text) {
@@ -188,6 +193,12 @@ export class Actor {
     return this.worldPosition(this.pelvis).add(this.group.position);
   }
 
+  // The scene box of the joints as they stand at the current frame.
+  expandBox(box) {
+    for (const bone of this.dots) box.expandByPoint(this.worldPosition(bone).add(this.group.position));
+    return box;
+  }
+
   // A ground point (scene coordinates) as the clip's [a, b] ground-plane coordinates (clip units).
   groundPoint(world) {
     const local = this.holder.worldToLocal(world.clone());
@@ -291,13 +302,25 @@ export class Stage {
         fps: 1 / a.frameTime, frame: 0, footprints: a.footprintCount })),
     });
     this.arrange(this.state.layout);
-    if (primary) {
-      const root = primary.rootPosition();
-      this.controls.target.set(root.x, 0.9, root.z);
-      this.camera.position.set(root.x + 3.5, 2.2, root.z + 4.5);
-      this.controls.update();
-      this.grid.position.set(Math.round(root.x), 0, Math.round(root.z));
-    }
+  }
+
+  // Aim the camera at the actors' joints as they stand: from VIEW_DIRECTION, at the distance where the box
+  // around them fills HEIGHT_FILL of the view's height (or WIDTH_FILL of its width, if that is further).
+  // The box is measured in the scene, so the framing is the same whatever the clip's units or leg length.
+  frameView() {
+    const box = new THREE.Box3();
+    for (const actor of this.actors) actor.expandBox(box);
+    if (box.isEmpty()) return;
+    const size = box.getSize(new THREE.Vector3());
+    const centre = box.getCenter(new THREE.Vector3());
+    const tangent = Math.tan(THREE.MathUtils.degToRad(this.camera.fov) / 2);
+    const byHeight = size.y / HEIGHT_FILL / (2 * tangent);
+    const byWidth = Math.hypot(size.x, size.z) / WIDTH_FILL / (2 * tangent * this.camera.aspect);
+    this.controls.target.copy(centre);
+    this.camera.position.copy(centre).addScaledVector(VIEW_DIRECTION, Math.max(byHeight, byWidth, 1e-3));
+    this.controls.update();
+    const root = this.primary.rootPosition();
+    this.grid.position.set(Math.round(root.x), 0, Math.round(root.z));
   }
 
   // Side by side: actors in a row across the first one's direction of travel; overlaid: all at the origin.
@@ -321,6 +344,7 @@ export class Stage {
       actor.frame = -1;
     });
     this.advance(0);
+    this.frameView();
   }
 
   setPlaying(playing) {
