@@ -361,7 +361,10 @@ def _onset(distance: np.ndarray, edge: int, floor: float, tolerance: float, reac
     frames = np.array([edge - step * k for k in range(reach // 2, -1, -1)] + outside)
     frames = frames[(frames >= 0) & (frames < distance.size)]
     excess = np.maximum(distance[frames] - floor, 0.0)
-    candidates = np.linspace(edge - step * (reach // 2), edge + step, 4 * (reach // 2 + 1) + 1)
+    low, high, count = edge - step * (reach // 2), edge + step, 4 * (reach // 2 + 1) + 1
+    # np.linspace(low, high, count), computed as it does (low != high), without its per-call overhead.
+    candidates = np.arange(count) * ((high - low) / (count - 1)) + low
+    candidates[-1] = high
     gap = np.maximum(step * (frames[None, :] - candidates[:, None]), 0.0) ** 2
     scale = (gap @ excess) / np.maximum((gap * gap).sum(axis=1), 1e-12)
     cost = ((excess[None, :] - scale[:, None] * gap) ** 2).sum(axis=1)

@@ -14,10 +14,13 @@ def align_hemisphere(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
 def continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
     """Flip signs along `axis` so consecutive quaternions stay in one hemisphere."""
     q = np.moveaxis(np.asarray(q, dtype=np.float64), axis, 0)
-    dots = np.sum(q[1:] * q[:-1], axis=-1)
-    flips = np.concatenate([np.zeros((1,) + dots.shape[1:]), np.cumsum(dots < 0, axis=0)], axis=0)
-    out = q * np.where(flips % 2 == 1, -1.0, 1.0)[..., None]
-    return np.moveaxis(out, 0, axis)
+    later, earlier = q[1:], q[:-1]
+    # The four products summed in np.sum's order, without a reduction over an axis of four.
+    dots = (later[..., 0] * earlier[..., 0] + later[..., 1] * earlier[..., 1] + later[..., 2] * earlier[..., 2]
+            + later[..., 3] * earlier[..., 3])
+    sign = np.ones(q.shape[:-1])
+    sign[1:][np.cumsum(dots < 0, axis=0) % 2 == 1] = -1.0
+    return np.moveaxis(q * sign[..., None], 0, axis)
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
