@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .kinematics import forward_kinematics, rotation_of_matrices
+from .kinematics import chain_joints, forward_kinematics, rotation_of_matrices
 from .skeleton import Skeleton
 
 
@@ -64,6 +64,13 @@ def solve_legs(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
         return out
     if any((leg.target_rotation is None) != (chosen[0][0].target_rotation is None) for leg, _, _ in chosen):
         raise ValueError("give target rotations for every leg or for none")
+    moved = [{leg.hip, leg.knee, leg.ankle} for leg, _, _ in chosen]
+    if any(moved[a] & set(chain_joints(skeleton, [leg.ankle])) for b, (leg, _, _) in enumerate(chosen)
+           for a in range(len(chosen)) if a != b):
+        # One leg's joints above another's ankle (no real rig): solve them one after the other.
+        for leg, _, _ in chosen:
+            out = solve_legs(skeleton, out, translations, [leg])
+        return out
     # Every step is per frame: work on the frames that move only, and on the legs' chains only; the legs'
     # frames are stacked into one batch.
     union = np.unique(np.concatenate([frames for _, _, frames in chosen]))

@@ -152,3 +152,26 @@ def test_stepping_on_the_spot_keeps_its_stances_and_cycle():
     assert len(stances) == len(detect_keytimes(walking.motion).stances)
     cycle = analyse(on_the_spot.motion).cycle
     assert np.linalg.norm(cycle.displacement) < 0.05 * analyse(on_the_spot.motion).body.leg_length
+
+
+def test_fast_filters_and_statistics_give_scipys_and_numpys_numbers():
+    """The detector's own Savitzky-Golay map, percentile and median, and the batched DTW of loop candidates,
+    against the library calls they stand in for."""
+    from scipy.signal import savgol_filter
+
+    from locomotion.cycle import dtw_path, dtw_paths
+    from locomotion.keytimes import _savgol, median_rows, percentile
+    rng = np.random.default_rng(5)
+    for frames, window, degree, deriv in ((12, 11, 3, 0), (40, 11, 2, 1), (390, 9, 3, 0), (1200, 5, 2, 1)):
+        track = rng.normal(size=(frames, 3)) * 40.0
+        expected = savgol_filter(track, window, degree, deriv=deriv, axis=0, mode="interp")
+        assert np.allclose(_savgol(track, window, degree, deriv), expected, rtol=0, atol=1e-9)
+    for size in (1, 2, 7, 130, 391):
+        values = np.round(rng.normal(size=size), 2)
+        for q in (0, 5, 37.5, 95, 98, 100):
+            assert percentile(values, q) == float(np.percentile(values, q))
+        assert median_rows(values) == np.median(values)
+    costs = [rng.random(shape) for shape in ((30, 28), (2, 5), (41, 41), (1, 3))]
+    for (mapping, cost), cost_matrix in zip(dtw_paths(costs), costs):
+        alone_mapping, alone_cost = dtw_path(cost_matrix)
+        assert np.array_equal(mapping, alone_mapping) and cost == alone_cost

@@ -147,3 +147,28 @@ def test_real_clip_stands_on_the_ground(bandai_walks):
         parent = sk.parents[j]
         lengths = np.linalg.norm(pose.positions[:, j] - pose.positions[:, parent], axis=1)
         np.testing.assert_allclose(lengths, np.linalg.norm(motion.translations[:, j], axis=1), atol=1e-9)
+
+
+def test_both_legs_in_one_ik_pass_equal_one_leg_after_the_other(shared_data):
+    """solve_legs batches the legs' frames; on a real walk it gives the bits of solve_leg called per leg."""
+    from locomotion.ik import Leg, solve_leg, solve_legs
+    from locomotion.rig import find_rig
+    motion = read_bvh(shared_data / "bandai" / "walk_normal_001.bvh")
+    rig = find_rig(motion.skeleton)
+    rotations, translations = np.array(motion.rotations), np.array(motion.translations)
+    pose = global_pose(motion)
+    rng = np.random.default_rng(3)
+    legs = []
+    for side in ("left", "right"):
+        ankle = rig[f"{side}_ankle"]
+        weight = rng.random(motion.frame_count) * (rng.random(motion.frame_count) > 0.4)
+        legs.append(Leg(rig[f"{side}_hip"], rig[f"{side}_knee"], ankle,
+                        pose.positions[:, ankle] + rng.normal(scale=3.0, size=(motion.frame_count, 3)), weight,
+                        pose.rotations[::-1, ankle]))
+    one_by_one = rotations
+    for leg in legs:
+        one_by_one = solve_leg(motion.skeleton, one_by_one, translations, leg.hip, leg.knee, leg.ankle, leg.target,
+                               leg.weight, leg.target_rotation)
+    together = solve_legs(motion.skeleton, rotations, translations, legs)
+    assert np.array_equal(together, one_by_one)
+    assert not np.array_equal(together, rotations)   # the targets moved the legs
