@@ -81,10 +81,11 @@ def solve_legs(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     def stacked(select) -> np.ndarray:
         return np.concatenate([select(leg, row) for (leg, _, _), row in zip(chosen, rows)])
 
-    g_pos = {role: stacked(lambda leg, row: pose.positions[row, getattr(leg, role)]) for role in ("hip", "knee", "ankle")}
-    g_rot = {role: stacked(lambda leg, row: pose.rotations[row, getattr(leg, role)]) for role in ("hip", "knee", "ankle")}
+    roles = ("hip", "knee", "ankle")
+    g_pos = {role: stacked(lambda leg, row: pose.positions[row, getattr(leg, role)]) for role in roles}
+    g_rot = {role: stacked(lambda leg, row: pose.rotations[row, getattr(leg, role)]) for role in roles}
     parent_rot = {role: stacked(lambda leg, row: _parent_rotation(skeleton, pose.rotations, row, getattr(leg, role)))
-                  for role in ("hip", "knee", "ankle")}
+                  for role in roles}
     weight = np.concatenate([w[frames] for _, w, frames in chosen])
     target = np.concatenate([np.asarray(leg.target)[frames] for leg, _, frames in chosen])
     target_rotation = (None if chosen[0][0].target_rotation is None else

@@ -117,7 +117,8 @@ def _looped_pose(cycle: Cycle) -> Pose:
     pose = global_pose(cycle.motion)
     # The wrap frame is frame 0 of the second copy: move that one frame, not a whole copy.
     wrap = repeated_pose(cycle, Pose(pose.positions[:1], pose.rotations[:1]), 2)
-    return Pose(np.concatenate([pose.positions, wrap.positions[1:]]), np.concatenate([pose.rotations, wrap.rotations[1:]]))
+    return Pose(np.concatenate([pose.positions, wrap.positions[1:]]),
+                np.concatenate([pose.rotations, wrap.rotations[1:]]))
 
 
 def frame_change_ratio(pose: Pose, pelvis: int) -> float:
