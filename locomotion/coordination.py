@@ -235,14 +235,14 @@ def _swing_phase(positions: np.ndarray, pelvis: int, joint: int, forward: np.nda
 
 
 def _arm_phases(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle, rig, body,
-                origin: float = 0.0) -> dict[str, float]:
+                origin: float = 0.0, pose=None) -> dict[str, float]:
     """Per side: where the wrist's swing peaks minus where the opposite ankle's does (cycle fractions), and
-    how clearly the wrist swings once per cycle (coherence)."""
+    how clearly the wrist swings once per cycle (coherence). `pose`: the global pose when at hand."""
     from .quality import walking_direction
     from .rig import SIDES
     forward = walking_direction(cycle, body)
     joints = [rig[f"{s}_hand"] for s in SIDES] + [rig[f"{s}_ankle"] for s in SIDES]
-    pose = forward_kinematics(skeleton, rotations, translations, joints=joints)
+    pose = forward_kinematics(skeleton, rotations, translations, joints=joints) if pose is None else pose
     out = {}
     for side, other in zip(SIDES, SIDES[::-1]):
         wrist = _swing_phase(pose.positions, rig["pelvis"], rig[f"{side}_hand"], forward, origin)
@@ -268,7 +268,7 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     def phases_of(analysis, origin: float = 0.0) -> dict[str, float]:
         m = analysis.cycle.motion
         return _arm_phases(m.skeleton, m.rotations, m.translations, analysis.cycle, analysis.rig, analysis.body,
-                           origin)
+                           origin, analysis.cycle.pose)
 
     own = phases_of(target)
     measured = []
@@ -298,10 +298,7 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
 
 
 def _cycle_head_range(analysis: "Analysis") -> float:
-    motion = analysis.cycle.motion
-    pose = forward_kinematics(motion.skeleton, motion.rotations, motion.translations,
-                              joints=[analysis.rig["head"]])
-    return head_range_deg(pose, analysis.rig["head"])
+    return head_range_deg(analysis.cycle.pose, analysis.rig["head"])
 
 
 def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: "Analysis", sources: list,

@@ -11,6 +11,7 @@ The cycle comes from the most regular run of steady stances (steadiness.assess).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -103,6 +104,12 @@ class Cycle:
     @property
     def displacement(self) -> np.ndarray:
         return self.transform.shift
+
+    @cached_property
+    def pose(self) -> Pose:
+        """Global pose of the cycle's frames, computed once (read only): the transfer's arc lengths, foot lock,
+        measuring, upper-body step and quality block all read the same cycles."""
+        return global_pose(self.motion)
 
     @property
     def heading_change(self) -> float:

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .cycle import Cycle, repeated_pose
-from .kinematics import Pose, global_pose
+from .kinematics import Pose
 from .quat import continuous, multiply
 from .rig import SIDES, BodyMeasures, Rig
 from .succession import mean_rotation, upper_pairs
@@ -114,7 +114,7 @@ def make_reference(input_cycle: Cycle, input_rig: Rig, source_cycles: list[Cycle
 
 def _looped_pose(cycle: Cycle) -> Pose:
     """Global pose of the cycle plus its wrap frame (N + 1 frames)."""
-    pose = global_pose(cycle.motion)
+    pose = cycle.pose
     # The wrap frame is frame 0 of the second copy: move that one frame, not a whole copy.
     wrap = repeated_pose(cycle, Pose(pose.positions[:1], pose.rotations[:1]), 2)
     return Pose(np.concatenate([pose.positions, wrap.positions[1:]]),

@@ -21,7 +21,7 @@ from . import analysis
 from .analysis import Analysis
 from .cycle import Cycle, KeyTime, move_root, parent_transform, repeat, repeated_pose
 from .keytimes import detect_keytimes
-from .kinematics import Pose, forward_kinematics, global_pose
+from .kinematics import Pose
 from .ops import sample_track
 from .quat import continuous
 from .rig import SIDES, BodyMeasures, Rig, RigError
@@ -220,7 +220,7 @@ def _extended_track(cycle: Cycle) -> tuple[np.ndarray, np.ndarray]:
 
 def cumulative_arc(cycle: Cycle, rig: Rig, body: BodyMeasures, pose: Pose | None = None) -> np.ndarray:
     """(N + 1,) pelvis ground-plane arc length from the cycle start, in leg lengths (last entry: the wrap)."""
-    pose = global_pose(cycle.motion) if pose is None else pose
+    pose = cycle.pose if pose is None else pose
     pelvis = pose.positions[:, rig["pelvis"]]
     pelvis = np.vstack([pelvis, cycle.transform.apply(pelvis[:1])])
     steps = np.linalg.norm(np.diff(body.horizontal(pelvis), axis=0), axis=1) / body.leg_length
@@ -486,7 +486,7 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
 
     motion = cycle.motion
     n = motion.frame_count
-    pose = global_pose(motion)
+    pose = cycle.pose
     params = KeyTimeParams()
     ramp = max(2, int(round(0.12 * motion.fps)))
     once = cycle.transform
@@ -522,11 +522,9 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]
 
 def _detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
     """Key times detected on three copies of a loop cycle, label -> frames relative to the middle copy."""
-    # The copies' pose follows from the cycle's own by the ground transform: one cycle of kinematics, not three,
-    # and of the feet alone (detection reads ankles and toes; the other joints stay NaN).
-    motion = cycle.motion
-    feet = [rig[f"{side}_{role}"] for side in SIDES for role in ("ankle", "toe") if rig[f"{side}_{role}"] is not None]
-    pose = repeated_pose(cycle, forward_kinematics(motion.skeleton, motion.rotations, motion.translations, feet), 3)
+    # The copies' pose follows from the cycle's own by the ground transform: one cycle of kinematics, not three
+    # (and the cycle's own, which the foot lock or the arc lengths have computed already).
+    pose = repeated_pose(cycle, cycle.pose, 3)
     # Detection reads that pose; of the motion it needs only the skeleton, frame rate, length and the toes'
     # local offsets, which all copies share: tiled channels stand in for repeat(cycle, 3), whose Euler
     # round trip of the root-motion joint cost a third of the detection.
