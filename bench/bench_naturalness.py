@@ -13,10 +13,10 @@ a measurement of its own (forward kinematics, roles, contact rule):
 - style carried: the output's timing features (each foot's stance share, double-support share,
   pelvis-speed CV, each wrist's lag behind the opposite ankle; no cadence), standardised by
   their spread over all real cycles, are closer to the source's than to the input's.
-Methods: "natural" = succession natural + smooth warp (the default); "paper" = the paper's
-equations read literally (argmax peak shifts, δ scaling) + piecewise-linear warp;
-"natural-shares" / "natural-arclength" swap Eq. (1) for the source's phase shares or the
-arc-length baseline. For real pairs it also lists foot skate over the input cycle's and the
+Methods: "natural" = the defaults (the source's phase shares, the paced warp, succession
+natural); "paper" = the paper's equations read literally (Eq. 1 phase ratios, argmax peak
+shifts, δ scaling, piecewise-linear warp); "natural-ratio" takes Eq. (1) for the phase lengths,
+"-unpaced" the smooth warp without pacing, "natural-arclength" the arc-length baseline. For real pairs it also lists foot skate over the input cycle's and the
 time warp's key-time errors against its targets (frames at 30 fps). About 2 minutes per method.
 """
 from __future__ import annotations
@@ -48,10 +48,12 @@ from locomotion.synth import synth_walk  # noqa: E402
 from locomotion.timing import TransferError, analyse, transfer  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
-METHODS = {"natural": {"succession": "natural", "warp": "smooth"},
-           "natural-shares": {"succession": "natural", "warp": "smooth", "method": "shares"},
-           "natural-arclength": {"succession": "natural", "warp": "smooth", "method": "arclength"},
-           "paper": {"succession": "paper", "warp": "linear"}}
+METHODS = {"natural": {"succession": "natural", "warp": "paced", "method": "shares"},
+           "natural-ratio": {"succession": "natural", "warp": "paced", "method": "ratio"},
+           "natural-unpaced": {"succession": "natural", "warp": "smooth", "method": "shares"},
+           "natural-ratio-unpaced": {"succession": "natural", "warp": "smooth", "method": "ratio"},
+           "natural-arclength": {"succession": "natural", "method": "arclength"},
+           "paper": {"succession": "paper", "warp": "linear", "method": "ratio"}}
 SYNTHETIC = ("basic", "female", "bouncy", "confident", "sneaky", "energetic", "tired")
 COPIES = 3
 

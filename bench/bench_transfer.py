@@ -8,8 +8,8 @@
    several runs, without and with measuring the output's key times (the report's output_phases).
 2. All ordered pairs of shared walks: failures (with their messages), time per pair, key-time
    errors on the output (frames at 30 fps, against Eq. (1)'s targets), foot skate of the output
-   over the input cycle's, and how many key times had to be dropped because the two cycles order
-   them differently.
+   over the input cycle's, how many pairs dropped key times (one cycle lacks them) and how many
+   order some key times differently (those meet halfway: timing.match_keytimes).
 """
 from __future__ import annotations
 
@@ -88,6 +88,7 @@ def all_pairs() -> None:
         except TransferError as error:
             print(f"cannot analyse {name}: {error}")
     failures, times, errors, skate_ratios, dropped, corrections, warp_errors = [], [], [], [], 0, [], []
+    reordered = 0
     unmeasured = []
     for a, b in permutations(walks, 2):
         start = time.perf_counter()
@@ -102,6 +103,7 @@ def all_pairs() -> None:
         errors.extend(e for e in report["output_keytime_errors"] or [] if e is not None)
         warp_errors.extend(e for e in report["global_keytime_errors"] or [] if e is not None)
         dropped += len(report["dropped_keytimes"]) > 0
+        reordered += len(report["reordered_keytimes"]) > 0
         corrections.append(report["foot_lock"]["largest_correction"])
         analysis = inputs[a]
         reference = foot_skate(repeat(analysis.cycle, 3), analysis.rig, analysis.body)
@@ -127,7 +129,8 @@ def all_pairs() -> None:
           f"pairs above 1.10: {int(np.sum(skate > 1.10))}")
     print(f"  foot lock, largest ankle correction per pair (leg lengths): median {np.median(corrections):.3f}, "
           f"max {np.max(corrections):.3f}")
-    print(f"  pairs that dropped key times (orders differ between cycles): {dropped}")
+    print(f"  pairs that dropped key times (one cycle lacks them): {dropped}; pairs whose key-time orders differ "
+          f"(those key times meet halfway): {reordered}")
 
 
 def main() -> None:

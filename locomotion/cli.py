@@ -494,14 +494,15 @@ def _transfer_options(p: argparse.ArgumentParser, clip_help: str) -> None:
     """The options of `transfer`, shared with `remote transfer`."""
     p.add_argument("--input", required=True, help=clip_help + ": the clip to re-time")
     p.add_argument("--timing", action="append", help="timing source BVH, optionally PATH:WEIGHT; repeat to blend")
-    p.add_argument("--method", default="ratio", choices=["ratio", "shares", "arclength"],
-                   help="global timing transfer by phase ratios (default, the paper's Eq. 1), by the source's "
-                        "phase shares, or the arc-length baseline")
+    p.add_argument("--method", default="shares", choices=["shares", "ratio", "arclength"],
+                   help="global timing transfer by the source's phase shares (default), by phase ratios (the "
+                        "paper's Eq. 1), or the arc-length baseline")
     p.add_argument("--succession", default="natural", choices=["natural", "paper"],
                    help="upper-body step: phases relative to the gait cycle, bounded (natural, default) or the "
                         "paper's Eq. 3-4 read literally (paper)")
-    p.add_argument("--warp", default="smooth", choices=["smooth", "linear"],
-                   help="time warp: monotone C1 with bounded phase changes (smooth, default) or piecewise linear")
+    p.add_argument("--warp", default="paced", choices=["paced", "smooth", "linear"],
+                   help="time warp: monotone C1 with bounded phase changes, paced inside each phase by the source's "
+                        "pelvis speed (paced, default) or not (smooth), or piecewise linear")
     p.add_argument("--no-shift", action="store_true", help="no upper-body peak shift")
     p.add_argument("--no-scale", action="store_true", help="no upper-body amplitude scale")
     p.add_argument("--cycles", type=int, default=1, help="output cycles (default 1)")

@@ -36,6 +36,9 @@ COHERENT = 0.5               # a harmonic must explain this share of a curve's v
 STILL_DEG = 3.0               # a joint swinging less than this (peak to peak) in either clip keeps its input track
 SCALE_BOUNDS = (0.67, 1.5)    # the paper's δ, bounded
 HEAD_SLACK_DEG = 1.0          # stabilised head range: the larger of input's and sources' plus this
+HANGING = 0.67                # a source wrist swinging less than this share of the input's, without a clear swing, hangs
+ARM_MARGIN = 0.03            # an arm kept opposed to the legs keeps this much above quality.ARM_LIMIT
+HANGING_FLOOR = 0.15          # a hanging arm's swing is scaled down at most to this share of the input's
 _SCALE_STEPS = 9
 
 
@@ -250,6 +253,7 @@ def _arm_phases(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle
         swing = (pose.positions[:, rig[f"{side}_hand"]] - pose.positions[:, rig["pelvis"]]) @ forward
         out[side] = wrist - ankle
         out[f"{side}_coherence"] = coherence(swing, 1)
+        out[f"{side}_swing"] = float(np.ptp(swing)) / body.leg_length
     return out
 
 
@@ -261,7 +265,7 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     stayed still and on how the poses add up; this last shift makes the arm-leg relation a real
     walk's (the source's) whatever the joints did.
     """
-    from .rig import ARM_ROLES, SIDES
+    from .rig import SIDES
     if not sources:
         return []
     wanted = {}
@@ -275,26 +279,93 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     for weight, analysis in sources:
         origin = next(k.frame for k in analysis.cycle.keytimes if k.label == target.cycle.keytimes[0].label)
         measured.append(phases_of(analysis, origin))
-    for side in SIDES:
-        # A source whose wrist does not clearly swing once per cycle (arms hanging) has no arm-leg relation
-        # to give: the input's stays, so the arm never swings with the same-side leg.
-        values = [m[side] if m[f"{side}_coherence"] >= COHERENT else own[side] for m in measured]
-        wanted[side] = _circular_mean(values, [w for w, _ in sources], 1)
-    n = rotations.shape[0]
     rows = []
+    for side in SIDES:
+        values, factors = [], []
+        for m in measured:
+            ratio = m[f"{side}_swing"] / max(own[f"{side}_swing"], 1e-12)
+            if m[f"{side}_coherence"] >= COHERENT:
+                values.append(m[side])
+                factors.append(1.0)
+            elif ratio < HANGING:
+                # Arms hanging in the source (a sad walk): the arm swings as little as the source's, with its
+                # timing; so small a swing reads as the source's, whichever leg it follows.
+                values.append(m[side])
+                factors.append(max(ratio, HANGING_FLOOR))
+            else:
+                # A large swing without a clear once-per-cycle rhythm has no arm-leg relation to give: the
+                # input's stays, so a full swing never goes with the same-side leg.
+                values.append(own[side])
+                factors.append(1.0)
+        wanted[side] = _circular_mean(values, [w for w, _ in sources], 1)
+        factor = float(np.exp(np.average(np.log(factors), weights=[w for w, _ in sources])))
+        if factor < 1.0 - 1e-6:
+            for joint in _arm_joints(target.rig, side):
+                rotations[:, joint] = _scaled(rotations[:, joint], mean_rotation(rotations[:, joint]), factor)
+                changed.add(joint)
+            rows.append({"arm": side, "swing_scale": round(factor, 4), "limited_by": "source arm hangs"})
+    n = rotations.shape[0]
+    applied = dict.fromkeys(SIDES, 0.0)
     for _ in range(2):   # the chest is shared by both arms; a second pass settles what the first moved
         have = _arm_phases(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)
         for side in SIDES:
             delay = ((wanted[side] - have[side] + 0.5) % 1.0 - 0.5) * n
-            arm = [target.rig.joints.get(f"{side}_{r}") for r in ARM_ROLES[1:]]
-            arm = [j for j in arm if j is not None]
             if abs(delay) < 0.05:
                 continue
-            for joint in arm:
+            for joint in _arm_joints(target.rig, side):
                 rotations[:, joint] = cyclic_shift(rotations[:, joint], delay)
                 changed.add(joint)
+            applied[side] += delay
             rows.append({"arm": side, "shift_frames": round(float(delay), 3)})
+    rows.extend(_keep_arms_opposed(rotations, translations, motion, target, [a for _, a in sources], applied))
     return rows
+
+
+def _opposition(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle, rig, body) -> dict:
+    from .quality import arm_leg_correlation, walking_direction
+    from .rig import SIDES
+    joints = [rig["pelvis"]] + [rig[f"{s}_{r}"] for s in SIDES for r in ("hand", "ankle")]
+    pose = forward_kinematics(skeleton, rotations, translations, joints=joints)
+    return arm_leg_correlation(pose, rig, walking_direction(cycle, body))
+
+
+def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, target: "Analysis",
+                       sources: list, applied: dict[str, float]) -> list[dict]:
+    """Where input and sources swing an arm against the opposite leg (correlation >= quality.ARM_LIMIT) but the
+    shifted output does not, take back as little of the arm's shift as brings it there (in place)."""
+    from .quality import ARM_LIMIT
+    clips = [target] + list(sources)
+    given = [_opposition(a.cycle.motion.skeleton, a.cycle.motion.rotations, a.cycle.motion.translations, a.cycle,
+                         a.rig, a.body) for a in clips]
+    have = _opposition(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)
+    rows = []
+    for side, total in applied.items():
+        if abs(total) < 0.05 or any(g[side] is None or g[side] < ARM_LIMIT for g in given):
+            continue
+        if have[side] is None or have[side] >= ARM_LIMIT + ARM_MARGIN:
+            continue
+        joints = _arm_joints(target.rig, side)
+        start = {joint: rotations[:, joint].copy() for joint in joints}
+        best = (have[side], 0.0)
+        for kept in (0.75, 0.5, 0.25, 0.0):
+            for joint in joints:
+                rotations[:, joint] = cyclic_shift(start[joint], -(1.0 - kept) * total)
+            now = _opposition(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)[side]
+            best = max(best, (now, -(1.0 - kept) * total))
+            if now >= ARM_LIMIT + ARM_MARGIN:
+                break
+        for joint in joints:   # the least take-back that got there, or the best one tried
+            rotations[:, joint] = cyclic_shift(start[joint], best[1]) if best[1] else start[joint]
+        if best[1]:
+            rows.append({"arm": side, "shift_frames": round(float(best[1]), 3),
+                         "limited_by": f"arm-leg opposition {best[0]:.2f}"})
+    return rows
+
+
+def _arm_joints(rig, side: str) -> list[int]:
+    """The arm's joints below the shoulder (upper arm, forearm, hand) that the rig has."""
+    from .rig import ARM_ROLES
+    return [j for j in (rig.joints.get(f"{side}_{r}") for r in ARM_ROLES[1:]) if j is not None]
 
 
 def _cycle_head_range(analysis: "Analysis") -> float:

@@ -16,17 +16,19 @@ from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 import numpy as np
+from scipy.optimize import isotonic_regression
 
 from . import analysis
 from .analysis import Analysis
 from .cycle import Cycle, KeyTime, move_root, parent_transform, repeat, repeated_pose
 from .keytimes import detect_keytimes
-from .kinematics import Pose, global_pose
+from .kinematics import Pose, chain_joints, global_pose
 from .ops import sample_track
 from .quat import continuous
 from .rig import SIDES, BodyMeasures, Rig, RigError
 from .skeleton import Motion
-from .warp import PHASE_BOUND, WARPS, check_phases, smooth_warp, speed_range
+from .warp import (GUARD_STEPS, POP_GUARD, WARPS, activity, check_phases, paced_warp, pop_ratio,
+                   predicted_pop, smooth_warp, speed_range)
 
 IN_PLACE_SPEED = 0.15   # leg lengths per second: below this a phase counts as walking on the spot
 METHODS = ("ratio", "shares", "arclength")
@@ -46,6 +48,7 @@ class Correspondence:
     mirrored: bool = False
     dropped_input: tuple[str, ...] = ()
     dropped_source: tuple[str, ...] = ()
+    reordered: tuple[str, ...] = ()   # key times whose order differs in the source: they meet halfway
 
 
 @dataclass(frozen=True)
@@ -72,7 +75,9 @@ class TimingResult:
     dropped: tuple[str, ...] = ()
     measured: dict = field(default_factory=dict)
     warp_kind: str = "linear"
+    reordered: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
+    guard: tuple = (None, 0.0)   # (phase bound, pace share) the pop guard settled on (see warp.GUARD_STEPS)
 
     def report(self) -> dict:
         """JSON-ready summary: phases, frame counts, and key times measured on the output."""
@@ -80,7 +85,7 @@ class TimingResult:
             return None if values is None else [round(float(v), 4) for v in values]
         measured = self.measured or {}
         return {"method": self.method, "labels": list(self.labels), "mirrored": self.mirrored,
-                "dropped_keytimes": list(self.dropped),
+                "dropped_keytimes": list(self.dropped), "reordered_keytimes": list(self.reordered),
                 "input_phases": rounded(self.input_phases), "source_phases": rounded(self.source_phases),
                 "target_phases": rounded(self.target_phases),
                 "target_keytimes": rounded(self.target_times),
@@ -90,7 +95,8 @@ class TimingResult:
                 "expected_keytime_errors": measured.get("errors_expected"),
                 "output_frames": self.motion.frame_count, "source_frames": self.source_frames,
                 "output_fps": round(self.motion.fps, 6),
-                "warp": {"kind": self.warp_kind, "phase_bound": PHASE_BOUND if self.warp_kind == "smooth" else None,
+                "warp": {"kind": self.warp_kind, "phase_bound": self.guard[0],
+                         "pace_share": self.guard[1] if self.warp_kind == "paced" else None,
                          "speed_range": [round(v, 4) for v in speed_range(self.warp)]},
                 "timing_warnings": list(self.warnings)}
 
@@ -121,32 +127,6 @@ def _mirror(label: str) -> str:
     return f"{kind}_{'R' if foot == 'L' else 'L'}"
 
 
-def _common_order(a: Sequence[str], b: Sequence[str]) -> list[tuple[int, int]]:
-    """Index pairs of a heaviest common subsequence of two short label lists.
-
-    SS key times weigh most, then MS, then ES: when orders differ, the steps themselves are kept.
-    """
-    weight = {"SS": 100, "MS": 10, "ES": 1}
-    n, m = len(a), len(b)
-    table = np.zeros((n + 1, m + 1), dtype=int)
-    for i in range(n - 1, -1, -1):
-        for j in range(m - 1, -1, -1):
-            best = max(table[i + 1, j], table[i, j + 1])
-            if a[i] == b[j]:
-                best = max(best, table[i + 1, j + 1] + weight.get(a[i].split("_")[0], 1))
-            table[i, j] = best
-    pairs, i, j = [], 0, 0
-    while i < n and j < m:
-        if a[i] == b[j] and table[i, j] == table[i + 1, j + 1] + weight.get(a[i].split("_")[0], 1):
-            pairs.append((i, j))
-            i, j = i + 1, j + 1
-        elif table[i + 1, j] >= table[i, j + 1]:
-            i += 1
-        else:
-            j += 1
-    return pairs
-
-
 TIE_SPREAD = 0.25   # frames between key times that fall on one frame, so the warp's knots stay apart
 
 
@@ -156,21 +136,44 @@ def _ties_ordered(keys: list, other_order: list[str], label_of) -> list:
     return sorted(keys, key=lambda key: (key.frame, rank.get(label_of(key), len(rank))))
 
 
-def _untied(frames: np.ndarray) -> np.ndarray:
-    """Frames with equal neighbours spread TIE_SPREAD apart (they stay in order and inside their frame)."""
-    out = frames.copy()
+def _untied(frames: np.ndarray, cycle_frames: float) -> np.ndarray:
+    """Frames (K,) starting at 0 with equal neighbours spread TIE_SPREAD apart, all kept before the cycle end."""
+    out = np.asarray(frames, dtype=float).copy()
     for k in range(1, out.size):
-        if out[k] <= out[k - 1]:
-            out[k] = out[k - 1] + TIE_SPREAD
+        out[k] = max(out[k], out[k - 1] + TIE_SPREAD)
+    for k in range(out.size - 1, 0, -1):
+        upper = (cycle_frames if k == out.size - 1 else out[k + 1]) - TIE_SPREAD
+        out[k] = max(min(out[k], upper), 0.0)
     return out
 
 
-def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:
-    """Match the two cycles' key times by label, in order; feet mirrored when the cycles start on different feet.
+def _in_input_order(input_frames: np.ndarray, n_in: int, source_frames: np.ndarray, n_src: int) -> np.ndarray:
+    """The source's key frames (K,) as a non-decreasing sequence in the input's key-time order.
 
-    Key times whose order differs between the cycles (say ES_R before MS_L in one, after it
-    in the other) cannot both be kept by a monotonic time warp: the longest common ordered
-    subsequence is kept and the rest reported as dropped.
+    Each source frame is taken one cycle earlier or later where that puts it nearer its input key
+    time's place in the cycle, then projected onto the nearest non-decreasing sequence (isotonic
+    regression): key times whose order differs between the cycles meet halfway instead of being dropped.
+    """
+    unwrapped = _unwrapped(input_frames, n_in, source_frames, n_src)
+    return np.clip(isotonic_regression(unwrapped).x, 0.0, float(n_src))
+
+
+def _unwrapped(input_frames: np.ndarray, n_in: int, source_frames: np.ndarray, n_src: int) -> np.ndarray:
+    """Source frames (K,), each a cycle earlier or later where that is nearer its input key time's place."""
+    expected = np.asarray(input_frames, dtype=float) / max(n_in, 1) * n_src
+    candidates = np.asarray(source_frames, dtype=float)[:, None] + n_src * np.array([-1.0, 0.0, 1.0])
+    unwrapped = candidates[np.arange(candidates.shape[0]), np.argmin(np.abs(candidates - expected[:, None]), axis=1)]
+    unwrapped[0] = 0.0
+    return unwrapped
+
+
+def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:
+    """Match the two cycles' key times by label; feet mirrored when the cycles start on different feet.
+
+    Every key time both cycles have is kept. Where their orders differ (an ES of one foot before
+    the other foot's SS in one cycle, after it in the other: double support in one, none in the
+    other), a monotonic time warp cannot keep both orders: those key times take one output time,
+    halfway between where the source puts them (see `_in_input_order`), and are listed as reordered.
     """
     mirrored = input_cycle.foot != source_cycle.foot
     input_keys, source_keys = list(input_cycle.keytimes), list(source_cycle.keytimes)
@@ -178,28 +181,35 @@ def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:
         raise TransferError("a cycle has no key times")
     named = (lambda key: _mirror(key.label)) if mirrored else (lambda key: key.label)
     # Key times on one frame (an ES on the other foot's SS: no double support) have no order of their
-    # own: take the other cycle's, so that neither is dropped for it.
+    # own: take the other cycle's.
     input_keys = _ties_ordered(input_keys, [named(k) for k in source_keys], lambda key: key.label)
     source_keys = _ties_ordered(source_keys, [k.label for k in input_keys], named)
     a = [k.label for k in input_keys]
     b_raw = [k.label for k in source_keys]
     b = [_mirror(x) for x in b_raw] if mirrored else b_raw
-    if a[0].split("_")[0] != b[0].split("_")[0] or a[0] != b[0]:
+    if a[0] != b[0]:
         raise TransferError(f"key times cannot be matched: the input cycle starts at {a[0]}, the source cycle at "
                             f"{b_raw[0]}{' (mirrored: ' + b[0] + ')' if mirrored else ''}; both must start at "
                             "the same key kind")
-    pairs = _common_order(a, b)
-    kept = {a[i] for i, _ in pairs}
+    source_frame = {label: key.frame for label, key in zip(b, source_keys)}
+    kept = [k for k, label in enumerate(a) if label in source_frame]
+    labels = [a[k] for k in kept]
     other_ss = f"SS_{'R' if a[0].endswith('L') else 'L'}"
-    if other_ss in a and other_ss in b and other_ss not in kept or len(pairs) < 2:
+    if other_ss in a and other_ss in b and other_ss not in labels or len(labels) < 2:
         raise TransferError(f"key times cannot be matched: input order {' '.join(a)} vs source order "
-                            f"{' '.join(b)}{' (feet mirrored)' if mirrored else ''} share too few key times in the "
-                            "same order")
-    input_frames = _untied(np.array([input_keys[i].frame for i, _ in pairs], dtype=float))
-    source_frames = _untied(np.array([source_keys[j].frame for _, j in pairs], dtype=float))
-    dropped_a = tuple(x for x in a if x not in kept)
-    dropped_b = tuple(b_raw[j] for j in range(len(b)) if b[j] not in kept)
-    return Correspondence(tuple(a[i] for i, _ in pairs), input_frames, source_frames, mirrored, dropped_a, dropped_b)
+                            f"{' '.join(b)}{' (feet mirrored)' if mirrored else ''} share too few key times")
+    input_frames = np.array([input_keys[k].frame for k in kept], dtype=float)
+    raw = np.array([source_frame[label] for label in labels], dtype=float)
+    ordered = _in_input_order(input_frames, input_cycle.frames, raw, source_cycle.frames)
+    moved = np.abs(ordered - raw) % source_cycle.frames
+    moved = np.minimum(moved, source_cycle.frames - moved) > 1e-6
+    # A key time held at the cycle's end meets the next cycle's first one.
+    moved[0] = bool(np.any(moved & (ordered >= source_cycle.frames - 1e-9)))
+    reordered = tuple(label for label, flag in zip(labels, moved) if flag)
+    dropped_a = tuple(x for x in a if x not in labels)
+    dropped_b = tuple(raw_label for raw_label, label in zip(b_raw, b) if label not in labels)
+    return Correspondence(tuple(labels), _untied(input_frames, input_cycle.frames),
+                          _untied(ordered, source_cycle.frames), mirrored, dropped_a, dropped_b, reordered)
 
 
 def phase_lengths(key_frames: np.ndarray, cycle_frames: int) -> np.ndarray:
@@ -297,12 +307,14 @@ def parse_stretch(stretch: dict[str, float] | None, labels: Sequence[str]) -> np
 
 
 def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
-           sources: Sequence[tuple[Cycle, Rig, BodyMeasures, float]] = (), *, method: str = "ratio",
-           stretch: dict[str, float] | None = None, fps: float | None = None, warp: str = "smooth") -> TimingResult:
+           sources: Sequence[tuple[Cycle, Rig, BodyMeasures, float]] = (), *, method: str = "shares",
+           stretch: dict[str, float] | None = None, fps: float | None = None, warp: str = "paced") -> TimingResult:
     """Re-time the input loop cycle with the (weighted) timing of source cycles, then apply phase edits.
 
-    With no source the input's own phase lengths are the target (phase edits only). `warp`:
-    "smooth" (monotone C1, the sources' phase shares bounded: see warp.py) or "linear" (Eq. 2:
+    With no source the input's own phase lengths are the target (phase edits only). method: "shares"
+    (the source's phase durations, default), "ratio" (the paper's Eq. 1) or "arclength" (the baseline).
+    `warp`: "paced" (default: "smooth", paced inside each phase by the source's pelvis speed), "smooth"
+    (monotone C1 through the key times, the phase shares bounded: see warp.py) or "linear" (Eq. 2:
     piecewise linear through the key times, unbounded).
     """
     if method not in METHODS:
@@ -321,23 +333,31 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     n_in = input_cycle.frames
     input_arc = cumulative_arc(input_cycle, input_rig, input_body)
     correspondences = [match_keytimes(input_cycle, cycle) for cycle, *_ in sources]
-    labels = [k.label for k in input_cycle.keytimes]
-    for c in correspondences:
-        labels = [x for x in labels if x in c.labels]
+    if correspondences:
+        # The first correspondence's order and (untied) frames: ties keep the order the source gave them.
+        first = correspondences[0]
+        keep = [k for k, x in enumerate(first.labels) if all(x in c.labels for c in correspondences)]
+        labels = [first.labels[k] for k in keep]
+        input_frames = first.input_frames[keep]
+    else:
+        labels = [k.label for k in input_cycle.keytimes]
+        input_frames = _untied(np.array([k.frame for k in input_cycle.keytimes], dtype=float), n_in)
     dropped = tuple(k.label for k in input_cycle.keytimes if k.label not in labels)
-    input_frames = np.array([k.frame for k in input_cycle.keytimes if k.label in labels], dtype=float)
     input_phases = phase_lengths(input_frames, n_in)
 
     source_phases = None
     source_frames_total = None
+    paces: list = []
     if sources:
         targets, totals, source_phase_list = [], [], []
-        for (cycle, rig, body, _), c in zip(sources, correspondences):
-            frames = np.array([f for x, f in zip(c.labels, c.source_frames) if x in labels])
+        for (cycle, rig, body, weight), c in zip(sources, correspondences):
+            by_label = dict(zip(c.labels, c.source_frames))
+            frames = np.array([by_label[x] for x in labels])
+            paces.append((np.append(frames, float(cycle.frames)), cumulative_arc(cycle, rig, body), float(weight)))
             source_phase_list.append(phase_lengths(frames, cycle.frames))
             totals.append(cycle.frames / cycle.motion.fps * output_fps)
             if method == "ratio":
-                arc = cumulative_arc(cycle, rig, body)
+                arc = paces[-1][1]
                 targets.append(ratio_phases(input_frames, input_arc, input_fps, frames, arc, cycle.motion.fps,
                                             cycle.frames, output_fps))
             elif method == "shares":
@@ -363,20 +383,32 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     n_out = max(int(round(total)), 2)
     out_times = np.arange(n_out + 1, dtype=float)
     input_knots = np.append(input_frames, float(n_in))
+    guard: tuple[float | None, float] = (None, 0.0)
     if method in ("ratio", "shares") or not sources:
-        target = np.sum([wk * t for wk, t in zip(w, targets)], axis=0)
-        if warp_kind == "smooth" and sources:
-            bounded = check_phases(labels, target, input_phases, source_phase_list)
-            target, warnings = bounded.phases, bounded.warnings
-        target = target * factors
-        n_out = max(int(round(target.sum())), 2)
-        target = target * n_out / target.sum()
-        out_times = np.arange(n_out + 1, dtype=float)
-        target_knots = np.concatenate([[0.0], np.cumsum(target)])
-        if warp_kind == "smooth":
-            warp = smooth_warp(target_knots, input_knots, out_times)
-        else:
-            warp = np.interp(out_times, target_knots, input_knots)
+        unbounded = np.sum([wk * t for wk, t in zip(w, targets)], axis=0)
+        guarded = warp_kind in ("smooth", "paced") and bool(sources)
+        steps = GUARD_STEPS if guarded else ((None, 0.0),)
+        if guarded:
+            reordered = tuple(x for x in labels if any(x in c.reordered for c in correspondences))
+            moves = _cycle_moves(input_cycle, input_rig)
+            allowed = POP_GUARD * max(pop_ratio(m) for s in [(input_cycle, input_rig)] + [s[:2] for s in sources]
+                                      for m in _cycle_moves(*s))
+        # The pop guard judges the sources' timing alone; phase edits, the caller's own wish, come after it.
+        for bound, share in steps:
+            base = unbounded
+            if guarded:
+                bounded = check_phases(labels, base, input_phases, source_phase_list, bound=bound,
+                                       reordered=reordered)
+                base, warnings = bounded.phases, bounded.warnings
+            guard = (bound, share)
+            target, target_knots, out_times, warp = _phase_warp(base, np.ones(len(labels)) if guarded else factors,
+                                                                input_knots, input_arc, paces, warp_kind, share)
+            if not guarded or max(predicted_pop(m, warp) for m in moves) <= allowed:
+                break
+        if guarded and not np.allclose(factors, 1.0):
+            target, target_knots, out_times, warp = _phase_warp(base, factors, input_knots, input_arc, paces,
+                                                                warp_kind, guard[1])
+        n_out = out_times.size - 1
     else:
         warp_kind = "linear"   # the arc-length baseline is its own warp
         warp = _arclength_warp(input_arc, sources, w, n_out)
@@ -400,9 +432,40 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     out_keys = [KeyTime(keys[x].kind, keys[x].foot, int(round(t)) % n_out) for x, t in zip(labels, target_times)]
     out_cycle = Cycle(motion, input_cycle.foot, 0, n_out, out_keys, input_cycle.transform, input_cycle.root_joint, 0)
     mirrored = any(c.mirrored for c in correspondences)
+    reordered = tuple(x for x in labels if any(x in c.reordered for c in correspondences))
     return TimingResult(motion, out_cycle, tuple(labels), out_keys, target_times, input_phases, source_phases,
                         target, warp, method, source_frames_total, input_fps, mirrored, dropped,
-                        warp_kind=warp_kind, warnings=warnings)
+                        warp_kind=warp_kind, warnings=warnings, reordered=reordered, guard=guard)
+
+
+def _phase_warp(target: np.ndarray, factors: np.ndarray, input_knots: np.ndarray, input_arc: np.ndarray,
+                paces: list, warp_kind: str, share: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Output phases (K,) after the edit factors, rounded to whole output frames, their knots (K + 1,), the
+    output times (N_out + 1,) and the warp of `warp_kind` through the knots."""
+    target = target * factors
+    n_out = max(int(round(target.sum())), 2)
+    target = target * n_out / target.sum()
+    out_times = np.arange(n_out + 1, dtype=float)
+    target_knots = np.concatenate([[0.0], np.cumsum(target)])
+    if warp_kind == "paced" and paces and share > 0:
+        warp = paced_warp(target_knots, input_knots, input_arc, paces, out_times, share)
+    elif warp_kind in ("smooth", "paced"):
+        warp = smooth_warp(target_knots, input_knots, out_times)
+    else:
+        warp = np.interp(out_times, target_knots, input_knots)
+    return target, target_knots, out_times, warp
+
+
+def _cycle_moves(cycle: Cycle, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) per frame of a loop cycle (the last to the wrap included): the largest move of a joint below the
+    pelvis relative to it, and the pelvis's own step (what quality.frame_change_ratio reads)."""
+    motion = cycle.motion
+    positions = global_pose(motion).positions
+    pelvis = rig["pelvis"]
+    below = [j for j in range(motion.skeleton.joint_count) if pelvis in chain_joints(motion.skeleton, [j])]
+    relative = positions[:, below] - positions[:, pelvis:pelvis + 1]
+    track = np.vstack([positions[:, pelvis], cycle.transform.apply(positions[:1, pelvis])])
+    return activity(relative), np.linalg.norm(np.diff(track, axis=0), axis=1)
 
 
 def _arclength_warp(input_arc: np.ndarray, sources, weights: np.ndarray, n_out: int) -> np.ndarray:
@@ -569,15 +632,15 @@ def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: Bod
             "errors_expected": [None if f is None or e is None else round(f - e, 4) for f, e in zip(found, expected)]}
 
 
-def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "ratio",
+def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "shares",
              shift: bool = True, scale: bool = True, cycles: int = 1, stretch: dict[str, float] | None = None,
              fps: float | None = None, progress: Callable[[float, str], None] | None = None,
              measure: bool = True, lock: bool = True, succession: str = "natural",
-             warp: str = "smooth", mirror_half: bool = False) -> tuple[Motion, dict]:
+             warp: str = "paced", mirror_half: bool = False) -> tuple[Motion, dict]:
     """Re-time `input_motion` with the weighted timing of `sources`: global then upper-body transfer, repeated.
 
     succession: "natural" (coordination.py) or "paper" (succession.py, Eq. 3-4 read literally);
-    warp: "smooth" or "linear" (see retime); mirror_half: clips without a whole gait cycle loop a half cycle
+    method and warp: see retime; mirror_half: clips without a whole gait cycle loop a half cycle
     and its mirror, with a warning. The report's `quality` block judges the output (None when `measure` is
     False).
     """

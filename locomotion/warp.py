@@ -22,10 +22,17 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
+from scipy.optimize import isotonic_regression
 
-PHASE_BOUND = 1.5          # a phase's output share stays within [1/1.5, 1.5] x its input share
+PHASE_BOUND = 2.0          # a phase's output share stays within [1/2, 2] x its input share
 NEAR_ZERO_SHARE = 0.02     # a source phase shorter than this share of its cycle counts as about zero
-WARPS = ("smooth", "linear")
+WARPS = ("paced", "smooth", "linear")
+PACE_SHARE = 0.6           # paced: inside a phase, progress follows the pelvis arc this much, uniform time the rest
+PACE_RAMP = 0.25           # paced: over this share of a phase at either end the warp eases back to `smooth_warp`
+_DENSE = 16                # samples per input frame for inverting a phase's arc fraction
+POP_GUARD = 1.35           # the predicted largest frame change over its median stays within this x the clips' own
+# Tried in turn until the prediction holds: (phase bound, pace share); the last is always taken.
+GUARD_STEPS = ((PHASE_BOUND, PACE_SHARE), (1.5, PACE_SHARE), (1.5, 0.3), (1.25, 0.0))
 
 
 @dataclass(frozen=True)
@@ -61,9 +68,12 @@ def bound_phases(target: np.ndarray, input_phases: np.ndarray, bound: float | No
 
 
 def check_phases(labels: list[str], target: np.ndarray, input_phases: np.ndarray,
-                 source_phases: list[np.ndarray], bound: float | None = None) -> BoundedPhases:
+                 source_phases: list[np.ndarray], bound: float | None = None,
+                 reordered: tuple[str, ...] = ()) -> BoundedPhases:
     """Bound the target phases and say, in words, which source phases were about zero (where the input's is
-    not: two key times that fall together in both clips make no snap) and what was done."""
+    not: two key times that fall together in both clips make no snap) and what was done. A phase between
+    two `reordered` key times (the source orders them the other way, so they meet) is bounded alike but
+    not reported: the report lists those key times on their own."""
     bound = PHASE_BOUND if bound is None else bound
     bounded = bound_phases(target, input_phases, bound)
     clipped = tuple(int(k) for k in np.flatnonzero(np.abs(bounded - target) > 1e-6 * max(target.sum(), 1.0)))
@@ -73,6 +83,8 @@ def check_phases(labels: list[str], target: np.ndarray, input_phases: np.ndarray
     for phases in source_phases:
         share = np.asarray(phases, dtype=float) / max(float(np.sum(phases)), 1e-12)
         for k in np.flatnonzero((share < NEAR_ZERO_SHARE) & (input_share >= NEAR_ZERO_SHARE)):
+            if labels[k] in reordered and labels[(k + 1) % count] in reordered:
+                continue
             name = f"{labels[k]}->{labels[(k + 1) % count]}"
             warnings.append(f"timing source phase {name} lasts {phases[k]:.1f} frames (about zero: its key times "
                             f"fall together); spread to {bounded[k]:.1f} output frames, at least 1/{bound:g} of "
@@ -94,3 +106,82 @@ def speed_range(warp: np.ndarray) -> tuple[float, float]:
     steps = np.diff(warp)
     average = (warp[-1] - warp[0]) / max(steps.size, 1)
     return float(steps.min() / average), float(steps.max() / average)
+
+
+def _phase_fraction(arc: PchipInterpolator, knots: np.ndarray, phase: np.ndarray, times: np.ndarray,
+                    share: float) -> np.ndarray:
+    """Share of each phase's pelvis arc covered at `times` (mixed with uniform time by 1 - share), in [0, 1]."""
+    start, stop = knots[phase], knots[phase + 1]
+    length = np.maximum(stop - start, 1e-9)
+    uniform = np.clip((times - start) / length, 0.0, 1.0)
+    travelled = arc(stop) - arc(start)
+    covered = np.where(travelled > 1e-9, (arc(times) - arc(start)) / np.maximum(travelled, 1e-9), uniform)
+    return share * np.clip(covered, 0.0, 1.0) + (1.0 - share) * uniform
+
+
+def _cyclic_arc(arc: np.ndarray) -> PchipInterpolator:
+    """Monotone C1 interpolant of a cumulative arc (N + 1,) over frames, extended a cycle either side."""
+    n, total = arc.size - 1, float(arc[-1])
+    frames = np.arange(-n, 2 * n + 1, dtype=float)
+    values = np.concatenate([arc[:-1] - total, arc, arc[1:] + total])
+    keep = np.concatenate([[True], np.diff(values) > 1e-12])
+    return PchipInterpolator(frames[keep], values[keep]) if keep.sum() > 1 else PchipInterpolator([0, n], [0, 1])
+
+
+def paced_warp(target_knots: np.ndarray, input_knots: np.ndarray, input_arc: np.ndarray,
+               sources: list[tuple[np.ndarray, np.ndarray, float]], out_times: np.ndarray,
+               share: float = PACE_SHARE) -> np.ndarray:
+    """`smooth_warp` paced inside each phase by the sources' pelvis speed (N_out + 1,).
+
+    Inside phase i, the output covers the share of the input's pelvis arc that the source covers of
+    its own in the same share of the phase (mixed with uniform time by 1 - share, so a phase where
+    either pelvis stands still keeps a finite speed): the speed profile inside each phase becomes
+    the source's. sources: (source knots (K + 1,), cumulative source arc (M + 1,), weight). Near the
+    knots the warp eases back to `smooth_warp` (over PACE_RAMP of the phase, with zero slope), so it
+    stays C1 across every knot and hits it exactly; it is monotone (a violation is projected away).
+    """
+    count = target_knots.size - 1
+    phase = np.clip(np.searchsorted(target_knots, out_times, side="right") - 1, 0, count - 1)
+    u = np.clip((out_times - target_knots[phase]) / np.maximum(np.diff(target_knots)[phase], 1e-9), 0.0, 1.0)
+    weights = np.array([w for *_, w in sources], dtype=float)
+    wanted = np.zeros_like(u)
+    for (knots, arc, _), w in zip(sources, weights / weights.sum()):
+        times = knots[phase] + u * (knots[phase + 1] - knots[phase])
+        wanted += w * _phase_fraction(_cyclic_arc(arc), knots, phase, times, 1.0)
+    wanted = share * wanted + (1.0 - share) * u
+    own = _cyclic_arc(input_arc)
+    paced = np.empty_like(u)
+    for i in np.unique(phase):
+        at = phase == i
+        grid = np.linspace(input_knots[i], input_knots[i + 1],
+                           max(2, int(np.ceil((input_knots[i + 1] - input_knots[i]) * _DENSE)) + 1))
+        fraction = _phase_fraction(own, input_knots, np.full(grid.size, i), grid, share)
+        paced[at] = np.interp(wanted[at], np.maximum.accumulate(fraction), grid)
+    smooth = smooth_warp(target_knots, input_knots, out_times)
+    ease = np.clip(np.minimum(u, 1.0 - u) / PACE_RAMP, 0.0, 1.0)
+    ease = ease * ease * (3.0 - 2.0 * ease)   # smoothstep: zero slope at the knots
+    warp = smooth + (paced - smooth) * ease
+    if np.any(np.diff(warp) < 0):
+        warp = isotonic_regression(warp).x
+    return warp
+
+
+def activity(relative: np.ndarray) -> np.ndarray:
+    """(N,) largest joint move of each frame to the next of a cyclic root-relative track (N, J, 3), the last
+    to the first included."""
+    steps = np.diff(np.concatenate([relative, relative[:1]]), axis=0)
+    return np.linalg.norm(steps, axis=-1).max(axis=1)
+
+
+def pop_ratio(moves: np.ndarray) -> float:
+    """Largest frame move over the median one (what a pop check reads)."""
+    return float(moves.max() / max(float(np.median(moves)), 1e-12))
+
+
+def predicted_pop(input_moves: np.ndarray, warp: np.ndarray) -> float:
+    """`pop_ratio` the output of a warp (N_out + 1,) over a cyclic input with per-frame moves (N,) will show:
+    each output step moves as the input does where it samples, times the playback speed."""
+    n = input_moves.size
+    middle = 0.5 * (warp[:-1] + warp[1:])
+    moves = np.interp(middle % n, np.arange(n) + 0.5, input_moves, period=n) * np.diff(warp)
+    return pop_ratio(moves)

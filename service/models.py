@@ -282,15 +282,17 @@ class TransferJob(BaseModel):
     timing: ClipId | Annotated[list[TimingSource], Field(max_length=16)] = Field(
         default_factory=list, description="timing source clip id, or a weighted blend of several (none: `stretch` "
                                           "alone edits the input's own timing)")
-    method: Literal["ratio", "shares", "arclength"] = Field("ratio", description="global timing transfer (phase "
-                                                            "ratios, paper Eq. 1), the source's phase shares, "
-                                                            "or the arc-length baseline")
+    method: Literal["shares", "ratio", "arclength"] = Field("shares", description="global timing transfer: the "
+                                                             "source's phase shares (shares), phase ratios "
+                                                             "(ratio, paper Eq. 1), or the arc-length baseline")
     succession: Literal["natural", "paper"] = Field("natural", description="upper-body step: each joint's phase "
                                                     "relative to the gait cycle made the source's, amplitudes "
                                                     "bounded, head steadied (natural), or the paper's Eq. 3-4 "
                                                     "read literally (paper)")
-    warp: Literal["smooth", "linear"] = Field("smooth", description="time warp: monotone C1 with each phase's "
-                                              "share kept within a bound (smooth), or piecewise linear (linear)")
+    warp: Literal["paced", "smooth", "linear"] = Field("paced", description="time warp: monotone C1 with each "
+                                                       "phase's share kept within a bound, paced inside each "
+                                                       "phase by the source's pelvis speed (paced) or not "
+                                                       "(smooth), or piecewise linear (linear)")
     shift: bool = Field(True, description="transfer the upper-body peak shifts")
     scale: bool = Field(True, description="transfer the upper-body amplitude ratios")
     cycles: int = Field(1, ge=1, le=100, description="output cycles")

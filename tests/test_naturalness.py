@@ -15,7 +15,8 @@ from locomotion.keytimes import KeyTimeParams, _toe_tip
 from locomotion.quality import ARM_LIMIT, HEAD_SLACK_DEG, POP_LIMIT, quality_warnings
 from locomotion.synth import synth_walk
 from locomotion.timing import TransferError, analyse, transfer
-from locomotion.warp import PHASE_BOUND, bound_phases, check_phases, smooth_warp, speed_range
+from locomotion.warp import (PACE_RAMP, PACE_SHARE, PHASE_BOUND, bound_phases, check_phases, paced_warp, smooth_warp,
+                             speed_range)
 
 MEASURE_KEYS = {"name", "max_frame_change_ratio", "arm_leg_correlation", "head_orientation_range_deg",
                 "joint_range_violations", "hinge_violations"}
@@ -67,10 +68,49 @@ def test_smooth_warp_is_monotone_c1_and_hits_every_knot():
     assert 0 < slow <= 1 <= fast
 
 
+def _arc(speeds: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(speeds)])
+
+
+def test_paced_warp_follows_the_sources_pelvis_inside_a_phase_and_stays_c1_at_the_knots():
+    target_knots = np.array([0.0, 10.0, 20.0])
+    input_knots = np.array([0.0, 10.0, 20.0])
+    input_arc = _arc(np.ones(20))                              # the input's pelvis moves evenly
+    source_arc = _arc(np.r_[np.full(5, 3.0), np.ones(5), np.full(5, 3.0), np.ones(5)])   # fast, then slow
+    times = np.linspace(0.0, 20.0, 2001)
+    warp = paced_warp(target_knots, input_knots, input_arc, [(input_knots, source_arc, 1.0)], times)
+    assert np.all(np.diff(warp) >= 0)
+    np.testing.assert_allclose(np.interp(target_knots, times, warp), input_knots, atol=1e-9)
+    # Mid-phase (outside the eased ends) the source has covered 3/4 of the phase's arc at half its time.
+    middle = np.interp([5.0, 15.0], times, warp)
+    np.testing.assert_allclose(middle, np.array([0.0, 10.0]) + 10 * (PACE_SHARE * 0.75 + (1 - PACE_SHARE) * 0.5),
+                               atol=1e-6)
+    # Near each knot it eases into the PCHIP warp with the same slope on both sides.
+    smooth = smooth_warp(target_knots, input_knots, times)
+    near = np.abs(times - 10.0) < 1e-9
+    assert warp[near] == pytest.approx(smooth[near])
+    slope = np.gradient(warp, times)
+    knot = int(np.flatnonzero(near)[0])
+    assert slope[knot - 1] == pytest.approx(slope[knot + 1], rel=0.02)
+    assert PACE_RAMP < 0.5
+
+
+def test_paced_warp_keeps_a_finite_speed_where_a_pelvis_stands_still():
+    input_knots = np.array([0.0, 10.0, 20.0])
+    input_arc = _arc(np.r_[np.zeros(10), np.ones(10)])       # standing through the first phase
+    source_arc = _arc(np.r_[np.ones(5), np.zeros(15)])
+    times = np.linspace(0.0, 20.0, 401)
+    warp = paced_warp(input_knots, input_knots, input_arc, [(input_knots, source_arc, 1.0)], times)
+    steps = np.diff(warp) / np.diff(times)
+    # The source covers its first phase's arc at twice the phase's mean rate; the input's share of uniform
+    # time bounds how fast its standing phase may be crossed.
+    assert np.all(steps >= 0) and steps.max() <= (2 * PACE_SHARE + 1 - PACE_SHARE) / (1 - PACE_SHARE) + 1e-3
+
+
 def test_retime_smooth_warp_on_a_synthetic_pair_is_monotone_and_keeps_key_times():
     target = analyse(synth_walk("basic", cycles=3, fps=60).motion)
     source = analyse(synth_walk("bouncy", cycles=3, fps=60).motion, foot=target.cycle.foot)
-    output, report = transfer(target.motion, [(source.motion, 1.0)], measure=True)
+    output, report = transfer(target.motion, [(source.motion, 1.0)], measure=True, warp="smooth")
     assert report["warp"]["kind"] == "smooth"
     errors = [abs(e) for e in report["global_keytime_errors"] if e is not None]
     assert errors and max(errors) <= 1.5
@@ -169,7 +209,7 @@ def real_reports(shared_data):
         for name in (a, b):
             clips.setdefault(name, read_bvh(shared_data / "bandai" / f"{name}.bvh"))
         out[a, b] = {s: transfer(clips[a], [(clips[b], 1.0)], cycles=2, succession=s, warp=w)[1]
-                     for s, w in (("natural", "smooth"), ("paper", "linear"))}
+                     for s, w in (("natural", "paced"), ("paper", "linear"))}
     return out
 
 

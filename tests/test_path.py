@@ -213,7 +213,7 @@ def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
     target = timing.analyse(input_motion)
     source = timing.analyse(clips[SOURCES[2]], foot=target.cycle.foot)
     plain = timing.retime(target.cycle, target.rig, target.body, [(source.cycle, source.rig, source.body, 1.0)],
-                          fps=input_motion.fps)
+                          fps=input_motion.fps, method="ratio")   # path synthesis keeps Eq. (1): see retimed_cycles
     rig = target.rig
     legs = [rig[f"{s}_{r}"] for s in ("left", "right") for r in ("hip", "knee", "ankle")]
     arms = [rig[f"{s}_{r}"] for s in ("left", "right") for r in ("upper_arm", "forearm", "hand")]

@@ -13,6 +13,7 @@ from locomotion.cycle import KeyTime, repeat
 from locomotion.kinematics import global_pose
 from locomotion.metrics import distance_to_track, foot_skate, root_relative
 from locomotion.synth import synth_walk
+from locomotion.warp import GUARD_STEPS
 from locomotion.timing import (TransferError, analyse, match_keytimes, parse_stretch,
                                ratio_phases, retime, transfer)
 
@@ -25,10 +26,10 @@ def _arc(phase_frames, phase_arcs):
     return np.concatenate([[0.0], np.cumsum(steps)])
 
 
-def _fake_cycle(labels, frames, foot):
+def _fake_cycle(labels, frames, foot, length=None):
     keys = [KeyTime(label.split("_")[0], "left" if label.endswith("L") else "right", f)
             for label, f in zip(labels, frames)]
-    return SimpleNamespace(keytimes=keys, foot=foot)
+    return SimpleNamespace(keytimes=keys, foot=foot, frames=length or max(frames) + 2)
 
 
 # ------------------------------------------------------------------ Eq. (1) by hand
@@ -66,14 +67,26 @@ def test_match_keytimes_same_order():
     np.testing.assert_array_equal(c.source_frames, [0, 6, 20, 22, 28, 40])
 
 
-def test_match_keytimes_mirrors_feet_and_drops_key_times_out_of_order():
+def test_match_keytimes_mirrors_feet_and_meets_key_times_out_of_order_halfway():
     source = ["SS_R", "ES_L", "MS_R", "SS_L", "ES_R", "MS_L"]   # double support: ES of the other foot first
-    c = match_keytimes(_fake_cycle(LABELS, [0, 4, 15, 16, 21, 31], "left"),
-                       _fake_cycle(source, [0, 3, 6, 20, 23, 26], "right"))
-    assert c.mirrored
-    assert c.labels == ("SS_L", "MS_L", "SS_R", "MS_R")
-    np.testing.assert_array_equal(c.source_frames, [0, 6, 20, 26])
-    assert set(c.dropped_input) == {"ES_L", "ES_R"}
+    c = match_keytimes(_fake_cycle(LABELS, [0, 4, 15, 16, 21, 31], "left", 32),
+                       _fake_cycle(source, [0, 3, 6, 20, 23, 26], "right", 40))
+    assert c.mirrored and not c.dropped_input and not c.dropped_source
+    assert c.labels == tuple(LABELS)
+    # Mirrored, the source reads SS_L 0, ES_R 3, MS_L 6, SS_R 20, ES_L 23, MS_R 26 (of 40). The input has ES_L
+    # before SS_R, the source after it (23 > 20): both meet at 21.5, a quarter frame apart.
+    # The input's ES_R ends its cycle (31 of 32): the source's one at 3 is taken a cycle later (43), past
+    # the end, and is held a quarter frame before it.
+    np.testing.assert_allclose(c.source_frames, [0, 6, 21.5, 21.75, 26, 39.75])
+    assert set(c.reordered) == {"ES_L", "SS_R", "ES_R", "SS_L"}   # ES_R meets the next cycle's SS_L
+
+
+def test_match_keytimes_keeps_frames_where_orders_agree():
+    source = ["SS_L", "MS_L", "ES_R", "SS_R", "MS_R", "ES_L"]
+    c = match_keytimes(_fake_cycle(source, [0, 5, 8, 20, 25, 28], "left", 40),
+                       _fake_cycle(source, [0, 6, 10, 22, 27, 33], "left", 44))
+    np.testing.assert_array_equal(c.source_frames, [0, 6, 10, 22, 27, 33])
+    assert not c.reordered
 
 
 def test_match_keytimes_names_the_mismatch():
@@ -114,7 +127,7 @@ def analyses(walks):
 def test_constant_speed_walks_keep_their_own_phase_proportions(walks, analyses):
     # Both synthetic pelvises travel at a constant speed, so Eq. (1) reduces to e_i * N_T / N_I.
     a, b = analyses["basic"], analyses["female_cmu"]
-    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
+    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)], method="ratio")
     expected = result.input_phases * b.cycle.frames / a.cycle.frames
     np.testing.assert_allclose(result.target_phases, expected, atol=0.05 * expected.max())
     assert result.motion.frame_count == b.cycle.frames
@@ -123,7 +136,8 @@ def test_constant_speed_walks_keep_their_own_phase_proportions(walks, analyses):
 @pytest.mark.parametrize("pair", [("female", "basic"), ("tired", "female_cmu"), ("jogging", "basic"),
                                   ("basic", "jogging"), ("female", "tired")])
 def test_output_key_times_where_eq1_puts_them(walks, pair):
-    output, report = transfer(walks[pair[0]].motion, [(walks[pair[1]].motion, 1.0)], shift=False, scale=False)
+    output, report = transfer(walks[pair[0]].motion, [(walks[pair[1]].motion, 1.0)], shift=False, scale=False,
+                              method="ratio")
     assert abs(report["output_frames"] - report["source_frames"]) <= 1
     errors = np.array(report["output_keytime_errors"], dtype=float)
     assert not np.isnan(errors).any(), report["output_keytimes"]
@@ -132,6 +146,26 @@ def test_output_key_times_where_eq1_puts_them(walks, pair):
     frame_errors = np.array(report["output_keytimes"], dtype=float) - np.round(targets)
     assert np.abs(frame_errors).max() <= 1.0 + 1e-6, dict(zip(report["labels"], frame_errors))
     assert np.abs(errors).max() <= 1.5, dict(zip(report["labels"], errors))
+
+
+def test_default_shares_put_key_times_where_the_source_has_them(walks, analyses):
+    # The default takes the source's phase durations (bounded: see warp.PHASE_BOUND): the stance and
+    # double-support shares are the source's, whatever the input's were.
+    a, b = analyses["basic"], analyses["tired"]
+    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
+    assert result.method == "shares" and result.warp_kind == "paced"
+    source_share = result.source_phases / result.source_phases.sum()
+    input_share = result.input_phases / result.input_phases.sum()
+    share = result.target_phases / result.target_phases.sum()
+    bound = result.guard[0]   # the pop guard may have tightened warp.PHASE_BOUND (warp.GUARD_STEPS)
+    assert bound in {step[0] for step in GUARD_STEPS}
+    inside = (source_share > input_share / bound) & (source_share < input_share * bound)
+    assert inside.all()
+    np.testing.assert_allclose(share[inside], source_share[inside] * share[inside].sum() / source_share[inside].sum(),
+                               rtol=1e-6)
+    output, report = transfer(walks["basic"].motion, [(walks["tired"].motion, 1.0)], shift=False, scale=False)
+    errors = np.abs(np.array(report["output_keytime_errors"], dtype=float))
+    assert not np.isnan(errors).any() and errors.max() <= 1.5, dict(zip(report["labels"], errors))
 
 
 def test_output_duration_is_the_source_cycle_duration_at_any_fps(walks):
