@@ -603,8 +603,10 @@ def _nearest(events: dict[str, np.ndarray], labels: Sequence[str], targets: Sequ
         if candidates.size == 0:
             found.append(None)
             continue
-        best = float(candidates[np.argmin(np.abs(candidates - target))])
-        found.append(best if abs(best - target) <= 0.25 * frames else None)
+        # Cyclic distance: a key time on the seam may be detected a frame before the cycle's end.
+        offsets = (candidates - target + 0.5 * frames) % frames - 0.5 * frames
+        best = float(offsets[np.argmin(np.abs(offsets))])
+        found.append(round(target + best, 6) if abs(best) <= 0.25 * frames else None)
     return found
 
 

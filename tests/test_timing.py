@@ -330,9 +330,9 @@ def test_foot_lock_moves_only_the_legs_and_holds_planted_ankles(analyses):
     assert ankle_skate(locked) < 0.5 * ankle_skate(result.motion)
 
 
-@pytest.mark.xfail(strict=True, reason="known since issues 9 and 11 met: the input cycle of walk_not-confident now keeps "
-                   "ES_L (the toe-tip release moved it after SS_R), and the looped output places it 3.9 frames "
-                   "from the warp's frame (1.5 frames on either branch alone, where ES_L was dropped)")
+@pytest.mark.xfail(strict=True, reason="known since issues 9 and 11 met: walk_not-confident keeps ES_L 3 frames after "
+                   "SS_R (the toe-tip release), walk_angry lifts that foot as the other lands; the warp puts ES_L "
+                   "at output frame 1.1, but the detector finds the output's ES_L at frame 7, outside the limit")
 def test_output_key_times_found_where_stances_touch(shared_data):
     # walk_not-confident re-timed by walk_angry gives contacts of one foot that touch after looping.
     output, report = transfer(read_bvh(shared_data / "bandai" / "walk_not-confident_001.bvh"),
