@@ -334,15 +334,16 @@ def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, 
     """Where input and sources swing an arm against the opposite leg (correlation >= quality.ARM_LIMIT) but the
     shifted output does not, take back as little of the arm's shift as brings it there (in place)."""
     from .quality import ARM_LIMIT
-    clips = [target] + list(sources)
-    given = [_opposition(a.cycle.motion.skeleton, a.cycle.motion.rotations, a.cycle.motion.translations, a.cycle,
-                         a.rig, a.body) for a in clips]
     have = _opposition(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)
     rows = []
+    given = None
     for side, total in applied.items():
-        if abs(total) < 0.05 or any(g[side] is None or g[side] < ARM_LIMIT for g in given):
+        if abs(total) < 0.05 or have[side] is None or have[side] >= ARM_LIMIT + ARM_MARGIN:
             continue
-        if have[side] is None or have[side] >= ARM_LIMIT + ARM_MARGIN:
+        if given is None:   # the clips' own opposition, only once an arm falls short
+            given = [_opposition(a.cycle.motion.skeleton, a.cycle.motion.rotations, a.cycle.motion.translations,
+                                 a.cycle, a.rig, a.body) for a in [target] + list(sources)]
+        if any(g[side] is None or g[side] < ARM_LIMIT for g in given):
             continue
         joints = _arm_joints(target.rig, side)
         start = {joint: rotations[:, joint].copy() for joint in joints}
