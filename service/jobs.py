@@ -176,11 +176,15 @@ class JobRunner:
                     self.store.finish_job(slot.job_id, "failed", time_limit_message(
                         self.settings.job_time_limit_seconds), from_statuses=("running", "queued"))
                     self._deaths.pop(slot.job_id, None)
+                    job_id = slot.job_id
                     self._slots[index] = self._replace(slot, died=False)
+                    self._discard(job_id)
                 elif slot.kill_at is not None and now >= slot.kill_at:
                     log.info("cancelled job %s did not stop in time; killing its worker", slot.job_id)
                     self._deaths.pop(slot.job_id, None)
+                    job_id = slot.job_id
                     self._slots[index] = self._replace(slot, died=False)
+                    self._discard(job_id)
             for slot in self._slots:
                 if slot.ready and slot.job_id is None and self._queue:
                     job_id = self._queue.popleft()
@@ -192,6 +196,12 @@ class JobRunner:
                     slot.job_id, slot.kill_at = job_id, None
                     slot.deadline = now + self.settings.job_time_limit_seconds
                     log.info("job %s runs in worker process %s", job_id, slot.process.pid)
+
+    def _discard(self, job_id: str) -> None:
+        """After a kill: what the job's result write left (the row is final, so it has no result)."""
+        row = self.store.get_job_any(job_id)
+        if row is not None and row["status"] != "succeeded":
+            self.store.discard_result(row["session_id"], job_id)
 
     def _read_messages(self, slot: Slot) -> None:
         try:

@@ -93,29 +93,65 @@ def _run_task(task, job_id: str) -> str:
     return status
 
 
+CANCEL_POLL = 0.2  # seconds between a worker's looks at the rows of the jobs its pool runs
+OVER = ("cancelled", "failed")  # a row in one of these (or gone) has no use for its running attempt
+
+
 @signals.worker_ready.connect
-def _start_lease_renewal(sender=None, **_) -> None:
-    """In the worker's main process: renew the lease of every job its pool runs. A pool process busy
-    in a long C call (writing 40 MB of BVH text) may hold its GIL for seconds, so its own heartbeat
-    thread can miss a lease; this process only talks to the broker and the database, and dies with
-    the machine, which is what the lease is there to notice."""
+def _start_job_watch(sender=None, **_) -> None:
+    """In the worker's main process: watch the jobs its pool runs (see `watch_jobs`)."""
+    threading.Thread(target=watch_jobs, args=(sender.hostname,), name="job-watch", daemon=True).start()
+
+
+def watch_jobs(hostname: str) -> None:
+    """The worker's own supervisor of its pool, in its main process (a thread; it never returns).
+
+    Leases: it renews the lease of every job its pool runs. A pool process busy in a long C call
+    (writing 40 MB of BVH text) may hold its GIL for seconds, so its own heartbeat thread can miss a
+    lease; this process only talks to the broker and the database, and dies with the machine, which
+    is what the lease is there to notice.
+
+    Forced stop: a job whose row is over (cancelled from any API process, failed, or its session
+    deleted) stops at its next progress report; one that does not report within
+    LOCOMOTION_CANCEL_GRACE_SECONDS (stuck in a long computation) has its pool process killed, through
+    Celery's own revoke-and-terminate on this worker (the message is acknowledged, not re-run; the pool
+    starts a fresh process), and what its result write left is removed."""
+    from celery.worker import state
+
     settings = Settings.from_env()
     store = Store(settings, pool_size=1)
-    interval = max(settings.job_lease_seconds / 4.0, 0.05)
-
-    def renew() -> None:
-        from celery.worker import state
-
-        while True:
-            time.sleep(interval)
-            running = [request.id for request in list(state.active_requests)]
-            if running:
-                try:
-                    store.renew_leases(running)
-                except Exception:  # the database is away for a moment: renew next time
-                    log.warning("lease renewal failed", exc_info=True)
-
-    threading.Thread(target=renew, name="lease-renewal", daemon=True).start()
+    control = make_celery(settings).control
+    renew_every = max(settings.job_lease_seconds / 4.0, 0.05)
+    last_renewal = time.monotonic()
+    over_since: dict[str, float] = {}      # job id -> when this process first saw its row over
+    killed: dict[str, str | None] = {}     # job id -> its session id, for the jobs it had killed
+    while True:
+        time.sleep(min(CANCEL_POLL, renew_every, settings.cancel_grace_seconds))
+        try:
+            running = {request.id for request in list(state.active_requests)}
+            now = time.monotonic()
+            if running and now - last_renewal >= renew_every:
+                store.renew_leases(sorted(running))
+                last_renewal = now
+            rows = store.job_states(sorted(running)) if running else {}
+            for job_id in running - set(killed):
+                status, session_id = rows.get(job_id, (None, None))
+                if status not in OVER and status is not None:
+                    over_since.pop(job_id, None)
+                elif now - over_since.setdefault(job_id, now) >= settings.cancel_grace_seconds:
+                    log.warning("job %s is %s but its pool process went on for %.1f s; killing it", job_id,
+                                status or "deleted", now - over_since[job_id])
+                    control.revoke(job_id, terminate=True, signal="SIGKILL", destination=[hostname])
+                    killed[job_id] = session_id
+            for job_id in [job_id for job_id in killed if job_id not in running]:
+                session_id = killed.pop(job_id)
+                over_since.pop(job_id, None)
+                if session_id is not None:  # (a deleted session took its bytes with it)
+                    store.discard_result(session_id, job_id)
+            for job_id in set(over_since) - running:
+                over_since.pop(job_id)
+        except Exception:  # the database or broker is away for a moment: look again next time
+            log.warning("job watch failed", exc_info=True)
 
 
 @signals.worker_process_init.connect

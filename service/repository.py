@@ -283,6 +283,11 @@ class Repository:
         return self.run(update(jobs).where(jobs.c.id.in_(job_ids), jobs.c.status == "running")
                         .values(heartbeat_at=time.time()))
 
+    def job_states(self, job_ids: list[str]) -> dict[str, tuple[str, str]]:
+        """job id -> (status, session id) of those of these jobs that still have a row."""
+        rows = self.all(select(jobs.c.id, jobs.c.status, jobs.c.session_id).where(jobs.c.id.in_(job_ids)))
+        return {r["id"]: (r["status"], r["session_id"]) for r in rows}
+
     def record_progress(self, job_id: str, attempt: int, fraction: float, message: str) -> bool:
         return self.run(update(jobs).where(self._owned(job_id, attempt)).values(
             progress=fraction, message=message, heartbeat_at=time.time())) > 0

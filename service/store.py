@@ -110,6 +110,15 @@ class Store(Repository):
         self.blobs.delete(self.clip_key(session_id, clip_id))
         return deleted
 
+    def discard_result(self, session_id: str, job_id: str) -> None:
+        """Remove a job's result and whatever a killed write of it left (a temporary file beside it)."""
+        key = self.result_key(session_id, job_id)
+        self.blobs.delete(key)
+        if isinstance(self.blobs, FileStore):
+            path = self.blobs.path(key)
+            for partial in path.parent.glob(f"{path.name}.tmp-*"):
+                partial.unlink(missing_ok=True)
+
     def requeue(self, job_id: str, from_statuses: tuple[str, ...] = ("running",)) -> bool:
         """Back to queued (its worker died; it runs again)."""
         return self.run(update(jobs).where(jobs.c.id == job_id, jobs.c.status.in_(from_statuses)).values(

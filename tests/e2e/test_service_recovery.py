@@ -1,0 +1,137 @@
+"""Distributed mode when things go wrong between processes: a cancelled job stuck in a long computation,
+a job row whose message was never sent, bytes no row stands for. Real API and `locomotion worker`
+processes on loopback with PostgreSQL and Redis (and the embedded server where the same promise holds)."""
+from __future__ import annotations
+
+import os
+import re
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from service.config import Settings
+from service.store import Store
+from service_support import Server, Worker, distributed_env, upload, wait_job
+
+# 100 cycles at 1000 fps: ~107k output frames, whose 130 MB of BVH text take seconds to write with no progress report
+STUCK = {"kind": "transfer", "cycles": 100, "fps": 1000}
+GRACE = 0.5          # LOCOMOTION_CANCEL_GRACE_SECONDS of these servers
+
+
+class Installation:
+    """API processes and `locomotion worker`s (one pool process each) of one installation; none: embedded."""
+
+    def __init__(self, tmp_path: Path, namespaces, examples_dir: Path, apis: int = 1, workers: int = 1,
+                 **settings):
+        self.data_dir = tmp_path / "data"
+        env = {"LOCOMOTION_WORKERS": "1", "LOCOMOTION_EXAMPLES": "false", "LOCOMOTION_EXAMPLES_DIR": str(examples_dir),
+               "LOCOMOTION_CANCEL_GRACE_SECONDS": str(GRACE)}
+        if workers:
+            env.update(distributed_env(namespaces, self.data_dir))
+        env.update({f"LOCOMOTION_{k.upper()}": str(v) for k, v in settings.items()})
+        self.env = env
+        self.apis = [Server(self.data_dir, env, log_path=tmp_path / f"api{i}.log") for i in range(apis)]
+        self.workers = [Worker(env, tmp_path / f"worker{i}.log") for i in range(workers)]
+        self.store: Store | None = None
+
+    def __enter__(self) -> "Installation":
+        for api in self.apis:
+            api.start()
+        for worker in self.workers:
+            worker.start()
+        deadline = time.monotonic() + 60
+        while not all("ready." in w.log() for w in self.workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        self.store = Store(Settings.from_env(data_dir=self.data_dir, **{
+            k: self.env[f"LOCOMOTION_{k.upper()}"] for k in ("database_url", "database_schema", "storage")
+            if f"LOCOMOTION_{k.upper()}" in self.env}), pool_size=1)
+        return self
+
+    def __exit__(self, *_) -> None:
+        for process in self.apis + self.workers:
+            process.stop()
+        if self.store is not None:
+            self.store.close()
+        for i, process in enumerate(self.apis + self.workers):
+            if "Traceback" in process.log():
+                print(f"--- log of process {i} ---\n{process.log()[-4000:]}")
+
+    def session(self, api: int = 0) -> tuple[str, str]:
+        answer = httpx.post(f"{self.apis[api].url}/v1/sessions", params={"examples": "false"}, timeout=30)
+        assert answer.status_code == 201, answer.text
+        return answer.json()["id"], answer.json()["token"]
+
+
+def start(client: httpx.Client, session_id: str, **body) -> str:
+    answer = client.post(f"/v1/sessions/{session_id}/jobs", json=body)
+    assert answer.status_code == 202, answer.text
+    return answer.json()["id"]
+
+
+def pool_pid(store: Store, job_id: str) -> int:
+    """The process that ran the job's last attempt ("host:pid" embedded, "host:worker/pool" distributed)."""
+    return int(re.search(r"(\d+)$", store.get_job_any(job_id)["worker"]).group(1))
+
+
+def gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+    return state in ("Z", "X")  # killed, not yet reaped
+
+
+def wait_until(predicate, timeout: float = 60.0, what: str = "condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"{what} not reached in {timeout} s")
+
+
+@pytest.fixture(params=["embedded", "distributed"])
+def stuck_setup(request, tmp_path, examples_dir):
+    """An installation of one API process and one job process (embedded, or one worker with one pool process)."""
+    distributed = request.param == "distributed"
+    namespaces = request.getfixturevalue("namespaces") if distributed else None
+    with Installation(tmp_path, namespaces, examples_dir, apis=2 if distributed else 1,
+                      workers=1 if distributed else 0) as installation:
+        yield installation
+
+
+def test_a_cancelled_job_stuck_in_a_long_computation_is_killed_after_the_grace_time(stuck_setup, shared_data):
+    """Its job process is killed (it would have gone on writing for seconds), the job ends cancelled with
+    nothing of its result left, and the worker goes on taking jobs in a fresh process."""
+    store, apis = stuck_setup.store, stuck_setup.apis
+    session_id, token = stuck_setup.session()
+    submit, cancel = apis[0].client(token), apis[-1].client(token)   # distributed: two API processes
+    clip = upload(submit, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+    job_id = start(submit, session_id, input=clip["id"], timing=clip["id"], **STUCK)
+    # Progress 1.0: the cycle is made and its BVH text is being written, a long call with no progress report.
+    wait_until(lambda: (lambda job: job["status"] == "succeeded" or (job["status"] == "running"
+                                                                    and job["progress"] >= 1.0))(
+        submit.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()), what="the job writing its result")
+    stuck = pool_pid(store, job_id)
+    answer = cancel.delete(f"/v1/sessions/{session_id}/jobs/{job_id}")
+    assert answer.status_code == 200 and answer.json()["status"] == "cancelled", answer.text
+
+    # Without the forced stop the process would live on (a pool process outlives its job).
+    wait_until(lambda: gone(stuck), timeout=30, what="the stuck job process being killed")
+    job = cancel.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()
+    assert job["status"] == "cancelled" and job["result"] is None, job
+    assert store.get_job_any(job_id)["attempt"] == 1
+    results = stuck_setup.data_dir / "sessions" / session_id / "results"
+    wait_until(lambda: not list(results.glob(f"{job_id}*")) if results.is_dir() else True,
+               timeout=10, what="the partial result being removed")
+
+    # The worker (or the embedded pool) takes the next job, in a fresh process.
+    after = start(submit, session_id, kind="cycle", input=clip["id"], repeat=2)
+    assert wait_job(submit, session_id, after)["status"] == "succeeded"
+    assert pool_pid(store, after) != stuck
+    assert all(worker.alive() for worker in stuck_setup.workers)
+    if stuck_setup.workers:
+        assert "killing it" in stuck_setup.workers[0].log()
