@@ -61,6 +61,7 @@ class Settings:
     queue_name: str = "locomotion"   # queue name and Redis key prefix (several installations, one Redis)
     job_lease_seconds: float = 30.0  # a running job whose worker has not beaten for this long is re-run
     queue_visibility_seconds: float = 600.0  # unacknowledged jobs come back to the queue after this
+    queue_sweep_seconds: float = 5.0  # how often API processes and workers send the job messages never sent
     examples: bool = True            # bundle the example library at all
     examples_dir: Path | None = None  # where the generated examples live (default: data_dir/examples)
     cors_origins: str = ""           # comma-separated origins (or *) allowed to call the API; empty: CORS off

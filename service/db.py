@@ -16,7 +16,7 @@ from sqlalchemy import (Column, Double, ForeignKey, Index, Integer, LargeBinary,
 from sqlalchemy.engine import Connection, Engine
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
-HEAD = "0002"          # the newest migration; `upgrade` brings a database here
+HEAD = "0003"          # the newest migration; `upgrade` brings a database here
 PREVIOUS_RELEASE = "0001"  # the schema service/store.py created before migrations existed
 
 metadata = MetaData()
@@ -67,6 +67,8 @@ jobs = Table(
     Column("worker", Text),
     Column("heartbeat_at", Double),
     Column("seq", Integer, nullable=False, server_default="0"),
+    # When its queue message was published (distributed mode); empty: not yet, or it must go again.
+    Column("sent_at", Double),
     Index("jobs_by_session", "session_id", "status"),
 )
 

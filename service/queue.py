@@ -20,6 +20,7 @@ import socket
 import threading
 import time
 from dataclasses import asdict
+from functools import partial
 
 from celery import Celery, signals
 from celery.exceptions import SoftTimeLimitExceeded
@@ -115,14 +116,18 @@ def watch_jobs(hostname: str) -> None:
     deleted) stops at its next progress report; one that does not report within
     LOCOMOTION_CANCEL_GRACE_SECONDS (stuck in a long computation) has its pool process killed, through
     Celery's own revoke-and-terminate on this worker (the message is acknowledged, not re-run; the pool
-    starts a fresh process), and what its result write left is removed."""
+    starts a fresh process), and what its result write left is removed.
+
+    Sweep: like every API process, it sends the job messages that were never sent (`sweep_queue`)."""
     from celery.worker import state
 
     settings = Settings.from_env()
     store = Store(settings, pool_size=1)
-    control = make_celery(settings).control
+    celery = make_celery(settings)
+    control = celery.control
     renew_every = max(settings.job_lease_seconds / 4.0, 0.05)
-    last_renewal = time.monotonic()
+    last_renewal = last_sweep = time.monotonic()
+    sweep_every = min(settings.queue_sweep_seconds, settings.job_lease_seconds / 2)
     over_since: dict[str, float] = {}      # job id -> when this process first saw its row over
     killed: dict[str, str | None] = {}     # job id -> its session id, for the jobs it had killed
     while True:
@@ -133,6 +138,9 @@ def watch_jobs(hostname: str) -> None:
             if running and now - last_renewal >= renew_every:
                 store.renew_leases(sorted(running))
                 last_renewal = now
+            if now - last_sweep >= sweep_every:  # the API processes sweep too; with none left, jobs still go on
+                last_sweep = now
+                sweep_queue(store, celery, settings)
             rows = store.job_states(sorted(running)) if running else {}
             for job_id in running - set(killed):
                 status, session_id = rows.get(job_id, (None, None))
@@ -164,8 +172,30 @@ def _child_started(**_) -> None:
     worker.warm_up()
 
 
+def send_job(celery: Celery, job_id: str) -> None:
+    """Publish the job's message (its task id is the job id: a revoke names it)."""
+    celery.send_task(TASK, args=[job_id], task_id=job_id)
+
+
+def sweep_queue(store: Store, celery: Celery, settings: Settings) -> None:
+    """Jobs no worker would hear of otherwise: running ones whose worker stopped renewing the lease go back
+    to the queue (or fail after MAX_ATTEMPTS), and queued ones whose message was never sent (their API
+    process died between the row and the message, or the broker was away) are sent. Every API process and
+    worker runs this; the row locks make each job go to one of them (Repository.send_unsent)."""
+    again, failed = store.requeue_stale(settings.job_lease_seconds, MAX_ATTEMPTS, DEAD_WORKER_REASON)
+    for job_id in failed:
+        log.warning("job %s lost its worker twice; failed", job_id)
+    for job_id in again:
+        log.warning("job %s lost its worker; queued again", job_id)
+        send_job(celery, job_id)
+        store.mark_sent(job_id)
+    for job_id in store.send_unsent(settings.queue_sweep_seconds, partial(send_job, celery)):
+        log.warning("job %s was queued without its message (its API process died, or the broker was away); "
+                    "sent it", job_id)
+
+
 class QueueRunner:
-    """The API side of the queue: submit, cancel, and re-queue jobs whose worker stopped beating."""
+    """The API side of the queue: submit, cancel, and the sweep for jobs no worker would hear of."""
 
     def __init__(self, settings: Settings, store: Store):
         self.settings = settings
@@ -175,37 +205,39 @@ class QueueRunner:
         self._thread: threading.Thread | None = None
 
     def start(self) -> None:
-        """Send jobs left queued (an API process died between the row and the message), then watch leases."""
+        """Send jobs left queued (Redis lost its messages, say: sending one twice is harmless), then sweep."""
         for row in self.store.jobs_with_status(("queued",)):
             self.submit(row["id"])
-        self._thread = threading.Thread(target=self._watch, name="lease-watch", daemon=True)
+        self._thread = threading.Thread(target=self._watch, name="queue-sweep", daemon=True)
         self._thread.start()
 
     def submit(self, job_id: str) -> None:
-        self.celery.send_task(TASK, args=[job_id], task_id=job_id)
+        """Publish the job's message. The row is already written: when the broker is away the job is not
+        lost, a sweep sends it later (Repository.send_unsent), so the request still succeeds."""
+        try:
+            send_job(self.celery, job_id)
+        except Exception:
+            log.warning("could not send job %s to the queue; a sweep sends it later", job_id, exc_info=True)
+            return
+        self.store.mark_sent(job_id)
 
     def cancel(self, job_id: str) -> None:
-        """The row already says cancelled: drop the queued message; a running job stops at its next report."""
+        """The row already says cancelled: drop the queued message; a running job stops at its next report
+        (or its worker kills it after the grace time: watch_jobs)."""
         try:
             self.celery.control.revoke(job_id)
         except Exception:  # the row decides; revoke only saves a worker the look at it
             log.warning("could not revoke job %s", job_id, exc_info=True)
 
     def reap(self) -> None:
-        """Jobs whose worker stopped renewing the lease: queue them again (or fail them after MAX_ATTEMPTS)."""
-        again, failed = self.store.requeue_stale(self.settings.job_lease_seconds, MAX_ATTEMPTS, DEAD_WORKER_REASON)
-        for job_id in again:
-            log.warning("job %s lost its worker; queued again", job_id)
-            self.submit(job_id)
-        for job_id in failed:
-            log.warning("job %s lost its worker twice; failed", job_id)
+        sweep_queue(self.store, self.celery, self.settings)
 
     def _watch(self) -> None:
-        while not self._stop.wait(self.settings.job_lease_seconds / 2):
+        while not self._stop.wait(min(self.settings.queue_sweep_seconds, self.settings.job_lease_seconds / 2)):
             try:
                 self.reap()
             except Exception:  # the database or broker is away for a moment: look again next time
-                log.warning("lease check failed", exc_info=True)
+                log.warning("queue sweep failed", exc_info=True)
 
     def busy_workers(self) -> int:
         return self.store.count_running()

@@ -238,6 +238,26 @@ class Repository:
         return self.all(select(jobs).where(jobs.c.status.in_(statuses))
                         .order_by(jobs.c.created_at, jobs.c.seq, jobs.c.id))
 
+    def mark_sent(self, job_id: str) -> None:
+        """The job's queue message is out (the sweeper leaves it alone)."""
+        self.run(update(jobs).where(jobs.c.id == job_id, jobs.c.sent_at.is_(None)).values(sent_at=time.time()))
+
+    def send_unsent(self, older_than: float, send, limit: int = 100) -> list[str]:
+        """Call `send(job_id)` for queued jobs whose message was never sent (their API process died between
+        the row and the message, or the broker was away) and that are `older_than` seconds old; returns
+        their ids. The rows stay locked until their sent_at is written (FOR UPDATE SKIP LOCKED): any number
+        of processes may sweep at once, each row goes to one of them. A process that dies after `send`
+        leaves the row unsent, so it is sent again: the claim by attempt makes a double delivery harmless."""
+        unsent = and_(jobs.c.status == "queued", jobs.c.sent_at.is_(None), jobs.c.created_at < time.time() - older_than)
+        with self.transaction() as connection:
+            ids = [r["id"] for r in _all(connection, select(jobs.c.id).where(unsent).order_by(jobs.c.created_at)
+                                         .limit(limit).with_for_update(skip_locked=True))]
+            for job_id in ids:
+                send(job_id)
+            if ids:
+                connection.execute(update(jobs).where(jobs.c.id.in_(ids)).values(sent_at=time.time()))
+        return ids
+
     def count_running(self) -> int:
         return int(self.scalar(select(func.count()).select_from(jobs).where(jobs.c.status == "running")))
 
@@ -308,9 +328,9 @@ class Repository:
             rows = _all(connection, select(jobs.c.id, jobs.c.attempt).where(stale).with_for_update())
             again = [r["id"] for r in rows if r["attempt"] < max_attempts]
             failed = [r["id"] for r in rows if r["attempt"] >= max_attempts]
-            if again:
+            if again:  # (sent_at emptied: a sweeper sends it should this process die before it does)
                 connection.execute(update(jobs).where(stale, jobs.c.id.in_(again)).values(
-                    status="queued", progress=0, message=""))
+                    status="queued", progress=0, message="", sent_at=None))
             if failed:
                 connection.execute(update(jobs).where(stale, jobs.c.id.in_(failed)).values(
                     status="failed", error=reason, finished_at=now))

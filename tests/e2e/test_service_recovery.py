@@ -12,8 +12,9 @@ import httpx
 import pytest
 
 from service.config import Settings
+from service.queue import make_celery, send_job
 from service.store import Store
-from service_support import Server, Worker, distributed_env, upload, wait_job
+from service_support import Server, Worker, distributed_env, free_port, upload, wait_job
 
 # 100 cycles at 1000 fps: ~107k output frames, whose 130 MB of BVH text take seconds to write with no progress report
 STUCK = {"kind": "transfer", "cycles": 100, "fps": 1000}
@@ -135,3 +136,51 @@ def test_a_cancelled_job_stuck_in_a_long_computation_is_killed_after_the_grace_t
     assert all(worker.alive() for worker in stuck_setup.workers)
     if stuck_setup.workers:
         assert "killing it" in stuck_setup.workers[0].log()
+
+
+def test_a_job_row_whose_message_was_never_sent_is_sent_by_a_sweep_and_runs_once(services, namespaces, tmp_path,
+                                                                                  examples_dir, shared_data):
+    """Two API processes and a worker sweep at once; each lost job is sent by one of them, and a message
+    delivered twice (a sweep racing a slow API, Redis handing one back) changes nothing."""
+    with Installation(tmp_path, namespaces, examples_dir, apis=2, workers=1, queue_sweep_seconds=1) as cluster:
+        store = cluster.store
+        # A third API process whose broker is away: its jobs get their row, not their message.
+        cut_off = Server(cluster.data_dir, {**cluster.env, "LOCOMOTION_BROKER_URL": f"redis://127.0.0.1:{free_port()}/0"},
+                         log_path=tmp_path / "cut-off.log").start()
+        try:
+            session_id, token = cluster.session()
+            client = cluster.apis[0].client(token)
+            clip = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+            lost = start(cut_off.client(token), session_id, kind="cycle", input=clip["id"], repeat=2)
+        finally:
+            cut_off.stop()
+        assert "could not send job" in cut_off.log()
+        # The row an API process leaves when it is killed between its commit and its message.
+        orphan = "j_" + "0" * 15 + "1"
+        store.add_job(8, job_id=orphan, session_id=session_id, kind="cycle", result_name="walk_cycle",
+                      params={"request": {"kind": "cycle", "input": clip["id"], "repeat": 2},
+                              "run": {"input": clip["id"], "options": {"repeat": 2}, "layout": "source"}})
+        for job_id in (lost, orphan):
+            job = wait_job(client, session_id, job_id, timeout=60)
+            assert job["status"] == "succeeded", job
+            row = store.get_job_any(job_id)
+            assert row["attempt"] == 1 and row["sent_at"] is not None
+        log = cluster.workers[0].log()
+        assert all(log.count(f"run_job[{job_id}] received") == 1 for job_id in (lost, orphan)), log[-3000:]
+
+        # Double delivery: the messages of a finished job and of a running one, sent again.
+        result = client.get(f"/v1/sessions/{session_id}/jobs/{lost}/result").content
+        running = start(client, session_id, kind="cycle", input=clip["id"], repeat=300)
+        wait_job(client, session_id, running, until=("running", "succeeded"))
+        celery = make_celery(Settings.from_env(broker_url=cluster.env["LOCOMOTION_BROKER_URL"],
+                                               queue_name=cluster.env["LOCOMOTION_QUEUE_NAME"]))
+        for job_id in (lost, running):
+            send_job(celery, job_id)
+        assert wait_job(client, session_id, running)["status"] == "succeeded"
+        wait_until(lambda: cluster.workers[0].log().count(": skipped") >= 2, timeout=30, what="both duplicates taken")
+        assert store.get_job_any(lost)["attempt"] == 1 and store.get_job_any(running)["attempt"] == 1
+        assert client.get(f"/v1/sessions/{session_id}/jobs/{lost}/result").content == result
+        results = sorted(p.name for p in (cluster.data_dir / "sessions" / session_id / "results").iterdir())
+        assert results == sorted(f"{job_id}.bvh" for job_id in (lost, orphan, running))
+        celery.pool.force_close_all()
+
