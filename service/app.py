@@ -298,12 +298,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             log.info("removed %d files with no row left by an earlier server process", len(orphans))
 
     def cleanup() -> None:
-        """Delete expired sessions (cancelling their jobs) and folders a crash left behind."""
-        for session_id in store.expired_sessions():
-            for job_id in store.delete_session(session_id):
-                ctx.runner.cancel(job_id)
-            log.info("session %s expired and was deleted", session_id)
-        for folder in store.orphan_session_dirs():
+        """Delete expired sessions (cancelling their jobs), bytes no row stands for, and this machine's
+        folders of sessions that are gone. With several API processes one of them sweeps the shared rows
+        and bytes at a time (the others skip that round); each sweeps its own machine's folders."""
+        with store.installation_lock("sweep") as ours:
+            if ours:
+                for session_id in store.expired_sessions():
+                    for job_id in store.delete_session(session_id):
+                        ctx.runner.cancel(job_id)
+                    log.info("session %s expired and was deleted", session_id)
+                orphans = store.orphan_blobs(settings.orphan_min_age_seconds)
+                for key in orphans:
+                    store.blobs.delete(key)
+                if orphans:
+                    log.info("removed %d stored files no row stands for (failed uploads, results of jobs that "
+                             "did not succeed, killed writes)", len(orphans))
+        for folder in store.orphan_session_dirs(min(60.0, settings.orphan_min_age_seconds)):
             shutil.rmtree(folder, ignore_errors=True)
 
     async def cleanup_loop() -> None:

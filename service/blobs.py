@@ -1,10 +1,11 @@
 """Where clip and result bytes live: files under a folder (the default; a shared volume works for
 several machines) or rows of the metadata database (LOCOMOTION_STORAGE=database).
 
-A blob store has five operations on keys such as "sessions/<sid>/clips/<cid>.bvh". `put` is
+A blob store has six operations on keys such as "sessions/<sid>/clips/<cid>.bvh". `put` is
 atomic (a reader sees the old bytes or the new, never half) and replaces what was there, so a job
-that runs twice leaves one whole result. An S3 store is one more class with the same five methods
-(put_object, get_object, delete_object, list_objects_v2 + delete_objects, and a local path of None).
+that runs twice leaves one whole result. An S3 store is one more class with the same six methods
+(put_object, get_object, delete_object, list_objects_v2 + delete_objects, list_objects_v2's
+LastModified for `older_keys`, and a local path of None).
 """
 from __future__ import annotations
 
@@ -41,11 +42,20 @@ class BlobStore(Protocol):
     def local_path(self, key: str) -> Path | None:
         """A file holding the blob, to stream big downloads from, or None when the store has no files."""
 
+    def older_keys(self, prefix: str, before: float) -> list[str]:
+        """Keys under `prefix` whose blob was written before the time `before` (what a sweep may look at;
+        for files, also what a killed write left under a temporary name)."""
+
 
 def _check_key(key: str) -> str:
     if not key or key.startswith("/") or ".." in key.split("/"):
         raise ValueError(f"not a blob key: {key!r}")
     return key
+
+
+def _like_prefix(prefix: str) -> str:
+    """A LIKE pattern (escape character backslash) for the keys starting with `prefix`."""
+    return prefix.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
 
 
 class FileStore:
@@ -88,6 +98,17 @@ class FileStore:
         path = self.path(key)
         return path if path.is_file() else None
 
+    def older_keys(self, prefix: str, before: float) -> list[str]:
+        folder = self.root / _check_key(prefix.rstrip("/"))
+        keys = []
+        for path in folder.rglob("*") if folder.is_dir() else []:
+            try:
+                if path.is_file() and path.stat().st_mtime < before:
+                    keys.append(path.relative_to(self.root).as_posix())
+            except OSError:  # deleted meanwhile
+                pass
+        return keys
+
 
 class DatabaseStore:
     """Blobs as rows of the `blobs` table of the metadata database (bytea on PostgreSQL)."""
@@ -124,12 +145,16 @@ class DatabaseStore:
             connection.execute(delete(blobs).where(blobs.c.key == key))
 
     def delete_prefix(self, prefix: str) -> None:
-        pattern = prefix.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
         with self.engine.begin() as connection:
-            connection.execute(delete(blobs).where(blobs.c.key.like(pattern, escape="\\")))
+            connection.execute(delete(blobs).where(blobs.c.key.like(_like_prefix(prefix), escape="\\")))
 
     def local_path(self, key: str) -> Path | None:
         return None
+
+    def older_keys(self, prefix: str, before: float) -> list[str]:
+        with self.engine.connect() as connection:
+            return list(connection.execute(select(blobs.c.key).where(
+                blobs.c.key.like(_like_prefix(prefix), escape="\\"), blobs.c.created_at < before)).scalars())
 
 
 def make_blob_store(storage: str, root: Path, engine: Engine) -> BlobStore:

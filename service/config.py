@@ -25,6 +25,7 @@ class Settings:
     max_jobs_in_flight: int = 8
     session_ttl_seconds: int = 7 * 24 * 3600
     cleanup_interval_seconds: int = 3600
+    orphan_min_age_seconds: float = 3600.0  # bytes no row stands for are swept once this old
     workers: int = field(default_factory=_cores)
     worker_nice: int = 10            # job processes yield the CPU to the API process
     max_joints: int = 1000

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import zlib
 import secrets
 import time
 from contextlib import contextmanager
 from typing import Any, Iterator, Mapping
 
-from sqlalchemy import and_, delete, func, insert, or_, select, update
+from sqlalchemy import and_, delete, func, insert, or_, select, text, update
 from sqlalchemy.engine import Connection, Engine
 
 from .db import clips, jobs, sessions
@@ -107,6 +108,26 @@ class Repository:
         """Execute one write; returns the number of rows it changed."""
         with self.transaction() as connection:
             return connection.execute(statement).rowcount
+
+    @contextmanager
+    def installation_lock(self, name: str) -> Iterator[bool]:
+        """Whether this process holds the installation-wide lock `name` for the block, not waiting for it
+        (a PostgreSQL advisory lock, per schema: installations sharing a database do not exclude each
+        other); with SQLite always (one server per data directory)."""
+        if self.engine.dialect.name == "sqlite":
+            yield True
+            return
+        with self.engine.connect() as connection:
+            schema = connection.execute(text("SELECT current_schema()")).scalar() or ""
+            keys = {"a": zlib.crc32(name.encode()) - 2**31, "b": zlib.crc32(schema.encode()) - 2**31}
+            held = bool(connection.execute(text("SELECT pg_try_advisory_lock(:a, :b)"), keys).scalar())
+            connection.commit()
+            try:
+                yield held
+            finally:
+                if held:
+                    connection.execute(text("SELECT pg_advisory_unlock(:a, :b)"), keys)
+                    connection.commit()
 
     @staticmethod
     def lock_session(connection: Connection, session_id: str) -> None:
@@ -262,8 +283,12 @@ class Repository:
         return int(self.scalar(select(func.count()).select_from(jobs).where(jobs.c.status == "running")))
 
     def succeeded_job_keys(self) -> set[tuple[str, str]]:
+        return self.job_keys(("succeeded",))
+
+    def job_keys(self, statuses: tuple[str, ...]) -> set[tuple[str, str]]:
+        """(session id, job id) of the jobs in these statuses."""
         return {(r["session_id"], r["id"]) for r in self.all(
-            select(jobs.c.session_id, jobs.c.id).where(jobs.c.status == "succeeded"))}
+            select(jobs.c.session_id, jobs.c.id).where(jobs.c.status.in_(statuses)))}
 
     def finish_job(self, job_id: str, status: str, error: str | None = None,
                    from_statuses: tuple[str, ...] = IN_FLIGHT, attempt: int | None = None) -> bool:

@@ -124,15 +124,42 @@ class Store(Repository):
         return self.run(update(jobs).where(jobs.c.id == job_id, jobs.c.status.in_(from_statuses)).values(
             status="queued", progress=0, message="")) > 0
 
-    # --- recovery of the embedded store (files under data_dir/sessions) -------------------
+    # --- bytes no row stands for ------------------------------------------------------------
+    def orphan_blobs(self, min_age: float) -> list[str]:
+        """Clip and result blobs no row stands for, written at least `min_age` seconds ago: a clip's bytes
+        without its clip row (an upload that failed after its bytes were written), a result of a job that
+        did not succeed or is gone (cancelled or killed after it wrote, its session deleted), and what a
+        killed write left under a temporary name. Safe beside running API processes and workers: bytes are
+        written a moment before their row (`min_age` is far longer), keys are listed before the rows are
+        read, and a result is only an orphan once its job is finished without success (it cannot become
+        succeeded any more) or gone (ids are not reused). Other files of a live session (derived plots)
+        are not looked at."""
+        keys = self.blobs.older_keys("sessions/", time.time() - min_age)
+        clips, kept_results = self.clip_keys(), self.job_keys(("succeeded", *IN_FLIGHT))
+        orphans = []
+        for key in keys:
+            parts = key.split("/")
+            if len(parts) != 4 or parts[2] not in ("clips", "results"):
+                continue
+            session_id, kind, name = parts[1], parts[2], parts[3]
+            known = clips if kind == "clips" else kept_results
+            if not name.endswith(".bvh") or (session_id, name[:-4]) not in known:
+                orphans.append(key)
+        return orphans
+
+    def local_session_dirs(self) -> list[Path]:
+        """This machine's folders per session: its files (files storage), derived plots and layouts, and
+        the local copies of database blobs."""
+        roots = [self.sessions_dir, self.data_dir / "blob-cache" / "sessions"]
+        return [folder for root in roots if root.is_dir() for folder in root.iterdir()]
+
     def orphan_session_dirs(self, min_age: float = 60.0) -> list[Path]:
-        """Session folders without a session row (left by a crash between the two deletes).
+        """Session folders of this machine without a session row (left by a crash between the two
+        deletes, or, with database storage, by another machine deleting the session).
 
         Folders are listed before the rows are read: a session's row is written before its
         folder, so a session being created now is never taken for an orphan.
         """
-        if not isinstance(self.blobs, FileStore) or not self.sessions_dir.is_dir():
-            return []
         now = time.time()
 
         def old_enough(folder: Path) -> bool:
@@ -141,12 +168,12 @@ class Store(Repository):
             except OSError:  # deleted meanwhile
                 return False
 
-        folders = [p for p in self.sessions_dir.iterdir() if old_enough(p)]
+        folders = [p for p in self.local_session_dirs() if old_enough(p)]
         known = self.session_ids()
         return [p for p in folders if p.name not in known]
 
     def orphan_files(self) -> list[Path]:
-        """Files no row stands for: clip files without a clip row, results of jobs that did not
+        """Files no row stands for (any age): clip files without a clip row, results of jobs that did not
         succeed (or are gone), and temporary files a killed write left. Only safe while no upload
         or job is in flight, as at start-up of the only server (a file is written before its row)."""
         if not isinstance(self.blobs, FileStore) or not self.sessions_dir.is_dir():

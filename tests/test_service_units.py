@@ -299,3 +299,47 @@ def test_files_for_code_that_reads_paths_in_both_storages(store):
     assert not store.result_path(session["id"], "j_missing").exists()
     store.delete_session(session["id"])
     assert not path.exists()
+
+
+def test_orphan_blobs_are_the_old_bytes_no_row_stands_for(store):
+    """The distributed sweep's rules, for files and database blobs: only old bytes, never a live clip's,
+    never a result of a job that is in flight or succeeded, never a session's other files."""
+    session_id, job_id = add_job(store)             # a live clip, and a queued job
+    for other, status in (("j_done", "succeeded"), ("j_failed", "failed"), ("j_cancelled", "cancelled")):
+        store.add_job(8, job_id=other, session_id=session_id, kind="cycle", params={})
+        store.finish_job(other, status)
+    live = {store.clip_key(session_id, "c_0000000000000001"), store.result_key(session_id, job_id),
+            store.result_key(session_id, "j_done")}
+    dead = {store.clip_key(session_id, "c_upload_failed"), store.result_key(session_id, "j_failed"),
+            store.result_key(session_id, "j_cancelled"), store.result_key(session_id, "j_no_row"),
+            store.result_key("s_deleted", "j_of_it"), store.clip_key("s_deleted", "c_of_it")}
+    for key in (live | dead) - {store.clip_key(session_id, "c_0000000000000001")}:
+        store.blobs.put(key, b"HIERARCHY")
+    if isinstance(store.blobs, FileStore):
+        half = store.blobs.path(store.result_key(session_id, "j_failed")).with_name("j_killed.bvh.tmp-0a1b2c3d")
+        half.write_bytes(b"HIER")
+        dead.add(half.relative_to(store.data_dir).as_posix())
+        derived = store.session_dir(session_id) / "derived" / "c_0000000000000001" / "gait.png"
+        derived.parent.mkdir(parents=True)
+        derived.write_bytes(b"png")
+    assert store.orphan_blobs(min_age=3600) == []   # all written just now: an upload or a job may be on its way
+    assert set(store.orphan_blobs(min_age=0)) == dead
+    set_status(store, job_id, "running")            # a running job's result is its own (it is about to say so)
+    assert store.result_key(session_id, job_id) not in store.orphan_blobs(min_age=0)
+    set_status(store, job_id, "cancelled")
+    assert store.result_key(session_id, job_id) in store.orphan_blobs(min_age=0)
+
+
+def test_the_sweep_lock_is_held_by_one_process_of_an_installation(store):
+    other = Store(store.settings, pool_size=1)
+    try:
+        with store.installation_lock("sweep") as first:
+            with other.installation_lock("sweep") as second:
+                assert first
+                assert second == (store.engine.dialect.name == "sqlite")  # SQLite: one server anyway
+            with other.installation_lock("another") as unrelated:
+                assert unrelated
+        with other.installation_lock("sweep") as after:
+            assert after
+    finally:
+        other.close()

@@ -10,8 +10,10 @@ from pathlib import Path
 
 import httpx
 import pytest
+from sqlalchemy import update
 
 from service.config import Settings
+from service.db import sessions
 from service.queue import make_celery, send_job
 from service.store import Store
 from service_support import Server, Worker, distributed_env, free_port, upload, wait_job
@@ -184,3 +186,59 @@ def test_a_job_row_whose_message_was_never_sent_is_sent_by_a_sweep_and_runs_once
         assert results == sorted(f"{job_id}.bvh" for job_id in (lost, orphan, running))
         celery.pool.force_close_all()
 
+
+@pytest.mark.parametrize("storage", ["files", "database"])
+def test_leftover_bytes_are_swept_in_distributed_mode(services, namespaces, tmp_path, examples_dir, shared_data,
+                                                      storage):
+    """Two API processes sweep (one at a time): expired sessions with their bytes and this machine's folders,
+    blobs of failed uploads, results of jobs that did not succeed or are gone, killed writes; what a row
+    stands for stays."""
+    with Installation(tmp_path, namespaces, examples_dir, apis=2, workers=1, storage=storage,
+                      cleanup_interval_seconds=1, orphan_min_age_seconds=1) as cluster:
+        store, (a, b) = cluster.store, cluster.apis
+        walk = shared_data / "bandai" / "walk_normal_001.bvh"
+        session_id, token = cluster.session()
+        client = a.client(token)
+        clip = upload(client, session_id, walk)
+        done = start(client, session_id, kind="cycle", input=clip["id"], repeat=2)
+        assert wait_job(client, session_id, done)["status"] == "succeeded"
+        result = client.get(f"/v1/sessions/{session_id}/jobs/{done}/result").content
+        cancelled = start(client, session_id, kind="cycle", input=clip["id"], repeat=1000)
+        assert client.delete(f"/v1/sessions/{session_id}/jobs/{cancelled}").json()["status"] == "cancelled"
+        wait_until(lambda: store.count_running() == 0, what="the cancelled job stopping")
+        # A session that expired, with a clip and a derived layout on this machine.
+        expired_id, expired_token = cluster.session(api=1)
+        expired_clip = upload(b.client(expired_token), expired_id, walk)
+        assert b.client(expired_token).get(f"/v1/sessions/{expired_id}/clips/{expired_clip['id']}/bvh",
+                                           params={"layout": "rotations"}).status_code == 200
+        assert (cluster.data_dir / "sessions" / expired_id).is_dir()
+        # Bytes no row stands for, as crashes leave them.
+        leftovers = [store.clip_key(session_id, "c_upload_failed"), store.result_key(session_id, cancelled),
+                     store.result_key(session_id, "j_deleted_job")]
+        for key in leftovers:
+            store.blobs.put(key, b"HIERARCHY")
+        half = None
+        if storage == "files":
+            half = cluster.data_dir / store.result_key(session_id, "j_killed")
+            half = half.with_name(half.name + ".tmp-0a1b2c3d")
+            half.write_bytes(b"HIER")
+        store.run(update(sessions).where(sessions.c.id == expired_id).values(expires_at=time.time() - 1))
+
+        def swept() -> bool:
+            remaining = store.blobs.older_keys("sessions/", float("inf"))
+            return (store.get_session(expired_id) is None and not any(k in remaining for k in leftovers)
+                    and not [k for k in remaining if k.startswith(f"sessions/{expired_id}/")]
+                    and not (half is not None and half.exists())
+                    and not (cluster.data_dir / "sessions" / expired_id).exists()
+                    and not (cluster.data_dir / "blob-cache" / "sessions" / expired_id).exists())
+
+        wait_until(swept, timeout=30, what="the leftovers being swept")
+        # What rows stand for is untouched, through either API.
+        for api in (a, b):
+            via = api.client(token)
+            assert via.get(f"/v1/sessions/{session_id}/clips/{clip['id']}/bvh").content == walk.read_bytes()
+            assert via.get(f"/v1/sessions/{session_id}/jobs/{done}/result").content == result
+        assert sorted(store.blobs.older_keys(f"sessions/{session_id}/", float("inf"))) == sorted(
+            [store.clip_key(session_id, clip["id"]), store.result_key(session_id, done)])
+        logs = a.log() + b.log()
+        assert "stored files no row stands for" in logs and f"session {expired_id} expired" in logs
