@@ -31,6 +31,7 @@ from . import __version__
 from .analysis import pipeline
 from .budget import JobBudget, OverBudget, check_job
 from .config import Settings
+from .cpus import one_thread_per_process
 from .downloads import BINARY_MEDIA_TYPE, download_responses, immutable_download
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
@@ -267,6 +268,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await run_in_threadpool(store.initialise)
         if not settings.shared:  # with several API processes a file may be one whose row is on its way
             await run_in_threadpool(remove_orphan_files)
+        one_thread_per_process()  # before the upload, render and job processes are spawned
         warming = asyncio.ensure_future(ctx.analyser.start())
         await run_in_threadpool(pipeline)  # import the library now, not in the first upload
         if settings.examples:

@@ -71,3 +71,20 @@ def usable_cpus(root: Path = CGROUP_ROOT, proc_cgroup: Path = PROC_CGROUP) -> in
     if limit is not None:
         cores = min(cores, max(1, math.ceil(limit)))
     return max(1, cores)
+
+
+# Each job (and upload) process runs one job on one core; numpy's BLAS (OpenBLAS here), OpenMP or MKL
+# would otherwise start a thread pool per process sized to every core, and on a machine whose cores
+# the processes already share those threads only contend (and spin) with the other processes' jobs.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def one_thread_per_process(environ=None) -> bool:
+    """Set the thread-pool variables of the numeric libraries to 1 where they are not set (a value the
+    operator chose is kept); True when one was missing. They are read when numpy is first imported, so
+    they reach the processes started (spawned, or exec'd) after this."""
+    environ = os.environ if environ is None else environ
+    missing = [name for name in THREAD_VARIABLES if name not in environ]
+    for name in missing:
+        environ[name] = "1"
+    return bool(missing)

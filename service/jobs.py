@@ -22,6 +22,7 @@ from locomotion.bvh import BvhLimits
 
 from . import worker
 from .config import Settings
+from .cpus import one_thread_per_process
 from .store import Store
 
 log = logging.getLogger("service.jobs")
@@ -74,6 +75,7 @@ class JobRunner:
     def start(self) -> None:
         """Start the workers and the supervisor; settle what a previous process left: running -> failed,
         queued -> run."""
+        one_thread_per_process()  # the worker processes are spawned: they import numpy with it
         for row in self.store.jobs_with_status(("running",)):
             self.store.finish_job(row["id"], "failed", RESTART_REASON, from_statuses=("running",))
         with self._lock:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import sys
 import threading
 import time
 from dataclasses import asdict
@@ -26,6 +27,7 @@ from celery import Celery, signals
 from celery.exceptions import SoftTimeLimitExceeded
 
 from .config import Settings
+from .cpus import one_thread_per_process
 from .jobs import bvh_limits, time_limit_message
 from .store import Store
 
@@ -269,6 +271,10 @@ def run_worker(concurrency: int | None = None, loglevel: str = "INFO") -> None:
     if not settings.shared:
         raise SystemExit("locomotion worker: LOCOMOTION_DATABASE_URL must name a shared database "
                          "(postgresql://...), not the embedded SQLite")
+    if one_thread_per_process():
+        # numpy (imported by now) sized its BLAS threads to every core, and the pool processes fork from
+        # this one: start again with one thread per process (the same process id, the same arguments).
+        os.execv(sys.executable, [sys.executable, *sys.orig_argv[1:]])
     store = Store(settings)
     store.initialise()  # the schema is current before the first job (migrations are idempotent)
     store.close()       # the pool processes fork from this one: they open their own connections

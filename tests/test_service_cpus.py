@@ -55,3 +55,12 @@ def test_the_settings_default_is_the_usable_cpus(monkeypatch):
     expected = len(os.sched_getaffinity(0)) if limit is None else min(len(os.sched_getaffinity(0)),
                                                                       max(1, math.ceil(limit)))
     assert Settings.from_env().workers == expected
+
+
+def test_job_processes_get_one_thread_per_numeric_library_unless_the_operator_chose():
+    from service.cpus import THREAD_VARIABLES, one_thread_per_process
+
+    environ = {"MKL_NUM_THREADS": "4"}
+    assert one_thread_per_process(environ)
+    assert environ == {**{name: "1" for name in THREAD_VARIABLES}, "MKL_NUM_THREADS": "4"}
+    assert not one_thread_per_process(environ)  # nothing missing: `locomotion worker` does not start again

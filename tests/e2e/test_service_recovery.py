@@ -119,6 +119,8 @@ def test_a_cancelled_job_stuck_in_a_long_computation_is_killed_after_the_grace_t
                                                                     and job["progress"] >= 1.0))(
         submit.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()), what="the job writing its result")
     stuck = pool_pid(store, job_id)
+    # (A job process runs numpy on one thread: a BLAS pool per process would contend with the other jobs.)
+    assert b"OPENBLAS_NUM_THREADS=1\0" in Path(f"/proc/{stuck}/environ").read_bytes()
     answer = cancel.delete(f"/v1/sessions/{session_id}/jobs/{job_id}")
     assert answer.status_code == 200 and answer.json()["status"] == "cancelled", answer.text
 
