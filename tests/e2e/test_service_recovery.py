@@ -3,7 +3,7 @@ a job row whose message was never sent, bytes no row stands for. Real API and `l
 processes on loopback with PostgreSQL and Redis (and the embedded server where the same promise holds)."""
 from __future__ import annotations
 
-import os
+import contextlib
 import re
 import time
 from pathlib import Path
@@ -96,14 +96,45 @@ def wait_until(predicate, timeout: float = 60.0, what: str = "condition"):
     raise AssertionError(f"{what} not reached in {timeout} s")
 
 
+# Settings every test here needs: sweeps every second, bytes no row stands for swept once a second old.
+SWEEPING = {"queue_sweep_seconds": 1, "cleanup_interval_seconds": 1, "orphan_min_age_seconds": 1}
+
+
+@pytest.fixture(scope="module")
+def clusters(tmp_path_factory, examples_dir):
+    """Factory: the installation of a storage ("files" or "database": two API processes and one worker
+    with one pool process; "embedded": one server), started once for the module."""
+    made: dict[str, Installation] = {}
+    with contextlib.ExitStack() as stack:
+        def cluster(kind: str, namespaces=None) -> Installation:
+            if kind not in made:
+                distributed = kind != "embedded"
+                made[kind] = stack.enter_context(Installation(
+                    tmp_path_factory.mktemp(f"recovery-{kind}"), namespaces, examples_dir,
+                    apis=2 if distributed else 1, workers=1 if distributed else 0,
+                    **({**SWEEPING, "storage": kind} if distributed else {})))
+            return made[kind]
+
+        yield cluster
+
+
+@pytest.fixture
+def files_cluster(clusters, services, namespaces) -> Installation:
+    return clusters("files", namespaces)
+
+
+@pytest.fixture
+def database_cluster(clusters, services, namespaces) -> Installation:
+    return clusters("database", namespaces)
+
+
 @pytest.fixture(params=["embedded", "distributed"])
-def stuck_setup(request, tmp_path, examples_dir):
-    """An installation of one API process and one job process (embedded, or one worker with one pool process)."""
-    distributed = request.param == "distributed"
-    namespaces = request.getfixturevalue("namespaces") if distributed else None
-    with Installation(tmp_path, namespaces, examples_dir, apis=2 if distributed else 1,
-                      workers=1 if distributed else 0) as installation:
-        yield installation
+def stuck_setup(request, clusters):
+    """Embedded, and distributed with database storage (the killed job was writing its result into a
+    PostgreSQL transaction there; files storage is the embedded one's)."""
+    if request.param == "embedded":
+        return clusters("embedded")
+    return request.getfixturevalue("database_cluster")
 
 
 def test_a_cancelled_job_stuck_in_a_long_computation_is_killed_after_the_grace_time(stuck_setup, shared_data):
@@ -129,9 +160,8 @@ def test_a_cancelled_job_stuck_in_a_long_computation_is_killed_after_the_grace_t
     job = cancel.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()
     assert job["status"] == "cancelled" and job["result"] is None, job
     assert store.get_job_any(job_id)["attempt"] == 1
-    results = stuck_setup.data_dir / "sessions" / session_id / "results"
-    wait_until(lambda: not list(results.glob(f"{job_id}*")) if results.is_dir() else True,
-               timeout=10, what="the partial result being removed")
+    wait_until(lambda: not [key for key in store.blobs.older_keys(f"sessions/{session_id}/results/", float("inf"))
+                            if job_id in key], timeout=10, what="the partial result being removed")
 
     # The worker (or the embedded pool) takes the next job, in a fresh process.
     after = start(submit, session_id, kind="cycle", input=clip["id"], repeat=2)
@@ -142,105 +172,104 @@ def test_a_cancelled_job_stuck_in_a_long_computation_is_killed_after_the_grace_t
         assert "killing it" in stuck_setup.workers[0].log()
 
 
-def test_a_job_row_whose_message_was_never_sent_is_sent_by_a_sweep_and_runs_once(services, namespaces, tmp_path,
-                                                                                  examples_dir, shared_data):
+def test_a_job_row_whose_message_was_never_sent_is_sent_by_a_sweep_and_runs_once(files_cluster, tmp_path,
+                                                                                  shared_data):
     """Two API processes and a worker sweep at once; each lost job is sent by one of them, and a message
     delivered twice (a sweep racing a slow API, Redis handing one back) changes nothing."""
-    with Installation(tmp_path, namespaces, examples_dir, apis=2, workers=1, queue_sweep_seconds=1) as cluster:
-        store = cluster.store
-        # A third API process whose broker is away: its jobs get their row, not their message.
-        cut_off = Server(cluster.data_dir, {**cluster.env, "LOCOMOTION_BROKER_URL": f"redis://127.0.0.1:{free_port()}/0"},
-                         log_path=tmp_path / "cut-off.log").start()
-        try:
-            session_id, token = cluster.session()
-            client = cluster.apis[0].client(token)
-            clip = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
-            lost = start(cut_off.client(token), session_id, kind="cycle", input=clip["id"], repeat=2)
-        finally:
-            cut_off.stop()
-        assert "could not send job" in cut_off.log()
-        # The row an API process leaves when it is killed between its commit and its message.
-        orphan = "j_" + "0" * 15 + "1"
-        store.add_job(8, job_id=orphan, session_id=session_id, kind="cycle", result_name="walk_cycle",
-                      params={"request": {"kind": "cycle", "input": clip["id"], "repeat": 2},
-                              "run": {"input": clip["id"], "options": {"repeat": 2}, "layout": "source"}})
-        for job_id in (lost, orphan):
-            job = wait_job(client, session_id, job_id, timeout=60)
-            assert job["status"] == "succeeded", job
-            row = store.get_job_any(job_id)
-            assert row["attempt"] == 1 and row["sent_at"] is not None
-        log = cluster.workers[0].log()
-        assert all(log.count(f"run_job[{job_id}] received") == 1 for job_id in (lost, orphan)), log[-3000:]
+    cluster = files_cluster
+    store = cluster.store
+    # A third API process whose broker is away: its jobs get their row, not their message.
+    cut_off = Server(cluster.data_dir, {**cluster.env, "LOCOMOTION_BROKER_URL": f"redis://127.0.0.1:{free_port()}/0"},
+                     log_path=tmp_path / "cut-off.log").start()
+    try:
+        session_id, token = cluster.session()
+        client = cluster.apis[0].client(token)
+        clip = upload(client, session_id, shared_data / "bandai" / "walk_normal_001.bvh")
+        lost = start(cut_off.client(token), session_id, kind="cycle", input=clip["id"], repeat=2)
+    finally:
+        cut_off.stop()
+    assert "could not send job" in cut_off.log()
+    # The row an API process leaves when it is killed between its commit and its message.
+    orphan = "j_" + "0" * 15 + "1"
+    store.add_job(8, job_id=orphan, session_id=session_id, kind="cycle", result_name="walk_cycle",
+                  params={"request": {"kind": "cycle", "input": clip["id"], "repeat": 2},
+                          "run": {"input": clip["id"], "options": {"repeat": 2}, "layout": "source"}})
+    for job_id in (lost, orphan):
+        job = wait_job(client, session_id, job_id, timeout=60)
+        assert job["status"] == "succeeded", job
+        row = store.get_job_any(job_id)
+        assert row["attempt"] == 1 and row["sent_at"] is not None
+    log = cluster.workers[0].log()
+    assert all(log.count(f"run_job[{job_id}] received") == 1 for job_id in (lost, orphan)), log[-3000:]
 
-        # Double delivery: the messages of a finished job and of a running one, sent again.
-        result = client.get(f"/v1/sessions/{session_id}/jobs/{lost}/result").content
-        running = start(client, session_id, kind="cycle", input=clip["id"], repeat=300)
-        wait_job(client, session_id, running, until=("running", "succeeded"))
-        celery = make_celery(Settings.from_env(broker_url=cluster.env["LOCOMOTION_BROKER_URL"],
-                                               queue_name=cluster.env["LOCOMOTION_QUEUE_NAME"]))
-        for job_id in (lost, running):
-            send_job(celery, job_id)
-        assert wait_job(client, session_id, running)["status"] == "succeeded"
-        wait_until(lambda: cluster.workers[0].log().count(": skipped") >= 2, timeout=30, what="both duplicates taken")
-        assert store.get_job_any(lost)["attempt"] == 1 and store.get_job_any(running)["attempt"] == 1
-        assert client.get(f"/v1/sessions/{session_id}/jobs/{lost}/result").content == result
-        results = sorted(p.name for p in (cluster.data_dir / "sessions" / session_id / "results").iterdir())
-        assert results == sorted(f"{job_id}.bvh" for job_id in (lost, orphan, running))
-        celery.pool.force_close_all()
+    # Double delivery: the messages of a finished job and of a running one, sent again.
+    result = client.get(f"/v1/sessions/{session_id}/jobs/{lost}/result").content
+    running = start(client, session_id, kind="cycle", input=clip["id"], repeat=300)
+    wait_job(client, session_id, running, until=("running", "succeeded"))
+    celery = make_celery(Settings.from_env(broker_url=cluster.env["LOCOMOTION_BROKER_URL"],
+                                           queue_name=cluster.env["LOCOMOTION_QUEUE_NAME"]))
+    for job_id in (lost, running):
+        send_job(celery, job_id)
+    assert wait_job(client, session_id, running)["status"] == "succeeded"
+    wait_until(lambda: all(f"job {job_id}: skipped" in cluster.workers[0].log() for job_id in (lost, running)),
+               timeout=30, what="both duplicates taken")
+    assert store.get_job_any(lost)["attempt"] == 1 and store.get_job_any(running)["attempt"] == 1
+    assert client.get(f"/v1/sessions/{session_id}/jobs/{lost}/result").content == result
+    results = sorted(p.name for p in (cluster.data_dir / "sessions" / session_id / "results").iterdir())
+    assert results == sorted(f"{job_id}.bvh" for job_id in (lost, orphan, running))
+    celery.pool.force_close_all()
 
 
 @pytest.mark.parametrize("storage", ["files", "database"])
-def test_leftover_bytes_are_swept_in_distributed_mode(services, namespaces, tmp_path, examples_dir, shared_data,
-                                                      storage):
+def test_leftover_bytes_are_swept_in_distributed_mode(request, shared_data, storage):
     """Two API processes sweep (one at a time): expired sessions with their bytes and this machine's folders,
     blobs of failed uploads, results of jobs that did not succeed or are gone, killed writes; what a row
     stands for stays."""
-    with Installation(tmp_path, namespaces, examples_dir, apis=2, workers=1, storage=storage,
-                      cleanup_interval_seconds=1, orphan_min_age_seconds=1) as cluster:
-        store, (a, b) = cluster.store, cluster.apis
-        walk = shared_data / "bandai" / "walk_normal_001.bvh"
-        session_id, token = cluster.session()
-        client = a.client(token)
-        clip = upload(client, session_id, walk)
-        done = start(client, session_id, kind="cycle", input=clip["id"], repeat=2)
-        assert wait_job(client, session_id, done)["status"] == "succeeded"
-        result = client.get(f"/v1/sessions/{session_id}/jobs/{done}/result").content
-        cancelled = start(client, session_id, kind="cycle", input=clip["id"], repeat=1000)
-        assert client.delete(f"/v1/sessions/{session_id}/jobs/{cancelled}").json()["status"] == "cancelled"
-        wait_until(lambda: store.count_running() == 0, what="the cancelled job stopping")
-        # A session that expired, with a clip and a derived layout on this machine.
-        expired_id, expired_token = cluster.session(api=1)
-        expired_clip = upload(b.client(expired_token), expired_id, walk)
-        assert b.client(expired_token).get(f"/v1/sessions/{expired_id}/clips/{expired_clip['id']}/bvh",
-                                           params={"layout": "rotations"}).status_code == 200
-        assert (cluster.data_dir / "sessions" / expired_id).is_dir()
-        # Bytes no row stands for, as crashes leave them.
-        leftovers = [store.clip_key(session_id, "c_upload_failed"), store.result_key(session_id, cancelled),
-                     store.result_key(session_id, "j_deleted_job")]
-        for key in leftovers:
-            store.blobs.put(key, b"HIERARCHY")
-        half = None
-        if storage == "files":
-            half = cluster.data_dir / store.result_key(session_id, "j_killed")
-            half = half.with_name(half.name + ".tmp-0a1b2c3d")
-            half.write_bytes(b"HIER")
-        store.run(update(sessions).where(sessions.c.id == expired_id).values(expires_at=time.time() - 1))
+    cluster = request.getfixturevalue(f"{storage}_cluster")
+    store, (a, b) = cluster.store, cluster.apis
+    walk = shared_data / "bandai" / "walk_normal_001.bvh"
+    session_id, token = cluster.session()
+    client = a.client(token)
+    clip = upload(client, session_id, walk)
+    done = start(client, session_id, kind="cycle", input=clip["id"], repeat=2)
+    assert wait_job(client, session_id, done)["status"] == "succeeded"
+    result = client.get(f"/v1/sessions/{session_id}/jobs/{done}/result").content
+    cancelled = start(client, session_id, kind="cycle", input=clip["id"], repeat=1000)
+    assert client.delete(f"/v1/sessions/{session_id}/jobs/{cancelled}").json()["status"] == "cancelled"
+    wait_until(lambda: store.count_running() == 0, what="the cancelled job stopping")
+    # A session that expired, with a clip and a derived layout on this machine.
+    expired_id, expired_token = cluster.session(api=1)
+    expired_clip = upload(b.client(expired_token), expired_id, walk)
+    assert b.client(expired_token).get(f"/v1/sessions/{expired_id}/clips/{expired_clip['id']}/bvh",
+                                       params={"layout": "rotations"}).status_code == 200
+    assert (cluster.data_dir / "sessions" / expired_id).is_dir()
+    # Bytes no row stands for, as crashes leave them.
+    leftovers = [store.clip_key(session_id, "c_upload_failed"), store.result_key(session_id, cancelled),
+                 store.result_key(session_id, "j_deleted_job")]
+    for key in leftovers:
+        store.blobs.put(key, b"HIERARCHY")
+    half = None
+    if storage == "files":
+        half = cluster.data_dir / store.result_key(session_id, "j_killed")
+        half = half.with_name(half.name + ".tmp-0a1b2c3d")
+        half.write_bytes(b"HIER")
+    store.run(update(sessions).where(sessions.c.id == expired_id).values(expires_at=time.time() - 1))
 
-        def swept() -> bool:
-            remaining = store.blobs.older_keys("sessions/", float("inf"))
-            return (store.get_session(expired_id) is None and not any(k in remaining for k in leftovers)
-                    and not [k for k in remaining if k.startswith(f"sessions/{expired_id}/")]
-                    and not (half is not None and half.exists())
-                    and not (cluster.data_dir / "sessions" / expired_id).exists()
-                    and not (cluster.data_dir / "blob-cache" / "sessions" / expired_id).exists())
+    def swept() -> bool:
+        remaining = store.blobs.older_keys("sessions/", float("inf"))
+        return (store.get_session(expired_id) is None and not any(k in remaining for k in leftovers)
+                and not [k for k in remaining if k.startswith(f"sessions/{expired_id}/")]
+                and not (half is not None and half.exists())
+                and not (cluster.data_dir / "sessions" / expired_id).exists()
+                and not (cluster.data_dir / "blob-cache" / "sessions" / expired_id).exists())
 
-        wait_until(swept, timeout=30, what="the leftovers being swept")
-        # What rows stand for is untouched, through either API.
-        for api in (a, b):
-            via = api.client(token)
-            assert via.get(f"/v1/sessions/{session_id}/clips/{clip['id']}/bvh").content == walk.read_bytes()
-            assert via.get(f"/v1/sessions/{session_id}/jobs/{done}/result").content == result
-        assert sorted(store.blobs.older_keys(f"sessions/{session_id}/", float("inf"))) == sorted(
-            [store.clip_key(session_id, clip["id"]), store.result_key(session_id, done)])
-        logs = a.log() + b.log()
-        assert "stored files no row stands for" in logs and f"session {expired_id} expired" in logs
+    wait_until(swept, timeout=30, what="the leftovers being swept")
+    # What rows stand for is untouched, through either API.
+    for api in (a, b):
+        via = api.client(token)
+        assert via.get(f"/v1/sessions/{session_id}/clips/{clip['id']}/bvh").content == walk.read_bytes()
+        assert via.get(f"/v1/sessions/{session_id}/jobs/{done}/result").content == result
+    assert sorted(store.blobs.older_keys(f"sessions/{session_id}/", float("inf"))) == sorted(
+        [store.clip_key(session_id, clip["id"]), store.result_key(session_id, done)])
+    logs = a.log() + b.log()
+    assert "stored files no row stands for" in logs and f"session {expired_id} expired" in logs
