@@ -380,7 +380,13 @@ async def reads_with_two_apis(installation: Installation, clients: int, seconds:
                     if answer.status_code == 201:
                         await api.delete(f"{base}/{answer.json()['id']}")
                 else:
-                    answer = await api.get(urls[k % len(urls)])
+                    try:
+                        answer = await api.get(urls[k % len(urls)])
+                    except httpx.HTTPError as error:  # a connection the overloaded API dropped: an error, not a crash
+                        errors.append(type(error).__name__)
+                        k += 1
+                        scheduled += 1.0 / rate
+                        continue
                     if answer.status_code == 200:
                         reads.append(time.perf_counter() - scheduled)
                     else:
@@ -421,6 +427,8 @@ def main() -> int:
                 figures["machine_ceiling"] = machine_ceiling()
             if "throughput" in only:
                 figures["throughput"] = throughput(workdir, namespaces, args.jobs, args.repeat, args.rounds)
+                if args.json:  # kept should a later part fail
+                    Path(args.json).write_text(json.dumps(figures, indent=2))
             if "latency" in only:
                 figures["queue_latency"] = queue_latency(workdir, namespaces, args.latency_jobs)
             if "reads" in only:
