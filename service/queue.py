@@ -7,10 +7,12 @@ runs and only the claiming attempt may write progress or the result.
 
 Delivery: a message is acknowledged after the job ran (acks_late) and given back when the process
 running it dies (reject_on_worker_lost); a message whose worker vanished with it (kill -9 of the
-whole machine) comes back after the visibility timeout. Independently, every API process looks
-for running jobs whose worker stopped renewing its lease and queues them again (once: a job whose
-worker dies twice fails). Cancel sets the row (the worker stops at its next progress report) and
-revokes the message.
+whole machine) comes back after the visibility timeout. Independently, every API process and
+every worker sweeps (`sweep_queue`): running jobs whose worker stopped renewing its lease go back
+to the queue (once: a job whose worker dies twice fails), and queued jobs whose message was never
+sent (jobs.sent_at empty: their API process died between the row and the message) are sent.
+Cancel sets the row and revokes the message; the job stops at its next progress report, or its
+worker kills the pool process running it after the grace time (`watch_jobs`).
 """
 from __future__ import annotations
 
