@@ -31,6 +31,7 @@ from . import __version__
 from .analysis import pipeline
 from .budget import JobBudget, OverBudget, check_job
 from .config import Settings
+from .cpus import one_thread_per_process
 from .downloads import BINARY_MEDIA_TYPE, download_responses, immutable_download
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner, bvh_limits
@@ -267,6 +268,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await run_in_threadpool(store.initialise)
         if not settings.shared:  # with several API processes a file may be one whose row is on its way
             await run_in_threadpool(remove_orphan_files)
+        one_thread_per_process()  # before the upload, render and job processes are spawned
         warming = asyncio.ensure_future(ctx.analyser.start())
         await run_in_threadpool(pipeline)  # import the library now, not in the first upload
         if settings.examples:
@@ -298,12 +300,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             log.info("removed %d files with no row left by an earlier server process", len(orphans))
 
     def cleanup() -> None:
-        """Delete expired sessions (cancelling their jobs) and folders a crash left behind."""
-        for session_id in store.expired_sessions():
-            for job_id in store.delete_session(session_id):
-                ctx.runner.cancel(job_id)
-            log.info("session %s expired and was deleted", session_id)
-        for folder in store.orphan_session_dirs():
+        """Delete expired sessions (cancelling their jobs), bytes no row stands for, and this machine's
+        folders of sessions that are gone. With several API processes one of them sweeps the shared rows
+        and bytes at a time (the others skip that round); each sweeps its own machine's folders."""
+        with store.installation_lock("sweep") as ours:
+            if ours:
+                for session_id in store.expired_sessions():
+                    for job_id in store.delete_session(session_id):
+                        ctx.runner.cancel(job_id)
+                    log.info("session %s expired and was deleted", session_id)
+                orphans = store.orphan_blobs(settings.orphan_min_age_seconds)
+                for key in orphans:
+                    store.blobs.delete(key)
+                if orphans:
+                    log.info("removed %d stored files no row stands for (failed uploads, results of jobs that "
+                             "did not succeed, killed writes)", len(orphans))
+        for folder in store.orphan_session_dirs(min(60.0, settings.orphan_min_age_seconds)):
             shutil.rmtree(folder, ignore_errors=True)
 
     async def cleanup_loop() -> None:

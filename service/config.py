@@ -25,6 +25,7 @@ class Settings:
     max_jobs_in_flight: int = 8
     session_ttl_seconds: int = 7 * 24 * 3600
     cleanup_interval_seconds: int = 3600
+    orphan_min_age_seconds: float = 3600.0  # bytes no row stands for are swept once this old
     workers: int = field(default_factory=_cores)
     worker_nice: int = 10            # job processes yield the CPU to the API process
     max_joints: int = 1000
@@ -61,6 +62,7 @@ class Settings:
     queue_name: str = "locomotion"   # queue name and Redis key prefix (several installations, one Redis)
     job_lease_seconds: float = 30.0  # a running job whose worker has not beaten for this long is re-run
     queue_visibility_seconds: float = 600.0  # unacknowledged jobs come back to the queue after this
+    queue_sweep_seconds: float = 5.0  # how often API processes and workers send the job messages never sent
     examples: bool = True            # bundle the example library at all
     examples_dir: Path | None = None  # where the generated examples live (default: data_dir/examples)
     cors_origins: str = ""           # comma-separated origins (or *) allowed to call the API; empty: CORS off

@@ -22,6 +22,7 @@ from locomotion.bvh import BvhLimits
 
 from . import worker
 from .config import Settings
+from .cpus import one_thread_per_process
 from .store import Store
 
 log = logging.getLogger("service.jobs")
@@ -74,6 +75,7 @@ class JobRunner:
     def start(self) -> None:
         """Start the workers and the supervisor; settle what a previous process left: running -> failed,
         queued -> run."""
+        one_thread_per_process()  # the worker processes are spawned: they import numpy with it
         for row in self.store.jobs_with_status(("running",)):
             self.store.finish_job(row["id"], "failed", RESTART_REASON, from_statuses=("running",))
         with self._lock:
@@ -176,11 +178,15 @@ class JobRunner:
                     self.store.finish_job(slot.job_id, "failed", time_limit_message(
                         self.settings.job_time_limit_seconds), from_statuses=("running", "queued"))
                     self._deaths.pop(slot.job_id, None)
+                    job_id = slot.job_id
                     self._slots[index] = self._replace(slot, died=False)
+                    self._discard(job_id)
                 elif slot.kill_at is not None and now >= slot.kill_at:
                     log.info("cancelled job %s did not stop in time; killing its worker", slot.job_id)
                     self._deaths.pop(slot.job_id, None)
+                    job_id = slot.job_id
                     self._slots[index] = self._replace(slot, died=False)
+                    self._discard(job_id)
             for slot in self._slots:
                 if slot.ready and slot.job_id is None and self._queue:
                     job_id = self._queue.popleft()
@@ -192,6 +198,12 @@ class JobRunner:
                     slot.job_id, slot.kill_at = job_id, None
                     slot.deadline = now + self.settings.job_time_limit_seconds
                     log.info("job %s runs in worker process %s", job_id, slot.process.pid)
+
+    def _discard(self, job_id: str) -> None:
+        """After a kill: what the job's result write left (the row is final, so it has no result)."""
+        row = self.store.get_job_any(job_id)
+        if row is not None and row["status"] != "succeeded":
+            self.store.discard_result(row["session_id"], job_id)
 
     def _read_messages(self, slot: Slot) -> None:
         try:

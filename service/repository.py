@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import zlib
 import secrets
 import time
 from contextlib import contextmanager
 from typing import Any, Iterator, Mapping
 
-from sqlalchemy import and_, delete, func, insert, or_, select, update
+from sqlalchemy import and_, delete, func, insert, or_, select, text, update
 from sqlalchemy.engine import Connection, Engine
 
 from .db import clips, jobs, sessions
@@ -107,6 +108,26 @@ class Repository:
         """Execute one write; returns the number of rows it changed."""
         with self.transaction() as connection:
             return connection.execute(statement).rowcount
+
+    @contextmanager
+    def installation_lock(self, name: str) -> Iterator[bool]:
+        """Whether this process holds the installation-wide lock `name` for the block, not waiting for it
+        (a PostgreSQL advisory lock, per schema: installations sharing a database do not exclude each
+        other); with SQLite always (one server per data directory)."""
+        if self.engine.dialect.name == "sqlite":
+            yield True
+            return
+        with self.engine.connect() as connection:
+            schema = connection.execute(text("SELECT current_schema()")).scalar() or ""
+            keys = {"a": zlib.crc32(name.encode()) - 2**31, "b": zlib.crc32(schema.encode()) - 2**31}
+            held = bool(connection.execute(text("SELECT pg_try_advisory_lock(:a, :b)"), keys).scalar())
+            connection.commit()
+            try:
+                yield held
+            finally:
+                if held:
+                    connection.execute(text("SELECT pg_advisory_unlock(:a, :b)"), keys)
+                    connection.commit()
 
     @staticmethod
     def lock_session(connection: Connection, session_id: str) -> None:
@@ -238,12 +259,36 @@ class Repository:
         return self.all(select(jobs).where(jobs.c.status.in_(statuses))
                         .order_by(jobs.c.created_at, jobs.c.seq, jobs.c.id))
 
+    def mark_sent(self, job_id: str) -> None:
+        """The job's queue message is out (the sweeper leaves it alone)."""
+        self.run(update(jobs).where(jobs.c.id == job_id, jobs.c.sent_at.is_(None)).values(sent_at=time.time()))
+
+    def send_unsent(self, older_than: float, send, limit: int = 100) -> list[str]:
+        """Call `send(job_id)` for queued jobs whose message was never sent (their API process died between
+        the row and the message, or the broker was away) and that are `older_than` seconds old; returns
+        their ids. The rows stay locked until their sent_at is written (FOR UPDATE SKIP LOCKED): any number
+        of processes may sweep at once, each row goes to one of them. A process that dies after `send`
+        leaves the row unsent, so it is sent again: the claim by attempt makes a double delivery harmless."""
+        unsent = and_(jobs.c.status == "queued", jobs.c.sent_at.is_(None), jobs.c.created_at < time.time() - older_than)
+        with self.transaction() as connection:
+            ids = [r["id"] for r in _all(connection, select(jobs.c.id).where(unsent).order_by(jobs.c.created_at)
+                                         .limit(limit).with_for_update(skip_locked=True))]
+            for job_id in ids:
+                send(job_id)
+            if ids:
+                connection.execute(update(jobs).where(jobs.c.id.in_(ids)).values(sent_at=time.time()))
+        return ids
+
     def count_running(self) -> int:
         return int(self.scalar(select(func.count()).select_from(jobs).where(jobs.c.status == "running")))
 
     def succeeded_job_keys(self) -> set[tuple[str, str]]:
+        return self.job_keys(("succeeded",))
+
+    def job_keys(self, statuses: tuple[str, ...]) -> set[tuple[str, str]]:
+        """(session id, job id) of the jobs in these statuses."""
         return {(r["session_id"], r["id"]) for r in self.all(
-            select(jobs.c.session_id, jobs.c.id).where(jobs.c.status == "succeeded"))}
+            select(jobs.c.session_id, jobs.c.id).where(jobs.c.status.in_(statuses)))}
 
     def finish_job(self, job_id: str, status: str, error: str | None = None,
                    from_statuses: tuple[str, ...] = IN_FLIGHT, attempt: int | None = None) -> bool:
@@ -283,6 +328,11 @@ class Repository:
         return self.run(update(jobs).where(jobs.c.id.in_(job_ids), jobs.c.status == "running")
                         .values(heartbeat_at=time.time()))
 
+    def job_states(self, job_ids: list[str]) -> dict[str, tuple[str, str]]:
+        """job id -> (status, session id) of those of these jobs that still have a row."""
+        rows = self.all(select(jobs.c.id, jobs.c.status, jobs.c.session_id).where(jobs.c.id.in_(job_ids)))
+        return {r["id"]: (r["status"], r["session_id"]) for r in rows}
+
     def record_progress(self, job_id: str, attempt: int, fraction: float, message: str) -> bool:
         return self.run(update(jobs).where(self._owned(job_id, attempt)).values(
             progress=fraction, message=message, heartbeat_at=time.time())) > 0
@@ -303,9 +353,9 @@ class Repository:
             rows = _all(connection, select(jobs.c.id, jobs.c.attempt).where(stale).with_for_update())
             again = [r["id"] for r in rows if r["attempt"] < max_attempts]
             failed = [r["id"] for r in rows if r["attempt"] >= max_attempts]
-            if again:
+            if again:  # (sent_at emptied: a sweeper sends it should this process die before it does)
                 connection.execute(update(jobs).where(stale, jobs.c.id.in_(again)).values(
-                    status="queued", progress=0, message=""))
+                    status="queued", progress=0, message="", sent_at=None))
             if failed:
                 connection.execute(update(jobs).where(stale, jobs.c.id.in_(failed)).values(
                     status="failed", error=reason, finished_at=now))
