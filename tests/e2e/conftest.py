@@ -1,38 +1,27 @@
 """Fixtures of the end-to-end service tests (servers are real uvicorn processes).
 
-Every test that uses `server` or `start_server` runs embedded (SQLite, files, the in-process pool);
-the API, job, HTTP, client and short-take tests also run distributed (PostgreSQL, a Celery queue on
-Redis, `locomotion worker` processes), and LOCOMOTION_E2E_ALL_MODES=1 runs every one of them in both
-modes (it takes the suite past 10 minutes on 2 cores: the browser, plot, fuzz and hostile-request
-tests add about 4 minutes distributed, and what they test is above the store and the queue). Distributed tests skip when PostgreSQL or Redis cannot be reached; with
-LOCOMOTION_REQUIRE_SERVICES=1 (as in CI) that is a failure. Each distributed server gets its own
-PostgreSQL schema and Redis key prefix, dropped at the end of the run.
+Every test that uses `server` or `start_server` runs in both modes: embedded (SQLite, files, the
+in-process pool) and distributed (PostgreSQL, a Celery queue on Redis, `locomotion worker`
+processes). A few tests watch what only one mode has (the API's own job processes, the lock on an
+embedded data directory) and skip in the other with the reason. Distributed tests skip when
+PostgreSQL or Redis cannot be reached; with LOCOMOTION_REQUIRE_SERVICES=1 (as in CI) that is a
+failure. Each distributed server gets its own PostgreSQL schema and Redis key prefix, dropped at the
+end of the run.
+
+Starting a server costs seconds of CPU (the API, its upload worker and its job workers each import
+the library), so each mode's shared `server` is started once per test process, a module's own
+servers (`start_server`) live until the module's end, and servers are stopped all at once, not in
+turn.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 
-from service_support import Namespaces, Server, Worker, distributed_env
+from service_support import Namespaces, Server, Worker, distributed_env, stop_all
 
 MODES = ["embedded", "distributed"]
-DISTRIBUTED_MODULES = {"test_service_api", "test_service_jobs", "test_service_http", "test_client",
-                       "test_service_short_takes", "test_service_scale"}
-
-
-def pytest_collection_modifyitems(config, items):
-    """Deselect the distributed runs of the modules outside DISTRIBUTED_MODULES (unless all modes are asked)."""
-    if os.environ.get("LOCOMOTION_E2E_ALL_MODES", "").lower() not in ("", "0", "false", "no"):
-        return
-    dropped = [item for item in items
-               if getattr(item, "callspec", None) is not None
-               and item.callspec.params.get("service_mode") == "distributed"
-               and item.module.__name__.rsplit(".", 1)[-1] not in DISTRIBUTED_MODULES]
-    if dropped:
-        config.hook.pytest_deselected(items=dropped)
-        items[:] = [item for item in items if item not in set(dropped)]
 
 
 @pytest.fixture(scope="session")
@@ -56,13 +45,8 @@ def service_mode(request) -> str:
     return request.param
 
 
-@pytest.fixture(scope="session")
-def start_server(request, tmp_path_factory, examples_dir, service_mode):
-    """Factory: start_server(data_dir=None, examples=False, **settings) -> a running Server, stopped at the end.
-
-    Servers start without the example library unless asked (generating it takes a while). In
-    distributed mode a server is an API process and one `locomotion worker` with LOCOMOTION_WORKERS
-    pool processes."""
+def _server_factory(request, tmp_path_factory, examples_dir, service_mode):
+    """(start, servers): start(data_dir=None, examples=False, **settings) -> a running Server."""
     servers: list[Server] = []
 
     def start(data_dir: Path | None = None, examples: bool = False, **settings) -> Server:
@@ -78,12 +62,42 @@ def start_server(request, tmp_path_factory, examples_dir, service_mode):
         servers.append(server)
         return server
 
+    return start, servers
+
+
+def _stop(servers: list[Server]) -> None:
+    stop_all([process for server in servers for process in (server, *server.workers)])
+
+
+@pytest.fixture(scope="module")
+def start_server(request, tmp_path_factory, examples_dir, service_mode):
+    """Factory: start_server(data_dir=None, examples=False, **settings) -> a running Server, stopped at
+    the end of the module.
+
+    Servers start without the example library unless asked (generating it takes a while). In
+    distributed mode a server is an API process and one `locomotion worker` with LOCOMOTION_WORKERS
+    pool processes."""
+    start, servers = _server_factory(request, tmp_path_factory, examples_dir, service_mode)
     yield start
-    for server in servers:
-        server.close()
+    _stop(servers)
 
 
 @pytest.fixture(scope="session")
-def server(start_server) -> Server:
-    """The shared server with default settings (and the example library)."""
-    return start_server(examples=True)
+def shared_servers() -> dict[str, Server]:
+    """The shared server of each mode, by mode: started on first use, stopped at the end of the run.
+
+    Kept here rather than in a fixture of `service_mode`: under pytest-xdist a worker runs a module's
+    embedded tests, then its distributed ones, then the next module's, and a fixture of the mode would
+    start the shared servers again at every switch."""
+    servers: dict[str, Server] = {}
+    yield servers
+    _stop(list(servers.values()))
+
+
+@pytest.fixture(scope="module")
+def server(request, tmp_path_factory, examples_dir, service_mode, shared_servers) -> Server:
+    """The shared server with default settings (and the example library) of this test's mode."""
+    if service_mode not in shared_servers:
+        start, _ = _server_factory(request, tmp_path_factory, examples_dir, service_mode)
+        shared_servers[service_mode] = start(examples=True)
+    return shared_servers[service_mode]

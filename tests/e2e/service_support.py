@@ -33,16 +33,28 @@ class _Process:
     def stop(self) -> None:
         if self.alive():
             self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=self.stop_timeout)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+            self._wait_stopped()
+
+    def _wait_stopped(self) -> None:
+        try:
+            self.process.wait(timeout=self.stop_timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
 
     def kill9(self) -> None:
         assert self.process is not None
         os.kill(self.process.pid, signal.SIGKILL)
         self.process.wait()
+
+
+def stop_all(processes: list[_Process]) -> None:
+    """SIGTERM every process at once, then wait for each (a stop takes seconds; in turn they add up)."""
+    live = [p for p in processes if p.alive()]
+    for process in live:
+        process.process.send_signal(signal.SIGTERM)
+    for process in live:
+        process._wait_stopped()
 
 
 class Worker(_Process):
@@ -95,9 +107,23 @@ class Server(_Process):
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
-    def start(self, timeout: float = 90.0) -> "Server":
+    def start(self, timeout: float = 90.0, attempts: int = 3) -> "Server":
+        while not self._launch(timeout):
+            # uvicorn binds after its start-up, so another test process may have taken the free port.
+            attempts -= 1
+            since_launch = self.log_path.read_bytes()[self._log_offset:].decode(errors="replace")
+            if attempts == 0 or "address already in use" not in since_launch.lower():
+                raise RuntimeError(f"server exited with {self.process.returncode}:\n{self.log()}")
+        for worker in self.workers:
+            if not worker.alive():
+                worker.start()
+        return self
+
+    def _launch(self, timeout: float) -> bool:
+        """Start the API process on a free port: True once it answers, False if it exited."""
         self.port = free_port()
         log = open(self.log_path, "ab")
+        self._log_offset = log.tell()
         self.process = subprocess.Popen(
             [sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(self.port),
              "--data-dir", str(self.data_dir)], cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT)
@@ -105,24 +131,18 @@ class Server(_Process):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
-                raise RuntimeError(f"server exited with {self.process.returncode}:\n{self.log()}")
+                return False
             try:
                 if httpx.get(f"{self.url}/healthz", timeout=1.0).status_code == 200:
-                    for worker in self.workers:
-                        if not worker.alive():
-                            worker.start()
-                    return self
+                    return True
             except httpx.HTTPError:
                 pass
             time.sleep(0.1)
         raise RuntimeError(f"server did not come up in {timeout} s:\n{self.log()}")
 
-
     def close(self) -> None:
         """Stop the API process and its workers."""
-        self.stop()
-        for worker in self.workers:
-            worker.stop()
+        stop_all([self, *self.workers])
 
     def log(self) -> str:
         text = self.log_path.read_text(errors="replace") if self.log_path.exists() else ""

@@ -117,18 +117,17 @@ def test_a_job_over_its_memory_limit_fails_and_the_next_one_runs(start_server, w
     assert "Traceback" not in server.log().split("over the memory limit")[0][-2000:]
 
 
-def embedded_only(server: Server) -> Server:
-    """These tests watch the API's own job processes; `locomotion worker`s are tested in test_service_scale."""
-    if server.distributed:
+def embedded_only(service_mode: str) -> None:
+    """These tests watch the API's own job processes; `locomotion worker`s are tested in test_service_scale.
+    Called before a server is started: a distributed one would only be stopped again."""
+    if service_mode == "distributed":
         pytest.skip("the in-process job pool only (distributed workers: tests/e2e/test_service_scale.py)")
-    return server
 
 
 @pytest.fixture(scope="module")
 def pool(start_server, service_mode) -> Server:
     """A server with two job workers."""
-    if service_mode == "distributed":
-        pytest.skip("the in-process job pool only (distributed workers: tests/e2e/test_service_scale.py)")
+    embedded_only(service_mode)
     return start_server(workers=2)
 
 
@@ -185,11 +184,12 @@ def test_a_job_whose_worker_dies_twice_fails_with_the_reason(pool, walk_path):
     assert after["status"] == "succeeded", after
 
 
-def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start_server, walk_path):
+def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start_server, service_mode, walk_path):
     """SIGTERM stops the server within seconds though a job computes and an upload is being analysed
     (it is answered 503); files a killed server left without their row (planted here while it is
     down) are gone after the restart."""
-    server = embedded_only(start_server())
+    embedded_only(service_mode)
+    server = start_server()
     session_id, client = new_session(server)
     clip = upload(client, session_id, walk_path)
     big = long_clip(walk_path)
