@@ -212,6 +212,11 @@ def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start
     assert uploads[0].status_code in (201, 503), uploads[0].text
     if uploads[0].status_code == 503:
         assert uploads[0].json()["type"] == "/problems/service-busy" and "stopping" in uploads[0].json()["detail"]
+    # A child the server did not stop itself leaves at its parent watch's next look (every 0.5 s);
+    # on a loaded machine that takes a moment longer. Computing on for nobody is what must not happen.
+    deadline = time.monotonic() + 3
+    while any(state(pid) is not None for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert all(state(pid) is None for pid in workers), "a worker outlived the server"
     # A job that was still running when the server stopped (one may finish during the graceful shutdown).
     with contextlib.closing(sqlite3.connect(server.data_dir / "locomotion.sqlite3")) as db:
