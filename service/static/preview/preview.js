@@ -236,7 +236,7 @@ function transferRequest() {
     if (Number(slider.value) !== 1) stretch[slider.dataset.phase] = Number(slider.value);
   }
   const request = { kind: "transfer", input: form.input.value, timing, method: form.method.value,
-    shift: form.shift.checked, scale: form.scale.checked, cycles: Number(form.cycles.value) || 1 };
+    warp: form.warp.value, shift: form.shift.checked, scale: form.scale.checked, cycles: Number(form.cycles.value) || 1 };
   if (Object.keys(stretch).length) request.stretch = stretch;
   return request;
 }
