@@ -161,6 +161,20 @@ def new_session(server: Server, examples: bool = False) -> tuple[str, httpx.Clie
     return body["id"], server.client(body["token"])
 
 
+def session_on(api: Server) -> tuple[str, str]:
+    """A new session (without examples) on one API process of an installation: its id and token."""
+    answer = httpx.post(f"{api.url}/v1/sessions", params={"examples": "false"}, timeout=30)
+    assert answer.status_code == 201, answer.text
+    return answer.json()["id"], answer.json()["token"]
+
+
+def submit(client: httpx.Client, session_id: str, **body) -> str:
+    """Start a job (202) and give its id."""
+    answer = client.post(f"/v1/sessions/{session_id}/jobs", json=body)
+    assert answer.status_code == 202, answer.text
+    return answer.json()["id"]
+
+
 def upload(client: httpx.Client, session_id: str, path: Path, name: str | None = None) -> dict:
     answer = client.post(f"/v1/sessions/{session_id}/clips", files={"file": (path.name, path.read_bytes())},
                          params={"name": name} if name else None)

@@ -8,7 +8,6 @@ import re
 import time
 from pathlib import Path
 
-import httpx
 import pytest
 from sqlalchemy import update
 
@@ -16,7 +15,8 @@ from service.config import Settings
 from service.db import sessions
 from service.queue import make_celery, send_job
 from service.store import Store
-from service_support import Server, Worker, distributed_env, free_port, upload, wait_job
+from service_support import Server, Worker, distributed_env, free_port, session_on, upload, wait_job
+from service_support import submit as start
 
 # 100 cycles at 1000 fps: ~107k output frames, whose 130 MB of BVH text take seconds to write with no progress report
 STUCK = {"kind": "transfer", "cycles": 100, "fps": 1000}
@@ -62,15 +62,7 @@ class Installation:
                 print(f"--- log of process {i} ---\n{process.log()[-4000:]}")
 
     def session(self, api: int = 0) -> tuple[str, str]:
-        answer = httpx.post(f"{self.apis[api].url}/v1/sessions", params={"examples": "false"}, timeout=30)
-        assert answer.status_code == 201, answer.text
-        return answer.json()["id"], answer.json()["token"]
-
-
-def start(client: httpx.Client, session_id: str, **body) -> str:
-    answer = client.post(f"/v1/sessions/{session_id}/jobs", json=body)
-    assert answer.status_code == 202, answer.text
-    return answer.json()["id"]
+        return session_on(self.apis[api])
 
 
 def pool_pid(store: Store, job_id: str) -> int:

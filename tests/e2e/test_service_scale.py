@@ -5,12 +5,12 @@ from __future__ import annotations
 import re
 import time
 
-import httpx
 import pytest
 
 from service.config import Settings
 from service.store import Store
-from service_support import Server, Worker, assert_problem, distributed_env, upload, wait_job
+from service_support import Server, Worker, assert_problem, distributed_env, session_on, upload, wait_job
+from service_support import submit as start
 
 LONG_CYCLE = 1000  # repeats: a cycle job that runs for a few seconds
 
@@ -43,16 +43,6 @@ def cluster(services, namespaces, tmp_path, examples_dir):
                 print(f"--- log of process {i} ---\n{process.log()[-4000:]}")
 
 
-def session_on(api: Server) -> tuple[str, str]:
-    answer = httpx.post(f"{api.url}/v1/sessions", params={"examples": "false"}, timeout=30)
-    assert answer.status_code == 201, answer.text
-    return answer.json()["id"], answer.json()["token"]
-
-
-def start(client: httpx.Client, session_id: str, **body) -> str:
-    answer = client.post(f"/v1/sessions/{session_id}/jobs", json=body)
-    assert answer.status_code == 202, answer.text
-    return answer.json()["id"]
 
 
 def main_pid(store: Store, job_id: str) -> int:
