@@ -161,6 +161,17 @@ def new_session(server: Server, examples: bool = False) -> tuple[str, httpx.Clie
     return body["id"], server.client(body["token"])
 
 
+def wait_until(predicate, timeout: float = 60.0, what: str = "condition"):
+    """The predicate's first true value, polled every 50 ms; an AssertionError naming `what` after `timeout` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"{what} not reached in {timeout} s")
+
+
 def session_on(api: Server) -> tuple[str, str]:
     """A new session (without examples) on one API process of an installation: its id and token."""
     answer = httpx.post(f"{api.url}/v1/sessions", params={"examples": "false"}, timeout=30)

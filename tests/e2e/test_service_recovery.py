@@ -15,7 +15,7 @@ from service.config import Settings
 from service.db import sessions
 from service.queue import make_celery, send_job
 from service.store import Store
-from service_support import Server, Worker, distributed_env, free_port, session_on, upload, wait_job
+from service_support import Server, Worker, distributed_env, free_port, session_on, upload, wait_job, wait_until
 from service_support import submit as start
 
 # 100 cycles at 1000 fps: ~107k output frames, whose 130 MB of BVH text take seconds to write with no progress report
@@ -76,16 +76,6 @@ def gone(pid: int) -> bool:
     except (FileNotFoundError, ProcessLookupError):
         return True
     return state in ("Z", "X")  # killed, not yet reaped
-
-
-def wait_until(predicate, timeout: float = 60.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"{what} not reached in {timeout} s")
 
 
 # Settings every test here needs: sweeps every second, bytes no row stands for swept once a second old.

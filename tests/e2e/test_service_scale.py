@@ -3,13 +3,13 @@ and Redis; the API processes share nothing but the database, the queue and the d
 from __future__ import annotations
 
 import re
-import time
 
 import pytest
 
 from service.config import Settings
 from service.store import Store
-from service_support import Server, Worker, assert_problem, distributed_env, session_on, upload, wait_job
+from service_support import (Server, Worker, assert_problem, distributed_env, session_on, upload, wait_job,
+                             wait_until)
 from service_support import submit as start
 
 LONG_CYCLE = 1000  # repeats: a cycle job that runs for a few seconds
@@ -48,16 +48,6 @@ def cluster(services, namespaces, tmp_path, examples_dir):
 def main_pid(store: Store, job_id: str) -> int:
     """The `locomotion worker` process whose pool ran the job's last attempt."""
     return int(re.match(r".*:(\d+)/\d+$", store.get_job_any(job_id)["worker"]).group(1))
-
-
-def wait_until(predicate, timeout: float = 60.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"{what} not reached in {timeout} s")
 
 
 def test_two_apis_and_two_workers_share_one_installation(cluster, shared_data, tmp_path):
