@@ -383,16 +383,16 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     n_out = max(int(round(total)), 2)
     out_times = np.arange(n_out + 1, dtype=float)
     input_knots = np.append(input_frames, float(n_in))
+    reordered = tuple(x for x in labels if any(x in c.reordered for c in correspondences))
     guard: tuple[float | None, float] = (None, 0.0)
     if method in ("ratio", "shares") or not sources:
         unbounded = np.sum([wk * t for wk, t in zip(w, targets)], axis=0)
         guarded = warp_kind in ("smooth", "paced") and bool(sources)
         steps = GUARD_STEPS if guarded else ((None, 0.0),)
         if guarded:
-            reordered = tuple(x for x in labels if any(x in c.reordered for c in correspondences))
             moves = _cycle_moves(input_cycle, input_rig)
-            allowed = POP_GUARD * max(pop_ratio(m) for s in [(input_cycle, input_rig)] + [s[:2] for s in sources]
-                                      for m in _cycle_moves(*s))
+            own = [pop_ratio(m) for m in moves]
+            allowed = POP_GUARD * max(own + [pop_ratio(m) for s in sources for m in _cycle_moves(s[0], s[1])])
         # The pop guard judges the sources' timing alone; phase edits, the caller's own wish, come after it.
         for bound, share in steps:
             base = unbounded
@@ -432,7 +432,6 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     out_keys = [KeyTime(keys[x].kind, keys[x].foot, int(round(t)) % n_out) for x, t in zip(labels, target_times)]
     out_cycle = Cycle(motion, input_cycle.foot, 0, n_out, out_keys, input_cycle.transform, input_cycle.root_joint, 0)
     mirrored = any(c.mirrored for c in correspondences)
-    reordered = tuple(x for x in labels if any(x in c.reordered for c in correspondences))
     return TimingResult(motion, out_cycle, tuple(labels), out_keys, target_times, input_phases, source_phases,
                         target, warp, method, source_frames_total, input_fps, mirrored, dropped,
                         warp_kind=warp_kind, warnings=warnings, reordered=reordered, guard=guard)
