@@ -22,6 +22,7 @@ from .kinematics import Pose
 from .quat import continuous, multiply
 from .rig import SIDES, BodyMeasures, Rig
 from .succession import mean_rotation, upper_pairs
+from .warp import pop_ratio
 
 RANGE_MARGIN_DEG = 3.0   # a joint may leave the range seen in input and sources by this much
 HINGE_SLACK_DEG = 1.0    # a hinge counts as reversed when bent backwards by more than this
@@ -126,7 +127,7 @@ def frame_change_ratio(pose: Pose, pelvis: int) -> float:
     relative = pose.positions - pose.positions[:, pelvis:pelvis + 1]
     jumps = np.linalg.norm(np.diff(relative, axis=0), axis=-1).max(axis=1)
     pelvis_steps = np.linalg.norm(np.diff(pose.positions[:, pelvis], axis=0), axis=1)
-    ratios = [float(v.max() / max(np.median(v), 1e-12)) for v in (jumps, pelvis_steps) if v.size]
+    ratios = [pop_ratio(v) for v in (jumps, pelvis_steps) if v.size]
     return max(ratios) if ratios else 0.0
 
 
