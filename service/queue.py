@@ -93,8 +93,11 @@ def _run_task(task, job_id: str) -> str:
                             time_limit=(SoftTimeLimitExceeded,),
                             time_limit_reason=time_limit_message(settings.job_time_limit_seconds))
     log.info("job %s: %s", job_id, status)
-    if status == "over-memory":  # a fragmented heap: let Celery start a fresh process for the next job
-        os._exit(0)
+    if status == "over-memory":
+        # Leaving the process from inside the task would lose its result (Celery logs a WorkerLostError);
+        # the heap is trimmed here, and a process still too big is replaced once its result is delivered
+        # (worker_max_memory_per_child, set in run_worker).
+        worker.release_heap()
     return status
 
 
@@ -281,6 +284,11 @@ def run_worker(concurrency: int | None = None, loglevel: str = "INFO") -> None:
     store.initialise()  # the schema is current before the first job (migrations are idempotent)
     store.close()       # the pool processes fork from this one: they open their own connections
     app = make_celery(settings)
+    if settings.job_memory_limit_mb:
+        # A pool process that stays a whole job's memory budget above its starting size after a job
+        # (the pool processes fork from this one) is replaced by billiard after its result is out.
+        from .worker import resident_kb
+        app.conf.worker_max_memory_per_child = resident_kb() + settings.job_memory_limit_mb * 1024
     # prefork: each job in a pool process (its memory limit and a kill stay with it); the worker
     # process itself stays small and keeps talking to the broker.
     app.worker_main(["worker", f"--concurrency={concurrency or settings.workers}", "--pool=prefork",

@@ -8,6 +8,9 @@ worker expects, so a cancel (or a restart marking the job failed) always wins.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
+import gc
 import json
 import logging
 import os
@@ -75,6 +78,26 @@ def _address_space() -> int:
     """This process's virtual memory size in bytes (VmSize), the figure RLIMIT_AS bounds."""
     with open("/proc/self/statm") as statm:
         return int(statm.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def resident_kb() -> int:
+    """This process's resident set size in KiB (VmRSS); 0 where /proc cannot tell."""
+    try:
+        with open("/proc/self/statm") as statm:
+            return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def release_heap() -> None:
+    """Give the memory a failed allocation left behind back to the system (cycles collected, then
+    glibc's free lists trimmed), so the process can take the next job at its normal size."""
+    gc.collect()
+    name = ctypes.util.find_library("c")
+    try:
+        ctypes.CDLL(name).malloc_trim(0)
+    except (OSError, AttributeError, TypeError):  # not glibc: the collection alone
+        pass
 
 
 @contextlib.contextmanager

@@ -114,7 +114,8 @@ def test_a_job_over_its_memory_limit_fails_and_the_next_one_runs(start_server, w
     assert job["status"] == "failed" and job["error"] == "over the memory limit (100 MB)", job
     after = wait_job(client, session_id, start_long(client, session_id, clip["id"], repeat=2), timeout=60)
     assert after["status"] == "succeeded", after
-    assert "Traceback" not in server.log().split("over the memory limit")[0][-2000:]
+    log = server.log()  # the API's and, in distributed mode, the workers' logs
+    assert "Traceback" not in log and "WorkerLostError" not in log, log[-3000:]
 
 
 def embedded_only(service_mode: str) -> None:
