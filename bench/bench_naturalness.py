@@ -48,7 +48,8 @@ from locomotion.synth import synth_walk  # noqa: E402
 from locomotion.timing import TransferError, analyse, transfer  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
-METHODS = {"natural": {"succession": "natural", "warp": "paced", "method": "shares"},
+METHODS = {"natural": {"succession": "natural", "warp": "paced", "method": "rhythm"},
+           "natural-shares": {"succession": "natural", "warp": "paced", "method": "shares"},
            "natural-ratio": {"succession": "natural", "warp": "paced", "method": "ratio"},
            "natural-unpaced": {"succession": "natural", "warp": "smooth", "method": "shares"},
            "natural-ratio-unpaced": {"succession": "natural", "warp": "smooth", "method": "ratio"},

@@ -494,8 +494,9 @@ def _transfer_options(p: argparse.ArgumentParser, clip_help: str) -> None:
     """The options of `transfer`, shared with `remote transfer`."""
     p.add_argument("--input", required=True, help=clip_help + ": the clip to re-time")
     p.add_argument("--timing", action="append", help="timing source BVH, optionally PATH:WEIGHT; repeat to blend")
-    p.add_argument("--method", default="shares", choices=["shares", "ratio", "arclength"],
-                   help="global timing transfer by the source's phase shares (default), by phase ratios (the "
+    p.add_argument("--method", default="rhythm", choices=["rhythm", "shares", "ratio", "arclength"],
+                   help="global timing transfer: the blend of the source's phase shares and phase ratios whose "
+                        "rhythm is most the source's (default), the source's phase shares, phase ratios (the "
                         "paper's Eq. 1), or the arc-length baseline")
     p.add_argument("--succession", default="natural", choices=["natural", "paper"],
                    help="upper-body step: phases relative to the gait cycle, bounded (natural, default) or the "

@@ -189,7 +189,7 @@ class _Operations:
 
 
 def transfer_request(input: str, timing: str | list[tuple[str, float]] | None = None, *,
-                     method: str = "shares", shift: bool = True, scale: bool = True, cycles: int = 1,
+                     method: str = "rhythm", shift: bool = True, scale: bool = True, cycles: int = 1,
                      stretch: dict[str, float] | None = None, fps: float | None = None,
                      **options: Any) -> JsonDict:
     """The JSON of a transfer job: clip ids, and the options of `locomotion transfer` (further job fields,

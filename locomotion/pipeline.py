@@ -135,7 +135,7 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
                  progress: Progress = _no_progress) -> tuple[Motion, dict]:
     """Re-time `input_motion` with the weighted timing of the sources (global + upper-body transfer).
 
-    params: method ("shares"|"ratio"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps,
+    params: method ("rhythm"|"shares"|"ratio"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps,
     mirror_half, succession ("natural"|"paper": the upper-body step), warp ("paced"|"smooth"|"linear"). The report's `quality`
     block judges the output against input and sources.
     With no timing source, `stretch` alone edits the input's own phase lengths.
@@ -153,7 +153,7 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
     if cycles < 1:
         raise PipelineError(f"cycles must be at least 1, got {cycles}")
     try:
-        return transfer(input_motion, list(timing), method=params.get("method") or "shares",
+        return transfer(input_motion, list(timing), method=params.get("method") or "rhythm",
                         shift=bool(params.get("shift", True)), scale=bool(params.get("scale", True)),
                         cycles=cycles, stretch=params.get("stretch"), fps=params.get("fps"), progress=progress,
                         succession=params.get("succession") or "natural", warp=params.get("warp") or "paced",

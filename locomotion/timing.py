@@ -27,11 +27,12 @@ from .ops import sample_track
 from .quat import continuous
 from .rig import SIDES, BodyMeasures, Rig, RigError
 from .skeleton import Motion
-from .warp import (GUARD_STEPS, POP_GUARD, WARPS, activity, check_phases, paced_warp, pop_ratio,
-                   predicted_pop, smooth_warp, speed_range)
+from .rhythm import BLENDS, PACE_SHARES, blend, cycle_rhythm, preference, rhythm
+from .warp import (GUARD_STEPS, PACE_SHARE, POP_GUARD, WARPS, activity, check_phases, cyclic_arc, paced_warp,
+                   pop_ratio, predicted_pop, smooth_warp, speed_range)
 
 IN_PLACE_SPEED = 0.15   # leg lengths per second: below this a phase counts as walking on the spot
-METHODS = ("ratio", "shares", "arclength")
+METHODS = ("rhythm", "shares", "ratio", "arclength")
 
 
 class TransferError(ValueError):
@@ -78,6 +79,7 @@ class TimingResult:
     reordered: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
     guard: tuple = (None, 0.0)   # (phase bound, pace share) the pop guard settled on (see warp.GUARD_STEPS)
+    rhythm: dict = field(default_factory=dict)   # method "rhythm": the candidate chosen and its predicted rhythm
 
     def report(self) -> dict:
         """JSON-ready summary: phases, frame counts, and key times measured on the output."""
@@ -98,7 +100,7 @@ class TimingResult:
                 "warp": {"kind": self.warp_kind, "phase_bound": self.guard[0],
                          "pace_share": self.guard[1] if self.warp_kind == "paced" else None,
                          "speed_range": [round(v, 4) for v in speed_range(self.warp)]},
-                "timing_warnings": list(self.warnings)}
+                "timing_warnings": list(self.warnings), "rhythm": self.rhythm or None}
 
     def phase_factors(self) -> dict[str, float]:
         """Output phase length over input phase length (in seconds), by the label each phase starts at."""
@@ -307,12 +309,13 @@ def parse_stretch(stretch: dict[str, float] | None, labels: Sequence[str]) -> np
 
 
 def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
-           sources: Sequence[tuple[Cycle, Rig, BodyMeasures, float]] = (), *, method: str = "shares",
+           sources: Sequence[tuple[Cycle, Rig, BodyMeasures, float]] = (), *, method: str = "rhythm",
            stretch: dict[str, float] | None = None, fps: float | None = None, warp: str = "paced") -> TimingResult:
     """Re-time the input loop cycle with the (weighted) timing of source cycles, then apply phase edits.
 
-    With no source the input's own phase lengths are the target (phase edits only). method: "shares"
-    (the source's phase durations, default), "ratio" (the paper's Eq. 1) or "arclength" (the baseline).
+    With no source the input's own phase lengths are the target (phase edits only). method: "rhythm"
+    (default: of blends of "shares" and "ratio", the one whose rhythm is most the source's, see rhythm.py),
+    "shares" (the source's phase durations), "ratio" (the paper's Eq. 1) or "arclength" (the baseline).
     `warp`: "paced" (default: "smooth", paced inside each phase by the source's pelvis speed), "smooth"
     (monotone C1 through the key times, the phase shares bounded: see warp.py) or "linear" (Eq. 2:
     piecewise linear through the key times, unbounded).
@@ -349,7 +352,7 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     source_frames_total = None
     paces: list = []
     if sources:
-        targets, totals, source_phase_list = [], [], []
+        targets, totals, source_phase_list, ratio_targets = [], [], [], []
         for (cycle, rig, body, weight), c in zip(sources, correspondences):
             by_label = dict(zip(c.labels, c.source_frames))
             frames = np.array([by_label[x] for x in labels])
@@ -360,9 +363,12 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
                 arc = paces[-1][1]
                 targets.append(ratio_phases(input_frames, input_arc, input_fps, frames, arc, cycle.motion.fps,
                                             cycle.frames, output_fps))
-            elif method == "shares":
+            elif method in ("shares", "rhythm"):
                 # The source's own phase durations: its stance and double-support shares carry over.
                 targets.append(source_phase_list[-1] / cycle.motion.fps * output_fps)
+                if method == "rhythm":
+                    ratio_targets.append(ratio_phases(input_frames, input_arc, input_fps, frames, paces[-1][1],
+                                                      cycle.motion.fps, cycle.frames, output_fps))
             else:
                 targets.append(None)
         w = weights / weights.sum()
@@ -385,27 +391,28 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     input_knots = np.append(input_frames, float(n_in))
     reordered = tuple(x for x in labels if any(x in c.reordered for c in correspondences))
     guard: tuple[float | None, float] = (None, 0.0)
-    if method in ("ratio", "shares") or not sources:
-        unbounded = np.sum([wk * t for wk, t in zip(w, targets)], axis=0)
+    chosen: dict = {}
+    if method in ("rhythm", "ratio", "shares") or not sources:
         guarded = warp_kind in ("smooth", "paced") and bool(sources)
-        steps = GUARD_STEPS if guarded else ((None, 0.0),)
+        pop_check = None
         if guarded:
             moves = _cycle_moves(input_cycle, input_rig)
-            own = [pop_ratio(m) for m in moves]
-            allowed = POP_GUARD * max(own + [pop_ratio(m) for s in sources for m in _cycle_moves(s[0], s[1])])
-        # The pop guard judges the sources' timing alone; phase edits, the caller's own wish, come after it.
-        for bound, share in steps:
-            base = unbounded
-            if guarded:
-                bounded = check_phases(labels, base, input_phases, source_phase_list, bound=bound,
-                                       reordered=reordered)
-                base, warnings = bounded.phases, bounded.warnings
-            guard = (bound, share)
-            target, target_knots, out_times, warp = _phase_warp(base, np.ones(len(labels)) if guarded else factors,
-                                                                input_knots, input_arc, paces, warp_kind, share)
-            if not guarded or max(predicted_pop(m, warp) for m in moves) <= allowed:
-                break
+            allowed = POP_GUARD * max([pop_ratio(m) for m in moves] +
+                                      [pop_ratio(m) for s in sources for m in _cycle_moves(s[0], s[1])])
+            pop_check = (moves, allowed)
+        # The arcs as interpolants, built once for the several warps the guard (and "rhythm") may try.
+        curves = [(knots, cyclic_arc(arc), weight) for knots, arc, weight in paces]
+        context = (labels, input_phases, source_phase_list if sources else [], reordered, input_knots,
+                   cyclic_arc(input_arc), curves, warp_kind)
+        if method == "rhythm" and sources:
+            chosen, best = _rhythm_choice(targets, ratio_targets, w, sources, correspondences, input_cycle, input_arc,
+                                          [arc for _, arc, _ in paces], context, pop_check)
+        else:
+            best = _guarded_warp(np.sum([wk * t for wk, t in zip(w, targets)], axis=0), PACE_SHARE, context,
+                                 pop_check, None if guarded else factors)
+        base, warnings, guard, target, target_knots, out_times, warp = best
         if guarded and not np.allclose(factors, 1.0):
+            # The pop guard judges the sources' timing alone; phase edits, the caller's own wish, come after it.
             target, target_knots, out_times, warp = _phase_warp(base, factors, input_knots, input_arc, paces,
                                                                 warp_kind, guard[1])
         n_out = out_times.size - 1
@@ -434,7 +441,67 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     mirrored = any(c.mirrored for c in correspondences)
     return TimingResult(motion, out_cycle, tuple(labels), out_keys, target_times, input_phases, source_phases,
                         target, warp, method, source_frames_total, input_fps, mirrored, dropped,
-                        warp_kind=warp_kind, warnings=warnings, reordered=reordered, guard=guard)
+                        warp_kind=warp_kind, warnings=warnings, reordered=reordered, guard=guard, rhythm=chosen)
+
+
+def _guarded_warp(unbounded: np.ndarray, pace: float, context: tuple, pop_check: tuple | None,
+                  factors: np.ndarray | None) -> tuple:
+    """The warp through bounded target phases (K,), the bound and pacing (at most `pace`) tightened along
+    warp.GUARD_STEPS until the predicted pop holds (`pop_check`: the input's frame moves and the allowed
+    ratio; None: unguarded, one warp with the phase edit `factors`). Returns the bounded phases, their
+    warnings, (bound, pace share) and _phase_warp's target, knots, output times and warp."""
+    labels, input_phases, source_phase_list, reordered, input_knots, input_arc, paces, warp_kind = context
+    steps = GUARD_STEPS if pop_check is not None else ((None, 0.0),)
+    for bound, share in steps:
+        base, warnings = unbounded, ()
+        if pop_check is not None:
+            bounded = check_phases(labels, base, input_phases, source_phase_list, bound=bound, reordered=reordered)
+            base, warnings = bounded.phases, bounded.warnings
+            share = min(1.0, share * pace / PACE_SHARE)
+        edit = np.ones(len(labels)) if factors is None else factors
+        result = _phase_warp(base, edit, input_knots, input_arc, paces, warp_kind, share)
+        if pop_check is None or max(predicted_pop(m, result[3]) for m in pop_check[0]) <= pop_check[1]:
+            break
+    return (base, warnings, (bound, share), *result)
+
+
+def _rhythm_choice(targets: list, ratio_targets: list, w: np.ndarray, sources: Sequence, correspondences: Sequence,
+                   input_cycle: Cycle, input_arc: np.ndarray, source_arcs: list, context: tuple,
+                   pop_check: tuple | None) -> tuple[dict, tuple]:
+    """Method "rhythm": of the blends of the source's shares and Eq. (1) (with the default pacing), then of the
+    pacing strengths for the best blend, the guarded warp whose predicted rhythm is most clearly the source's
+    (see rhythm.py); its report entry and `_guarded_warp`'s result."""
+    labels, warp_kind = context[0], context[7]
+    shares = np.sum([wk * t for wk, t in zip(w, targets)], axis=0)
+    ratio = np.sum([wk * t for wk, t in zip(w, ratio_targets)], axis=0)
+    source = np.sum([wk * cycle_rhythm(s[0], arc, c.mirrored)
+                     for wk, s, c, arc in zip(w, sources, correspondences, source_arcs)], axis=0)
+    given = cycle_rhythm(input_cycle, input_arc)
+    frames = np.arange(input_arc.size, dtype=float)
+    best: tuple | None = None
+
+    def consider(name: str, weight: float, pace: float) -> None:
+        nonlocal best
+        candidate = _guarded_warp(blend(shares, ratio, weight), pace, context, pop_check, None)
+        predicted = rhythm(labels, candidate[4], np.interp(candidate[6], frames, input_arc))
+        score = preference(predicted, source, given)
+        if best is None or score < best[0]:
+            best = (score, candidate, {"blend": name, "pace": pace, "input": _listed(given),
+                                       "source": _listed(source), "output": _listed(predicted)})
+
+    for name, weight in BLENDS:
+        consider(name, weight, PACE_SHARE)
+    if warp_kind == "paced":
+        name = best[2]["blend"]
+        for pace in PACE_SHARES:
+            if pace != PACE_SHARE:
+                consider(name, dict(BLENDS)[name], pace)
+    return best[2], best[1]
+
+
+def _listed(features: np.ndarray) -> list:
+    """Rhythm features for a report (NaN as None)."""
+    return [None if not np.isfinite(v) else round(float(v), 4) for v in features]
 
 
 def _phase_warp(target: np.ndarray, factors: np.ndarray, input_knots: np.ndarray, input_arc: np.ndarray,
@@ -638,7 +705,7 @@ def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: Bod
             "errors_expected": [None if f is None or e is None else round(f - e, 4) for f, e in zip(found, expected)]}
 
 
-def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "shares",
+def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "rhythm",
              shift: bool = True, scale: bool = True, cycles: int = 1, stretch: dict[str, float] | None = None,
              fps: float | None = None, progress: Callable[[float, str], None] | None = None,
              measure: bool = True, lock: bool = True, succession: str = "natural",

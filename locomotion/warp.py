@@ -119,7 +119,7 @@ def _phase_fraction(arc: PchipInterpolator, knots: np.ndarray, phase: np.ndarray
     return share * np.clip(covered, 0.0, 1.0) + (1.0 - share) * uniform
 
 
-def _cyclic_arc(arc: np.ndarray) -> PchipInterpolator:
+def cyclic_arc(arc: np.ndarray) -> PchipInterpolator:
     """Monotone C1 interpolant of a cumulative arc (N + 1,) over frames, extended a cycle either side."""
     n, total = arc.size - 1, float(arc[-1])
     frames = np.arange(-n, 2 * n + 1, dtype=float)
@@ -136,8 +136,9 @@ def paced_warp(target_knots: np.ndarray, input_knots: np.ndarray, input_arc: np.
     Inside phase i, the output covers the share of the input's pelvis arc that the source covers of
     its own in the same share of the phase (mixed with uniform time by 1 - share, so a phase where
     either pelvis stands still keeps a finite speed): the speed profile inside each phase becomes
-    the source's. sources: (source knots (K + 1,), cumulative source arc (M + 1,), weight). Near the
-    knots the warp eases back to `smooth_warp` (over PACE_RAMP of the phase, with zero slope), so it
+    the source's. sources: (source knots (K + 1,), cumulative source arc (M + 1,), weight); each arc,
+    the input's too, may be given as its `cyclic_arc` already (a caller trying several warps builds it once).
+    Near the knots the warp eases back to `smooth_warp` (over PACE_RAMP of the phase, with zero slope), so it
     stays C1 across every knot and hits it exactly; it is monotone (a violation is projected away).
     """
     count = target_knots.size - 1
@@ -147,9 +148,9 @@ def paced_warp(target_knots: np.ndarray, input_knots: np.ndarray, input_arc: np.
     wanted = np.zeros_like(u)
     for (knots, arc, _), w in zip(sources, weights / weights.sum()):
         times = knots[phase] + u * (knots[phase + 1] - knots[phase])
-        wanted += w * _phase_fraction(_cyclic_arc(arc), knots, phase, times, 1.0)
+        wanted += w * _phase_fraction(arc if callable(arc) else cyclic_arc(arc), knots, phase, times, 1.0)
     wanted = share * wanted + (1.0 - share) * u
-    own = _cyclic_arc(input_arc)
+    own = input_arc if callable(input_arc) else cyclic_arc(input_arc)
     paced = np.empty_like(u)
     for i in np.unique(phase):
         at = phase == i

@@ -282,9 +282,11 @@ class TransferJob(BaseModel):
     timing: ClipId | Annotated[list[TimingSource], Field(max_length=16)] = Field(
         default_factory=list, description="timing source clip id, or a weighted blend of several (none: `stretch` "
                                           "alone edits the input's own timing)")
-    method: Literal["shares", "ratio", "arclength"] = Field("shares", description="global timing transfer: the "
-                                                             "source's phase shares (shares), phase ratios "
-                                                             "(ratio, paper Eq. 1), or the arc-length baseline")
+    method: Literal["rhythm", "shares", "ratio", "arclength"] = Field(
+        "rhythm", description="global timing transfer: the blend of the source's phase shares and phase ratios "
+                              "whose predicted rhythm (stance shares, pelvis-speed variation) is most the source's "
+                              "(rhythm), the source's phase shares (shares), phase ratios (ratio, paper Eq. 1), "
+                              "or the arc-length baseline")
     succession: Literal["natural", "paper"] = Field("natural", description="upper-body step: each joint's phase "
                                                     "relative to the gait cycle made the source's, amplitudes "
                                                     "bounded, head steadied (natural), or the paper's Eq. 3-4 "

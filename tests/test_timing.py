@@ -148,11 +148,11 @@ def test_output_key_times_where_eq1_puts_them(walks, pair):
     assert np.abs(errors).max() <= 1.5, dict(zip(report["labels"], errors))
 
 
-def test_default_shares_put_key_times_where_the_source_has_them(walks, analyses):
-    # The default takes the source's phase durations (bounded: see warp.PHASE_BOUND): the stance and
+def test_shares_put_key_times_where_the_source_has_them(walks, analyses):
+    # "shares" takes the source's phase durations (bounded: see warp.PHASE_BOUND): the stance and
     # double-support shares are the source's, whatever the input's were.
     a, b = analyses["basic"], analyses["tired"]
-    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
+    result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)], method="shares")
     assert result.method == "shares" and result.warp_kind == "paced"
     source_share = result.source_phases / result.source_phases.sum()
     input_share = result.input_phases / result.input_phases.sum()
@@ -163,7 +163,8 @@ def test_default_shares_put_key_times_where_the_source_has_them(walks, analyses)
     assert inside.all()
     np.testing.assert_allclose(share[inside], source_share[inside] * share[inside].sum() / source_share[inside].sum(),
                                rtol=1e-6)
-    output, report = transfer(walks["basic"].motion, [(walks["tired"].motion, 1.0)], shift=False, scale=False)
+    output, report = transfer(walks["basic"].motion, [(walks["tired"].motion, 1.0)], shift=False, scale=False,
+                              method="shares")
     errors = np.abs(np.array(report["output_keytime_errors"], dtype=float))
     assert not np.isnan(errors).any() and errors.max() <= 1.5, dict(zip(report["labels"], errors))
 
@@ -236,10 +237,13 @@ def test_phase_edit_on_top_of_a_source(analyses):
 
 def test_timing_blend_mixes_target_phase_lengths(analyses):
     a, b, c = analyses["basic"], analyses["tired"], analyses["female"]
-    only_b = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
-    only_c = retime(a.cycle, a.rig, a.body, [(c.cycle, c.rig, c.body, 1.0)])
-    zero_c = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0), (c.cycle, c.rig, c.body, 0.0)])
-    mixed = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 0.7), (c.cycle, c.rig, c.body, 0.3)])
+    # The source's shares blend linearly ("rhythm" then chooses among blends of such targets).
+    only_b = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)], method="shares")
+    only_c = retime(a.cycle, a.rig, a.body, [(c.cycle, c.rig, c.body, 1.0)], method="shares")
+    zero_c = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0), (c.cycle, c.rig, c.body, 0.0)],
+                    method="shares")
+    mixed = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 0.7), (c.cycle, c.rig, c.body, 0.3)],
+                   method="shares")
     assert only_b.labels == only_c.labels == mixed.labels
     np.testing.assert_allclose(zero_c.target_phases, only_b.target_phases)
     blend = 0.7 * only_b.target_phases + 0.3 * only_c.target_phases

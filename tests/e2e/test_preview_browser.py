@@ -208,7 +208,7 @@ def test_a_transfer_started_from_the_page_finishes_and_its_output_plays(page, sh
         slider.value = "1.2"; slider.dispatchEvent(new Event('input'));""", ids["walk_normal_001"], ids["walk_tired_001"])
     request = driver.execute_script("return window.preview.transferRequest()")
     assert request["timing"] == [{"clip": ids["walk_tired_001"], "weight": 1}]
-    assert request["stretch"] == {"SS-MS": 1.2} and request["method"] == "shares" and request["warp"] == "paced"
+    assert request["stretch"] == {"SS-MS": 1.2} and request["method"] == "rhythm" and request["warp"] == "paced"
     driver.find_element("css selector", "#transfer-form button[type=submit]").click()
     wait_for(driver, "const j = window.preview.state.job; return j && j.status === 'succeeded' "
                      "&& window.preview.state.view.kind === 'job'", timeout=120)

@@ -170,7 +170,7 @@ def test_transfer_job_retimes_the_input_with_the_source(server, shared_data):
     assert 'filename="walk_normal_001_transfer.bvh"' in result.headers["content-disposition"]
     motion = read_bvh(result.content)
     report = client.get(job["report"]).json()
-    assert report["method"] == "shares" and report["warp"]["kind"] == "paced"   # the defaults
+    assert report["method"] == "rhythm" and report["warp"]["kind"] == "paced"   # the defaults
     # Each output cycle lasts as long as the source's cycle (N_T frames); the skeleton is the input's.
     assert report["output_frames"] == report["source_frames"]
     assert motion.frame_count == 2 * report["output_frames"]
