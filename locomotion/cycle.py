@@ -51,6 +51,12 @@ class KeyTime:
         return f"{self.kind}_{self.foot[0].upper()}"
 
 
+def mirrored_label(label: str) -> str:
+    """A key-time label with the feet swapped ("SS_L" -> "SS_R")."""
+    kind, foot = label.split("_")
+    return f"{kind}_{'R' if foot == 'L' else 'L'}"
+
+
 @dataclass(frozen=True)
 class GroundTransform:
     """A rotation about the up axis through `pivot`, then a translation: x -> R (x - pivot) + pivot + shift."""

@@ -25,13 +25,14 @@ from typing import Sequence
 
 import numpy as np
 
-from .cycle import Cycle
+from .cycle import Cycle, mirrored_label
+from .warp import PACE_SHARE
 
 STANCE_SCALE = 0.05
 CV_SCALE = 0.035
 SCALES = np.array([STANCE_SCALE, STANCE_SCALE, CV_SCALE])
 BLENDS = (("shares", 1.0), ("mean", 0.5), ("ratio", 0.0))   # name, weight of the source's own shares
-PACE_SHARES = (0.0, 0.6, 1.0)   # paced warp strengths tried (0.6 is warp.PACE_SHARE)
+PACE_SHARES = (0.0, PACE_SHARE, 1.0)   # paced warp strengths tried
 
 
 def rhythm(labels: Sequence[str], knots: np.ndarray, arc_at_frames: np.ndarray) -> np.ndarray:
@@ -50,10 +51,7 @@ def rhythm(labels: Sequence[str], knots: np.ndarray, arc_at_frames: np.ndarray) 
 
 def cycle_rhythm(cycle: Cycle, arc: np.ndarray, mirrored: bool = False) -> np.ndarray:
     """`rhythm` of a loop cycle from its own key times and pelvis arc (N + 1,); `mirrored` swaps the feet."""
-    labels = [k.label for k in cycle.keytimes]
-    if mirrored:
-        swap = {"L": "R", "R": "L"}
-        labels = [f"{label[:-1]}{swap[label[-1]]}" for label in labels]
+    labels = [mirrored_label(k.label) if mirrored else k.label for k in cycle.keytimes]
     knots = np.append([float(k.frame) for k in cycle.keytimes], float(cycle.frames))
     return rhythm(labels, knots, arc)
 

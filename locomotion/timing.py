@@ -13,14 +13,14 @@ cycle piecewise linearly inside phases and sampled (root lerp, rotation slerp).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 from scipy.optimize import isotonic_regression
 
 from . import analysis
 from .analysis import Analysis
-from .cycle import Cycle, KeyTime, move_root, parent_transform, repeat, repeated_pose
+from .cycle import Cycle, KeyTime, mirrored_label, move_root, parent_transform, repeat, repeated_pose
 from .keytimes import detect_keytimes
 from .kinematics import Pose, chain_joints
 from .ops import sample_track
@@ -124,11 +124,6 @@ def analyse(motion: Motion, foot: str | None = None, what: str = "clip", mirror_
     return result
 
 
-def _mirror(label: str) -> str:
-    kind, foot = label.split("_")
-    return f"{kind}_{'R' if foot == 'L' else 'L'}"
-
-
 TIE_SPREAD = 0.25   # frames between key times that fall on one frame, so the warp's knots stay apart
 
 
@@ -181,14 +176,14 @@ def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:
     input_keys, source_keys = list(input_cycle.keytimes), list(source_cycle.keytimes)
     if not input_keys or not source_keys:
         raise TransferError("a cycle has no key times")
-    named = (lambda key: _mirror(key.label)) if mirrored else (lambda key: key.label)
+    named = (lambda key: mirrored_label(key.label)) if mirrored else (lambda key: key.label)
     # Key times on one frame (an ES on the other foot's SS: no double support) have no order of their
     # own: take the other cycle's.
     input_keys = _ties_ordered(input_keys, [named(k) for k in source_keys], lambda key: key.label)
     source_keys = _ties_ordered(source_keys, [k.label for k in input_keys], named)
     a = [k.label for k in input_keys]
     b_raw = [k.label for k in source_keys]
-    b = [_mirror(x) for x in b_raw] if mirrored else b_raw
+    b = [mirrored_label(x) for x in b_raw] if mirrored else b_raw
     if a[0] != b[0]:
         raise TransferError(f"key times cannot be matched: the input cycle starts at {a[0]}, the source cycle at "
                             f"{b_raw[0]}{' (mirrored: ' + b[0] + ')' if mirrored else ''}; both must start at "
@@ -400,21 +395,24 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
             allowed = POP_GUARD * max([pop_ratio(m) for m in moves] +
                                       [pop_ratio(m) for s in sources for m in _cycle_moves(s[0], s[1])])
             pop_check = (moves, allowed)
-        # The arcs as interpolants, built once for the several warps the guard (and "rhythm") may try.
-        curves = [(knots, cyclic_arc(arc), weight) for knots, arc, weight in paces]
-        context = (labels, input_phases, source_phase_list if sources else [], reordered, input_knots,
-                   cyclic_arc(input_arc), curves, warp_kind)
+        # A paced warp reads the arcs as interpolants: built once for the several warps the guard (and
+        # "rhythm") may try.
+        arc_of = cyclic_arc if warp_kind == "paced" else (lambda arc: arc)
+        setup = _WarpSetup(labels, input_phases, source_phase_list if sources else [], reordered, input_knots,
+                           arc_of(input_arc), [(knots, arc_of(arc), weight) for knots, arc, weight in paces],
+                           warp_kind, pop_check)
         if method == "rhythm" and sources:
             chosen, best = _rhythm_choice(targets, ratio_targets, w, sources, correspondences, input_cycle, input_arc,
-                                          [arc for _, arc, _ in paces], context, pop_check)
+                                          [arc for _, arc, _ in paces], setup)
         else:
-            best = _guarded_warp(np.sum([wk * t for wk, t in zip(w, targets)], axis=0), PACE_SHARE, context,
-                                 pop_check, None if guarded else factors)
-        base, warnings, guard, target, target_knots, out_times, warp = best
+            best = _guarded_warp(np.sum([wk * t for wk, t in zip(w, targets)], axis=0), PACE_SHARE, setup,
+                                 None if guarded else factors)
+        warnings, guard, target, warp = best.warnings, best.guard, best.target, best.warp
+        target_knots, out_times = best.knots, best.out_times
         if guarded and not np.allclose(factors, 1.0):
             # The pop guard judges the sources' timing alone; phase edits, the caller's own wish, come after it.
-            target, target_knots, out_times, warp = _phase_warp(base, factors, input_knots, input_arc, paces,
-                                                                warp_kind, guard[1])
+            target, target_knots, out_times, warp = _phase_warp(best.phases, factors, input_knots, setup.input_arc,
+                                                                setup.paces, warp_kind, guard[1])
         n_out = out_times.size - 1
     else:
         warp_kind = "linear"   # the arc-length baseline is its own warp
@@ -444,34 +442,64 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
                         warp_kind=warp_kind, warnings=warnings, reordered=reordered, guard=guard, rhythm=chosen)
 
 
-def _guarded_warp(unbounded: np.ndarray, pace: float, context: tuple, pop_check: tuple | None,
-                  factors: np.ndarray | None) -> tuple:
+@dataclass(frozen=True)
+class _WarpSetup:
+    """What every warp one retime tries shares: the key-time labels, the input's and the sources' phases and
+    the reordered key times (for the phase bound), the input's knots (K + 1,), the input's arc and the
+    sources' (knots, arc, weight) the paced warp follows (as `cyclic_arc` interpolants when paced), the
+    warp kind, and the pop check (the input's frame moves and the allowed ratio; None: unguarded)."""
+
+    labels: list[str]
+    input_phases: np.ndarray
+    source_phases: list[np.ndarray]
+    reordered: tuple[str, ...]
+    input_knots: np.ndarray
+    input_arc: object
+    paces: list
+    warp_kind: str
+    pop_check: tuple | None
+
+
+class _Warp(NamedTuple):
+    """One guarded warp: the bounded target phases (K,) before phase edits, their warnings, the (bound, pace
+    share) used, and `_phase_warp`'s target phases, knots (K + 1,), output times and warp (N_out + 1,)."""
+
+    phases: np.ndarray
+    warnings: tuple[str, ...]
+    guard: tuple
+    target: np.ndarray
+    knots: np.ndarray
+    out_times: np.ndarray
+    warp: np.ndarray
+
+
+def _guarded_warp(unbounded: np.ndarray, pace: float, setup: _WarpSetup, factors: np.ndarray | None) -> _Warp:
     """The warp through bounded target phases (K,), the bound and pacing (at most `pace`) tightened along
-    warp.GUARD_STEPS until the predicted pop holds (`pop_check`: the input's frame moves and the allowed
-    ratio; None: unguarded, one warp with the phase edit `factors`). Returns the bounded phases, their
-    warnings, (bound, pace share) and _phase_warp's target, knots, output times and warp."""
-    labels, input_phases, source_phase_list, reordered, input_knots, input_arc, paces, warp_kind = context
-    steps = GUARD_STEPS if pop_check is not None else ((None, 0.0),)
+    warp.GUARD_STEPS until the predicted pop holds (unguarded, `setup.pop_check` None: one warp with the
+    phase edit `factors`)."""
+    check = setup.pop_check
+    steps = GUARD_STEPS if check is not None else ((None, 0.0),)
     for bound, share in steps:
         base, warnings = unbounded, ()
-        if pop_check is not None:
-            bounded = check_phases(labels, base, input_phases, source_phase_list, bound=bound, reordered=reordered)
+        if check is not None:
+            bounded = check_phases(setup.labels, base, setup.input_phases, setup.source_phases, bound=bound,
+                                   reordered=setup.reordered)
             base, warnings = bounded.phases, bounded.warnings
             share = min(1.0, share * pace / PACE_SHARE)
-        edit = np.ones(len(labels)) if factors is None else factors
-        result = _phase_warp(base, edit, input_knots, input_arc, paces, warp_kind, share)
-        if pop_check is None or max(predicted_pop(m, result[3]) for m in pop_check[0]) <= pop_check[1]:
+        edit = np.ones(len(setup.labels)) if factors is None else factors
+        target, knots, out_times, warp = _phase_warp(base, edit, setup.input_knots, setup.input_arc, setup.paces,
+                                                     setup.warp_kind, share)
+        if check is None or max(predicted_pop(m, warp) for m in check[0]) <= check[1]:
             break
-    return (base, warnings, (bound, share), *result)
+    return _Warp(base, warnings, (bound, share), target, knots, out_times, warp)
 
 
 def _rhythm_choice(targets: list, ratio_targets: list, w: np.ndarray, sources: Sequence, correspondences: Sequence,
-                   input_cycle: Cycle, input_arc: np.ndarray, source_arcs: list, context: tuple,
-                   pop_check: tuple | None) -> tuple[dict, tuple]:
+                   input_cycle: Cycle, input_arc: np.ndarray, source_arcs: list,
+                   setup: _WarpSetup) -> tuple[dict, _Warp]:
     """Method "rhythm": of the blends of the source's shares and Eq. (1) (with the default pacing), then of the
     pacing strengths for the best blend, the guarded warp whose predicted rhythm is most clearly the source's
-    (see rhythm.py); its report entry and `_guarded_warp`'s result."""
-    labels, warp_kind = context[0], context[7]
+    (see rhythm.py); its report entry and the warp."""
     shares = np.sum([wk * t for wk, t in zip(w, targets)], axis=0)
     ratio = np.sum([wk * t for wk, t in zip(w, ratio_targets)], axis=0)
     source = np.sum([wk * cycle_rhythm(s[0], arc, c.mirrored)
@@ -482,8 +510,8 @@ def _rhythm_choice(targets: list, ratio_targets: list, w: np.ndarray, sources: S
 
     def consider(name: str, weight: float, pace: float) -> None:
         nonlocal best
-        candidate = _guarded_warp(blend(shares, ratio, weight), pace, context, pop_check, None)
-        predicted = rhythm(labels, candidate[4], np.interp(candidate[6], frames, input_arc))
+        candidate = _guarded_warp(blend(shares, ratio, weight), pace, setup, None)
+        predicted = rhythm(setup.labels, candidate.knots, np.interp(candidate.warp, frames, input_arc))
         score = preference(predicted, source, given)
         if best is None or score < best[0]:
             best = (score, candidate, {"blend": name, "pace": pace, "input": _listed(given),
@@ -491,7 +519,7 @@ def _rhythm_choice(targets: list, ratio_targets: list, w: np.ndarray, sources: S
 
     for name, weight in BLENDS:
         consider(name, weight, PACE_SHARE)
-    if warp_kind == "paced":
+    if setup.warp_kind == "paced":
         name = best[2]["blend"]
         for pace in PACE_SHARES:
             if pace != PACE_SHARE:
