@@ -321,11 +321,13 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     return rows
 
 
-def _opposition(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle, rig, body) -> dict:
+def _opposition(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle, rig, body, pose=None) -> dict:
+    """Per arm, its arm-leg correlation (quality.arm_leg_correlation); `pose`: the global pose when at hand."""
     from .quality import arm_leg_correlation, walking_direction
     from .rig import SIDES
-    joints = [rig["pelvis"]] + [rig[f"{s}_{r}"] for s in SIDES for r in ("hand", "ankle")]
-    pose = forward_kinematics(skeleton, rotations, translations, joints=joints)
+    if pose is None:
+        joints = [rig["pelvis"]] + [rig[f"{s}_{r}"] for s in SIDES for r in ("hand", "ankle")]
+        pose = forward_kinematics(skeleton, rotations, translations, joints=joints)
     return arm_leg_correlation(pose, rig, walking_direction(cycle, body))
 
 
@@ -342,7 +344,7 @@ def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, 
             continue
         if given is None:   # the clips' own opposition, only once an arm falls short
             given = [_opposition(a.cycle.motion.skeleton, a.cycle.motion.rotations, a.cycle.motion.translations,
-                                 a.cycle, a.rig, a.body) for a in [target] + list(sources)]
+                                 a.cycle, a.rig, a.body, a.cycle.pose) for a in [target] + list(sources)]
         if any(g[side] is None or g[side] < ARM_LIMIT for g in given):
             continue
         joints = _arm_joints(target.rig, side)
