@@ -177,16 +177,10 @@ class JobRunner:
                     log.warning("job %s is over its time limit; killing its worker", slot.job_id)
                     self.store.finish_job(slot.job_id, "failed", time_limit_message(
                         self.settings.job_time_limit_seconds), from_statuses=("running", "queued"))
-                    self._deaths.pop(slot.job_id, None)
-                    job_id = slot.job_id
-                    self._slots[index] = self._replace(slot, died=False)
-                    self._discard(job_id)
+                    self._kill(index, slot)
                 elif slot.kill_at is not None and now >= slot.kill_at:
                     log.info("cancelled job %s did not stop in time; killing its worker", slot.job_id)
-                    self._deaths.pop(slot.job_id, None)
-                    job_id = slot.job_id
-                    self._slots[index] = self._replace(slot, died=False)
-                    self._discard(job_id)
+                    self._kill(index, slot)
             for slot in self._slots:
                 if slot.ready and slot.job_id is None and self._queue:
                     job_id = self._queue.popleft()
@@ -198,6 +192,13 @@ class JobRunner:
                     slot.job_id, slot.kill_at = job_id, None
                     slot.deadline = now + self.settings.job_time_limit_seconds
                     log.info("job %s runs in worker process %s", job_id, slot.process.pid)
+
+    def _kill(self, index: int, slot: Slot) -> None:
+        """Replace the worker of a job whose row is already final, and remove what its result write left."""
+        job_id = slot.job_id
+        self._deaths.pop(job_id, None)
+        self._slots[index] = self._replace(slot, died=False)
+        self._discard(job_id)
 
     def _discard(self, job_id: str) -> None:
         """After a kill: what the job's result write left (the row is final, so it has no result)."""

@@ -74,17 +74,21 @@ def memory_limit_message(megabytes: int) -> str:
     return f"over the memory limit ({megabytes} MB)"
 
 
+def _statm_bytes(field: int) -> int:
+    """A size of this process from /proc/self/statm in bytes (field 0: VmSize, 1: VmRSS)."""
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[field]) * os.sysconf("SC_PAGE_SIZE")
+
+
 def _address_space() -> int:
     """This process's virtual memory size in bytes (VmSize), the figure RLIMIT_AS bounds."""
-    with open("/proc/self/statm") as statm:
-        return int(statm.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    return _statm_bytes(0)
 
 
 def resident_kb() -> int:
     """This process's resident set size in KiB (VmRSS); 0 where /proc cannot tell."""
     try:
-        with open("/proc/self/statm") as statm:
-            return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+        return _statm_bytes(1) // 1024
     except (OSError, ValueError, IndexError):
         return 0
 
