@@ -282,9 +282,6 @@ class Repository:
     def count_running(self) -> int:
         return int(self.scalar(select(func.count()).select_from(jobs).where(jobs.c.status == "running")))
 
-    def succeeded_job_keys(self) -> set[tuple[str, str]]:
-        return self.job_keys(("succeeded",))
-
     def job_keys(self, statuses: tuple[str, ...]) -> set[tuple[str, str]]:
         """(session id, job id) of the jobs in these statuses."""
         return {(r["session_id"], r["id"]) for r in self.all(

@@ -125,17 +125,17 @@ class Store(Repository):
             status="queued", progress=0, message="")) > 0
 
     # --- bytes no row stands for ------------------------------------------------------------
-    def orphan_blobs(self, min_age: float) -> list[str]:
+    def orphan_blobs(self, min_age: float, kept: tuple[str, ...] = ("succeeded", *IN_FLIGHT)) -> list[str]:
         """Clip and result blobs no row stands for, written at least `min_age` seconds ago: a clip's bytes
         without its clip row (an upload that failed after its bytes were written), a result of a job that
         did not succeed or is gone (cancelled or killed after it wrote, its session deleted), and what a
         killed write left under a temporary name. Safe beside running API processes and workers: bytes are
         written a moment before their row (`min_age` is far longer), keys are listed before the rows are
         read, and a result is only an orphan once its job is finished without success (it cannot become
-        succeeded any more) or gone (ids are not reused). Other files of a live session (derived plots)
-        are not looked at."""
+        succeeded any more) or gone (ids are not reused); `kept`: the job statuses whose results stay. Other
+        files of a live session (derived plots) are not looked at."""
         keys = self.blobs.older_keys("sessions/", time.time() - min_age)
-        clips, kept_results = self.clip_keys(), self.job_keys(("succeeded", *IN_FLIGHT))
+        clips, kept_results = self.clip_keys(), self.job_keys(kept)
         orphans = []
         for key in keys:
             parts = key.split("/")
@@ -176,16 +176,6 @@ class Store(Repository):
         """Files no row stands for (any age): clip files without a clip row, results of jobs that did not
         succeed (or are gone), and temporary files a killed write left. Only safe while no upload
         or job is in flight, as at start-up of the only server (a file is written before its row)."""
-        if not isinstance(self.blobs, FileStore) or not self.sessions_dir.is_dir():
+        if not isinstance(self.blobs, FileStore):
             return []
-        clips = self.clip_keys()
-        results = self.succeeded_job_keys()
-        orphans = []
-        for kind, known in (("clips", clips), ("results", results)):
-            for path in self.sessions_dir.glob(f"*/{kind}/*"):
-                session_id = path.parent.parent.name
-                if not path.is_file():
-                    continue
-                if path.suffix != ".bvh" or (session_id, path.stem) not in known:
-                    orphans.append(path)
-        return orphans
+        return [self.blobs.path(key) for key in self.orphan_blobs(0.0, kept=("succeeded",))]
