@@ -31,9 +31,7 @@ class _Process:
         return self.process is not None and self.process.poll() is None
 
     def stop(self) -> None:
-        if self.alive():
-            self.process.send_signal(signal.SIGTERM)
-            self._wait_stopped()
+        stop_all([self])
 
     def _wait_stopped(self) -> None:
         try:

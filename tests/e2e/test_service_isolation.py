@@ -15,7 +15,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from service_support import Server, new_session, upload, wait_job
+from service_support import Server, new_session, upload, wait_job, wait_until
 
 LONG_CYCLE = 1000  # repeats: a cycle job of a few seconds and a few hundred MB
 
@@ -51,13 +51,8 @@ def workers_of(server: Server, job_id: str) -> list[int]:
 
 def worker_of(server: Server, job_id: str, attempt: int = 1, timeout: float = 30.0) -> int:
     """The worker process running the job's `attempt`-th run."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        pids = workers_of(server, job_id)
-        if len(pids) >= attempt:
-            return pids[attempt - 1]
-        time.sleep(0.05)
-    raise AssertionError(f"job {job_id} did not start run {attempt} in {timeout} s")
+    wait_until(lambda: len(workers_of(server, job_id)) >= attempt, timeout, f"job {job_id} starting run {attempt}")
+    return workers_of(server, job_id)[attempt - 1]
 
 
 def stopped_computing(pid: int) -> bool:
@@ -215,10 +210,7 @@ def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start
         assert uploads[0].json()["type"] == "/problems/service-busy" and "stopping" in uploads[0].json()["detail"]
     # A child the server did not stop itself leaves at its parent watch's next look (every 0.5 s);
     # on a loaded machine that takes a moment longer. Computing on for nobody is what must not happen.
-    deadline = time.monotonic() + 3
-    while any(state(pid) is not None for pid in workers) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert all(state(pid) is None for pid in workers), "a worker outlived the server"
+    wait_until(lambda: all(state(pid) is None for pid in workers), 3, "no worker outliving the server")
     # A job that was still running when the server stopped (one may finish during the graceful shutdown).
     with contextlib.closing(sqlite3.connect(server.data_dir / "locomotion.sqlite3")) as db:
         job_id = db.execute("SELECT id FROM jobs WHERE status = 'failed' ORDER BY created_at").fetchone()[0]

@@ -15,7 +15,8 @@ from service.config import Settings
 from service.db import sessions
 from service.queue import make_celery, send_job
 from service.store import Store
-from service_support import Server, Worker, distributed_env, free_port, session_on, upload, wait_job, wait_until
+from service_support import (Server, Worker, distributed_env, free_port, session_on, stop_all, upload, wait_job,
+                             wait_until)
 from service_support import submit as start
 
 # 100 cycles at 1000 fps: ~107k output frames, whose 130 MB of BVH text take seconds to write with no progress report
@@ -53,8 +54,7 @@ class Installation:
         return self
 
     def __exit__(self, *_) -> None:
-        for process in self.apis + self.workers:
-            process.stop()
+        stop_all(self.apis + self.workers)
         if self.store is not None:
             self.store.close()
         for i, process in enumerate(self.apis + self.workers):
