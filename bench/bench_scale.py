@@ -33,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import httpx
@@ -271,10 +272,8 @@ def _batch(installation: "Installation", session_id: str, client: httpx.Client, 
                "mean_job_seconds": round(float(np.mean([r["finished_at"] - r["started_at"] for r in rows])), 3),
                "cpu_seconds": cpu_use}
     if installation.workers:
-        by_worker: dict[str, int] = {}
-        for row in rows:
-            by_worker[row["worker"].rsplit("/", 1)[0]] = by_worker.get(row["worker"].rsplit("/", 1)[0], 0) + 1
-        figures["jobs_per_worker"] = sorted(by_worker.values())
+        # "host:worker/pool": the jobs each `locomotion worker` ran, whichever of its pool processes ran them.
+        figures["jobs_per_worker"] = sorted(Counter(row["worker"].rsplit("/", 1)[0] for row in rows).values())
     return figures
 
 
