@@ -24,6 +24,11 @@ def rss_mb(pid: int) -> float:
     return int(re.search(r"VmRSS:\s+(\d+) kB", status).group(1)) / 1024
 
 
+def bytes_read(pid: int) -> int:
+    """Bytes a process has read by read/recv calls so far (rchar of /proc/PID/io), sockets included."""
+    return int(re.search(r"rchar:\s+(\d+)", Path(f"/proc/{pid}/io").read_text()).group(1))
+
+
 def peak_rss_mb(pid: int) -> float:
     """Peak resident memory of a process so far (VmHWM), in MB."""
     status = Path(f"/proc/{pid}/status").read_text()
@@ -169,6 +174,7 @@ def test_every_rejected_job_left_no_job_behind(library):
 
 def test_a_10_mb_authorization_header_is_refused_unread(hostile):
     head = b"GET /v1/sessions/s_0/clips HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer " + b"x" * (10 << 20)
+    read_before = bytes_read(hostile.process.pid)
     sent = 0
     with socket.create_connection(("127.0.0.1", hostile.port), timeout=30) as connection:
         try:
@@ -180,8 +186,11 @@ def test_a_10_mb_authorization_header_is_refused_unread(hostile):
             reply = connection.recv(4096)
         except OSError:
             reply = b""
-    # Cut off after the socket buffers' worth (256 KB here), not read to the end.
-    assert sent < len(head) // 4, f"the server read {sent} bytes of the head"
+    # What the client managed to send says little: loopback buffers autotune to megabytes (tcp_rmem).
+    # What the server process itself read from its sockets is the measure.
+    read = bytes_read(hostile.process.pid) - read_before
+    assert read < len(head) // 16, f"the server read {read} bytes of a {len(head)}-byte head"
+    assert sent < len(head), "the server kept the connection open to the end of a 10 MB head"
     assert reply == b"" or reply.startswith(b"HTTP/1.1 431")
     answer = httpx.get(f"{hostile.url}/v1/sessions/s_0/clips", headers={"Authorization": "Bearer " + "x" * 40000})
     body = assert_problem(answer, 431)
