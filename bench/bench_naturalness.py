@@ -49,6 +49,7 @@ from locomotion.timing import TransferError, analyse, transfer  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 METHODS = {"natural": {"succession": "natural", "warp": "paced", "method": "rhythm"},
+           "natural-one-warp": {"succession": "natural", "warp": "paced", "method": "rhythm", "legs": False},
            "natural-shares": {"succession": "natural", "warp": "paced", "method": "shares"},
            "natural-ratio": {"succession": "natural", "warp": "paced", "method": "ratio"},
            "natural-unpaced": {"succession": "natural", "warp": "smooth", "method": "shares"},

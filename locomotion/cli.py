@@ -312,7 +312,7 @@ def _transfer_params(args) -> dict:
     check_output(args.report, args.force, "--report file")
     return {"method": args.method, "shift": not args.no_shift, "scale": not args.no_scale, "cycles": args.cycles,
             "stretch": stretch, "fps": args.fps, "mirror_half": args.mirror_half, "succession": args.succession,
-            "warp": args.warp}
+            "warp": args.warp, "leg_timing": not args.one_warp}
 
 
 def cmd_transfer(args) -> None:
@@ -504,6 +504,9 @@ def _transfer_options(p: argparse.ArgumentParser, clip_help: str) -> None:
     p.add_argument("--warp", default="paced", choices=["paced", "smooth", "linear"],
                    help="time warp: monotone C1 with bounded phase changes, paced inside each phase by the source's "
                         "pelvis speed (paced, default) or not (smooth), or piecewise linear")
+    p.add_argument("--one-warp", action="store_true",
+                   help="one time warp for the whole body: no leg on a warp of its own carrying the source's contact "
+                        "timing (methods rhythm and shares do that by default)")
     p.add_argument("--no-shift", action="store_true", help="no upper-body peak shift")
     p.add_argument("--no-scale", action="store_true", help="no upper-body amplitude scale")
     p.add_argument("--cycles", type=int, default=1, help="output cycles (default 1)")

@@ -72,11 +72,11 @@ def solve_legs(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
             out = solve_legs(skeleton, out, translations, [leg])
         return out
     # Every step is per frame: work on the frames that move only, and on the legs' chains only; the legs'
-    # frames are stacked into one batch.
-    union = np.unique(np.concatenate([frames for _, _, frames in chosen]))
-    pose = forward_kinematics(skeleton, np.asarray(rotations)[union], np.asarray(translations)[union],
+    # frames are stacked into one batch. The chains' pose is read on every frame: each knee's usual bend
+    # axis comes from the whole clip.
+    pose = forward_kinematics(skeleton, np.asarray(rotations), np.asarray(translations),
                               joints=[j for leg, _, _ in chosen for j in (leg.hip, leg.knee, leg.ankle)])
-    rows = [np.searchsorted(union, frames) for _, _, frames in chosen]
+    rows = [frames for _, _, frames in chosen]
 
     def stacked(select) -> np.ndarray:
         return np.concatenate([select(leg, row) for (leg, _, _), row in zip(chosen, rows)])
@@ -90,8 +90,11 @@ def solve_legs(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     target = np.concatenate([np.asarray(leg.target)[frames] for leg, _, frames in chosen])
     target_rotation = (None if chosen[0][0].target_rotation is None else
                        np.concatenate([np.asarray(leg.target_rotation)[frames] for leg, _, frames in chosen]))
+    hinge = np.concatenate([np.broadcast_to(_hinge_axis(*(pose.positions[:, j] for j in (leg.hip, leg.knee, leg.ankle)),
+                                                        pose.rotations[:, leg.hip]), (row.size, 3))
+                            for (leg, _, _), row in zip(chosen, rows)])
     local = _leg_locals(g_pos["hip"], g_pos["knee"], g_pos["ankle"], g_rot, parent_rot, target, weight,
-                        target_rotation)
+                        target_rotation, hinge)
     quaternions = rotation_of_matrices(local).as_quat()   # one conversion for every joint of every leg
     offset = 0
     for leg, _, frames in chosen:
@@ -106,22 +109,40 @@ def _parent_rotation(skeleton: Skeleton, rotations: np.ndarray, rows: np.ndarray
     return rotations[rows, parent] if parent >= 0 else np.broadcast_to(np.eye(3), (rows.size, 3, 3))
 
 
+def _hinge_axis(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, hip_rotation: np.ndarray) -> np.ndarray:
+    """(3,) the knee's bend axis in the thigh's frame: cross(thigh, shin) over the frames (F, 3 each; hip global
+    rotations (F, 3, 3)), the more bent frames counting more; zeros if the knee never bends."""
+    cross = np.cross(knee - hip, ankle - knee)
+    total = np.einsum("fji,fj->i", hip_rotation, cross)   # R^T cross, summed
+    size = np.linalg.norm(total)
+    return total / size if size > 1e-12 else np.zeros(3)
+
+
 def _leg_locals(hip_pos: np.ndarray, knee_pos: np.ndarray, ankle_pos: np.ndarray, g_rot: dict, parent_rot: dict,
-                target: np.ndarray, weight: np.ndarray, target_rotation: np.ndarray | None) -> np.ndarray:
-    """(F, 3, 3, 3) new local rotation matrices of hip, knee and ankle, per frame (the law of cosines step)."""
+                target: np.ndarray, weight: np.ndarray, target_rotation: np.ndarray | None,
+                hinge: np.ndarray) -> np.ndarray:
+    """(F, 3, 3, 3) new local rotation matrices of hip, knee and ankle, per frame (the law of cosines step).
+
+    The knee bends about `hinge` (F, 3), its usual axis in the thigh's frame, and its signed flexion is measured
+    about it: a straight or slightly overstretched knee bends forward, never backward."""
     goal = ankle_pos + (target - ankle_pos) * weight[:, None]
     thigh = np.linalg.norm(knee_pos - hip_pos, axis=-1)
     shin = np.linalg.norm(ankle_pos - knee_pos, axis=-1)
     reach = np.clip(np.linalg.norm(goal - hip_pos, axis=-1), np.abs(thigh - shin) * 1.0001 + 1e-9,
                     (thigh + shin) * 0.9999)
     upper, lower = knee_pos - hip_pos, ankle_pos - knee_pos
-    current = np.arccos(np.clip(np.sum(_normalise(-upper) * _normalise(lower), axis=-1), -1.0, 1.0))
-    wanted = np.arccos(np.clip((thigh ** 2 + shin ** 2 - reach ** 2) / (2 * thigh * shin), -1.0, 1.0))
-    bend_axis = np.cross(upper, lower)
+    wanted = np.pi - np.arccos(np.clip((thigh ** 2 + shin ** 2 - reach ** 2) / (2 * thigh * shin), -1.0, 1.0))
+    bend_axis = np.einsum("fij,fj->fi", g_rot["hip"], hinge)
+    never_bent = ~np.any(hinge, axis=-1)
+    # A knee that never bends has no usual axis: its bend plane now, or its own first local axis if straight.
+    bend_axis[never_bent] = np.cross(upper, lower)[never_bent]
     straight = np.linalg.norm(bend_axis, axis=-1) < 1e-6 * thigh * shin
-    # A straight leg has no bend plane: bend about the knee's own first local axis.
     bend_axis[straight] = g_rot["knee"][straight][:, :, 0]
-    bend = Rotation.from_rotvec(_normalise(bend_axis) * (current - wanted)[:, None]).as_matrix()
+    bend_axis = _normalise(bend_axis)
+    # The shin's part across the axis: the knee's flexion is the angle from the thigh to it, signed about the axis.
+    across = lower - np.sum(lower * bend_axis, axis=-1)[:, None] * bend_axis
+    flexion = np.arctan2(np.sum(np.cross(upper, across) * bend_axis, axis=-1), np.sum(upper * across, axis=-1))
+    bend = Rotation.from_rotvec(bend_axis * (wanted - flexion)[:, None]).as_matrix()
     new_ankle = knee_pos + np.einsum("fij,fj->fi", bend, lower)
     swing = _rotation_between(new_ankle - hip_pos, goal - hip_pos)
 
@@ -131,3 +152,45 @@ def _leg_locals(hip_pos: np.ndarray, knee_pos: np.ndarray, ankle_pos: np.ndarray
     ankle_parent_new = swing @ bend @ parent_rot["ankle"]
     ankle_local = np.swapaxes(ankle_parent_new, -1, -2) @ ankle_goal
     return np.stack([hip_local, knee_local, ankle_local], axis=1)
+
+
+def toe_pivot(hip: np.ndarray, ankle_goal: np.ndarray, toe_goal: np.ndarray, reach: np.ndarray,
+              ankle_rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ankle goals (F, 3) and global ankle orientations (F, 3, 3) that keep a held toe where the leg cannot reach
+    its ankle goal: the ankle moves onto the point of the circle it can take around the toe that the hip reaches
+    (`reach` (F,) from the hip), on the side of its goal, and the foot turns with it (the heel lifts, as in
+    push off). Frames within reach keep their goal and orientation."""
+    foot = np.linalg.norm(toe_goal - ankle_goal, axis=-1)
+    to_hip = hip - toe_goal
+    distance = np.maximum(np.linalg.norm(to_hip, axis=-1), 1e-12)
+    along = to_hip / distance[:, None]
+    far = np.linalg.norm(hip - ankle_goal, axis=-1) > reach
+    # Spheres |A - toe| = foot and |A - hip| = reach meet on a circle; its point in the plane of hip, toe and goal.
+    a = np.clip((distance ** 2 + foot ** 2 - reach ** 2) / (2.0 * distance), -foot, foot)
+    across = (ankle_goal - toe_goal) - np.sum((ankle_goal - toe_goal) * along, axis=-1)[:, None] * along
+    across = _normalise(across)
+    pivoted = toe_goal + a[:, None] * along + np.sqrt(np.maximum(foot ** 2 - a ** 2, 0.0))[:, None] * across
+    goal = np.where(far[:, None], pivoted, ankle_goal)
+    turn = np.broadcast_to(np.eye(3), (goal.shape[0], 3, 3)).copy()
+    if far.any():
+        turn[far] = _rotation_between(toe_goal[far] - ankle_goal[far], toe_goal[far] - goal[far])
+    return goal, turn @ ankle_rotation
+
+
+def pelvis_drop(hips: np.ndarray, goals: np.ndarray, reach: np.ndarray, up: np.ndarray, largest: float,
+                width: int) -> np.ndarray:
+    """(F,) how far to lower the pelvis (cyclic frames) so each leg reaches its ankle goal: hips and goals
+    (L, F, 3) per leg, reach (L, F); at most `largest`, grown over `width` frames either side and eased so the
+    body sinks and rises smoothly."""
+    from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+
+    relative = hips - goals
+    vertical = relative @ up
+    across = np.linalg.norm(relative - vertical[..., None] * up, axis=-1)
+    # Lowering by d leaves the horizontal gap and shortens the vertical one: sqrt(across^2 + (vertical - d)^2) = reach.
+    standing = np.sqrt(np.maximum(reach ** 2 - across ** 2, 0.0))
+    need = np.clip(vertical - standing, 0.0, largest).max(axis=0)
+    if not need.any():
+        return need
+    grown = maximum_filter1d(need, size=2 * width + 1, mode="wrap")
+    return np.minimum(gaussian_filter1d(grown, sigma=max(width / 2.0, 0.5), mode="wrap"), largest)

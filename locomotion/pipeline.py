@@ -136,13 +136,15 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
     """Re-time `input_motion` with the weighted timing of the sources (global + upper-body transfer).
 
     params: method ("rhythm"|"shares"|"ratio"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps,
-    mirror_half, succession ("natural"|"paper": the upper-body step), warp ("paced"|"smooth"|"linear"). The report's `quality`
+    mirror_half, succession ("natural"|"paper": the upper-body step), warp ("paced"|"smooth"|"linear"), leg_timing
+    (methods rhythm and shares: each leg's contact on the source's timing, a warp per leg; false: one warp for the
+    whole body). The report's `quality`
     block judges the output against input and sources.
     With no timing source, `stretch` alone edits the input's own phase lengths.
     """
     from .timing import TransferError, transfer
     params = dict(params or {})
-    known = {"method", "shift", "scale", "cycles", "stretch", "fps", "succession", "warp", "mirror_half"}
+    known = {"method", "shift", "scale", "cycles", "stretch", "fps", "succession", "warp", "mirror_half", "leg_timing"}
     unknown = set(params) - known
     if unknown:
         raise PipelineError(f"unknown transfer parameter(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -157,7 +159,8 @@ def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], param
                         shift=bool(params.get("shift", True)), scale=bool(params.get("scale", True)),
                         cycles=cycles, stretch=params.get("stretch"), fps=params.get("fps"), progress=progress,
                         succession=params.get("succession") or "natural", warp=params.get("warp") or "paced",
-                        mirror_half=bool(params.get("mirror_half", False)))
+                        mirror_half=bool(params.get("mirror_half", False)),
+                        legs=bool(params.get("leg_timing", True)))
     except (TransferError, RigError, CycleError) as error:
         raise PipelineError(str(error)) from None
 

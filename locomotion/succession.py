@@ -222,18 +222,31 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
     return UpperBodyResult(out, replace(result.cycle, motion=out), report)
 
 
+def with_translations(motion: Motion, joints: Sequence[int], translations: np.ndarray) -> Motion:
+    """The motion with the position channels of `joints` taken from (F, J, 3) local translations; every other
+    channel keeps its exact bits."""
+    return _with_channels(motion, joints, lambda joint: ("XYZ", translations[:, joint]), "position")
+
+
 def with_rotations(motion: Motion, joints: Sequence[int], rotations: np.ndarray) -> Motion:
     """The motion with the rotation channels of `joints` taken from (F, J, 4) quaternions; every other
     channel keeps its exact bits."""
+    def angles(joint: int) -> tuple[str, np.ndarray]:
+        order = motion.skeleton.rotation_order(joint)
+        return order, (quat_to_euler(order, rotations[:, joint]) if order else np.zeros((motion.frame_count, 0)))
+    return _with_channels(motion, joints, angles, "rotation")
+
+
+def _with_channels(motion: Motion, joints: Sequence[int], values, kind: str) -> Motion:
+    """The motion with the `kind` ("position" or "rotation") channels of `joints` set: values(joint) gives the
+    axes ("XYZ", an Euler order) and their (F, len(axes)) values; a joint without such a channel is left alone."""
     skeleton = motion.skeleton
     channels = motion.channels.copy()
     starts = skeleton.channel_starts
     for joint in joints:
-        order = skeleton.rotation_order(joint)
-        if not order:
-            continue
-        angles = quat_to_euler(order, rotations[:, joint])
+        axes, columns = values(joint)
         names = skeleton.channels[joint]
-        for k, axis in enumerate(order):
-            channels[:, starts[joint] + names.index(axis + "rotation")] = angles[:, k]
+        for k, axis in enumerate(axes):
+            if f"{axis}{kind}" in names:
+                channels[:, starts[joint] + names.index(f"{axis}{kind}")] = columns[:, k]
     return Motion(skeleton, motion.frame_time, channels, name=motion.name, meta=dict(motion.meta))

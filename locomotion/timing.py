@@ -20,7 +20,9 @@ from scipy.optimize import isotonic_regression
 
 from . import analysis
 from .analysis import Analysis
+from .contact import LEG_BOUND, SHIFT_BOUND, leg_joints, output_time
 from .cycle import Cycle, KeyTime, mirrored_label, move_root, parent_transform, repeat, repeated_pose
+from .footlock import lock_feet
 from .keytimes import detect_keytimes
 from .kinematics import Pose, chain_joints
 from .ops import sample_track
@@ -33,6 +35,7 @@ from .warp import (GUARD_STEPS, PACE_SHARE, POP_GUARD, WARPS, activity, check_ph
 
 IN_PLACE_SPEED = 0.15   # leg lengths per second: below this a phase counts as walking on the spot
 METHODS = ("rhythm", "shares", "ratio", "arclength")
+LEG_METHODS = ("rhythm", "shares")   # the methods that carry the source's contact timing with legs on warps of their own
 
 
 class TransferError(ValueError):
@@ -80,6 +83,8 @@ class TimingResult:
     warnings: tuple[str, ...] = ()
     guard: tuple = (None, 0.0)   # (phase bound, pace share) the pop guard settled on (see warp.GUARD_STEPS)
     rhythm: dict = field(default_factory=dict)   # method "rhythm": the candidate chosen and its predicted rhythm
+    leg_warps: dict = field(default_factory=dict)   # side -> (N_out + 1,) each leg's own warp (contact.py), if any
+    contact: dict | None = None   # the feet's contact spans: input, planned and reached (contact.py)
 
     def report(self) -> dict:
         """JSON-ready summary: phases, frame counts, and key times measured on the output."""
@@ -100,7 +105,7 @@ class TimingResult:
                 "warp": {"kind": self.warp_kind, "phase_bound": self.guard[0],
                          "pace_share": self.guard[1] if self.warp_kind == "paced" else None,
                          "speed_range": [round(v, 4) for v in speed_range(self.warp)]},
-                "timing_warnings": list(self.warnings), "rhythm": self.rhythm or None}
+                "timing_warnings": list(self.warnings), "rhythm": self.rhythm or None, "contact": self.contact}
 
     def phase_factors(self) -> dict[str, float]:
         """Output phase length over input phase length (in seconds), by the label each phase starts at."""
@@ -581,102 +586,6 @@ def _normalised(arc: np.ndarray) -> np.ndarray:
     return 0.99 * arc / arc[-1] + 0.01 * uniform
 
 
-def _contact_corrections(ankle: np.ndarray, toe: np.ndarray, ankle_planted: np.ndarray, toe_planted: np.ndarray,
-                         ramp: int) -> np.ndarray:
-    """(F, 3) ground-plane shifts that hold each planted ankle where it first lies flat.
-
-    Before the heel lands (a toe strike) the first ankle shift is held, so the foot rolls as it did;
-    in push off, once the heel is up, the toe is held where it was; a contact without a planted
-    ankle holds its toe throughout.
-    Shifts ease in and out over `ramp` frames of the neighbouring swing so nothing jumps.
-    """
-    frames = ankle.shape[0]
-    contact = ankle_planted | toe_planted
-    padded = np.concatenate([[False], contact, [False]]).astype(np.int8)
-    runs = np.flatnonzero(np.diff(padded)).reshape(-1, 2)
-    corrections = np.zeros((frames, 3))
-    fade = np.zeros(frames)
-    for start, stop in runs:
-        span = np.arange(start, stop)
-        planted = np.flatnonzero(ankle_planted[start:stop])
-        if planted.size:
-            both = np.flatnonzero(ankle_planted[start:stop] & toe_planted[start:stop])
-            reference = start + int(both[0] if both.size else planted[0])
-            held = ankle[reference] - ankle[span]
-            # Hold the shift of the nearest planted-ankle frame over toe-only frames.
-            nearest = planted[np.clip(np.searchsorted(planted, span - start), 0, planted.size - 1)]
-            earlier = planted[np.clip(np.searchsorted(planted, span - start, side="right") - 1, 0, planted.size - 1)]
-            nearest = np.where(span - start > planted[-1], earlier, nearest)
-            held = held[nearest]
-            # Push off: the heel is up and the foot turns on its toe, so from then on hold the toe.
-            last = start + int(planted[-1])
-            rolling = span > last
-            held[rolling] = held[last - start] + (toe[last] - toe[span[rolling]])
-        else:
-            held = toe[start] - toe[span]
-        corrections[span] = held
-        fade[span] = 1.0
-        for edge, direction in ((start, -1), (stop - 1, 1)):
-            for k in range(1, ramp + 1):
-                frame = edge + direction * k
-                if not 0 <= frame < frames or contact[frame]:
-                    break
-                weight = 0.5 + 0.5 * np.cos(np.pi * k / (ramp + 1))
-                if weight > fade[frame]:
-                    fade[frame] = weight
-                    corrections[frame] = corrections[edge] * weight
-    return corrections
-
-
-def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[Motion, dict]:
-    """Hold planted feet still on the re-timed loop with two-bone IK on the legs (leg joints only).
-
-    Re-timing keeps each stance's slide but changes its duration, and slowing a landing makes
-    the detector count frames as planted that still move: both raise foot skate per second.
-    Contacts are found on three copies of the loop so that a stance over the seam is one contact.
-    """
-    from .ik import Leg, solve_legs
-    from .keytimes import KeyTimeParams, planted_flags
-    from .rig import foot_positions
-
-    from .succession import with_rotations
-
-    motion = cycle.motion
-    n = motion.frame_count
-    pose = cycle.pose
-    params = KeyTimeParams()
-    ramp = max(2, int(round(0.12 * motion.fps)))
-    once = cycle.transform
-    twice = once.then(once)
-    back = once.rotation.inv()
-    rotations = np.array(motion.rotations)
-    translations = np.array(motion.translations)
-    largest = 0.0
-    locked_frames = 0
-    requests = []
-    for side in SIDES:
-        # Three copies laid end to end, from the ground transform alone (no second forward kinematics).
-        ankle, toe = foot_positions(motion, pose, rig, side)
-        ankle3 = np.concatenate([ankle, once.apply(ankle), twice.apply(ankle)])
-        toe3 = np.concatenate([toe, once.apply(toe), twice.apply(toe)])
-        ankle_planted, toe_planted = planted_flags((ankle3, toe3), body, motion.fps, params)
-        shifts = _contact_corrections(body.horizontal(ankle3), body.horizontal(toe3), ankle_planted,
-                                      toe_planted, ramp)[n:2 * n]
-        shifts = body.horizontal(back.apply(shifts))   # middle copy -> the cycle's own frame
-        size = np.linalg.norm(shifts, axis=1)
-        active = size > 1e-9 * body.leg_length
-        if not active.any():
-            continue
-        largest = max(largest, float(size.max()) / body.leg_length)
-        locked_frames += int(active.sum())
-        requests.append(Leg(rig[f"{side}_hip"], rig[f"{side}_knee"], rig[f"{side}_ankle"], ankle + shifts,
-                            active.astype(float)))
-    rotations = solve_legs(motion.skeleton, rotations, translations, requests)   # both legs in one pass
-    legs = sorted({rig[f"{side}_{role}"] for side in SIDES for role in ("hip", "knee", "ankle")})
-    locked = with_rotations(motion, legs, rotations) if locked_frames else motion
-    return locked, {"largest_correction": round(largest, 6), "frames": locked_frames}
-
-
 def _detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
     """Key times detected on three copies of a loop cycle, label -> frames relative to the middle copy."""
     # The copies' pose follows from the cycle's own by the ground transform: one cycle of kinematics, not three
@@ -722,8 +631,10 @@ def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: Bod
         input_events = _detected_events(input_cycle, rig, body)
     input_found = _nearest(input_events, result.labels, [input_keys[x] for x in result.labels], input_cycle.frames)
     out_frames = np.arange(result.warp.size, dtype=float)
-    expected = [None if f is None else float(np.interp(f % input_cycle.frames, result.warp, out_frames))
-                for f in input_found]
+    expected = [None if f is None else
+                (output_time(result.leg_warps[_side_of(x)], input_cycle.frames, f) if result.leg_warps else
+                 float(np.interp(f % input_cycle.frames, result.warp, out_frames)))
+                for x, f in zip(result.labels, input_found)]
     phases = None
     if all(f is not None for f in found):
         phases = [round(float(v), 4) for v in phase_lengths(np.array(found), n)]
@@ -733,11 +644,91 @@ def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: Bod
             "errors_expected": [None if f is None or e is None else round(f - e, 4) for f, e in zip(found, expected)]}
 
 
+def _side_of(label: str) -> str:
+    """The leg whose motion places a key time: its own foot's, but MS is the other foot's swing peak."""
+    left = label.endswith("_L") != label.startswith("MS")
+    return "left" if left else "right"
+
+
+def _legs_pop_guard(cycle: Cycle, rig: Rig, sources: Sequence[Analysis]) -> tuple[dict, float]:
+    """contact.retime_legs's pop guard: the input cycle's per-frame moves (N,) of each leg's joints and of the rest
+    of the body relative to the pelvis, and POP_GUARD x the largest frame-change ratio of input and sources."""
+    positions = cycle.pose.positions
+    pelvis = rig["pelvis"]
+    skeleton = cycle.motion.skeleton
+    below = [j for j in range(skeleton.joint_count) if j != pelvis and pelvis in chain_joints(skeleton, [j])]
+    legs = {side: leg_joints(cycle, rig, side) for side in SIDES}
+    rest = [j for j in below if not any(j in joints for joints in legs.values())]
+    moves = {name: activity(positions[:, joints] - positions[:, pelvis:pelvis + 1])
+             for name, joints in [*legs.items(), ("body", rest or [pelvis])]}
+    allowed = POP_GUARD * max([pop_ratio(_cycle_moves(cycle, rig)[0])]
+                              + [pop_ratio(_cycle_moves(s.cycle, s.rig)[0]) for s in sources])
+    return moves, allowed
+
+
+def retime_legs_to_sources(result: TimingResult, target: Analysis, analysed: Sequence[Analysis],
+                           weights: np.ndarray) -> tuple[TimingResult, dict | None]:
+    """Each leg on its own warp so each foot's contact span takes the sources' share and place (contact.py);
+    with each foot's planted ankle and toe flags read through its warp, for the foot lock (the result unchanged
+    and None when a foot has no clear contact span in the input or a source)."""
+    from .contact import cycle_spans, key_map, looped_feet, planned_spans, retime_legs
+    from .keytimes import KeyTimeParams, planted_flags
+    from .succession import with_rotations
+
+    cycle, rig, body = target.cycle, target.rig, target.body
+    n_in, n_out = cycle.frames, result.motion.frame_count
+    spans, maps = [], []
+    for source in analysed:
+        matched = match_keytimes(cycle, source.cycle)
+        found = cycle_spans(source.cycle, source.rig, source.body)
+        spans.append({"left": found["right"], "right": found["left"]} if matched.mirrored else found)
+        by_label = dict(zip(matched.labels, matched.source_frames))
+        shared = [k for k, x in enumerate(result.labels) if x in by_label]
+        maps.append(key_map(np.array([by_label[result.labels[k]] for k in shared]), result.target_times[shared],
+                            source.cycle.frames, n_out))
+    input_spans = cycle_spans(cycle, rig, body)
+    planned = planned_spans(spans, maps, [s.cycle.frames for s in analysed], weights / weights.sum(), n_out)
+    flags = {side: planted_flags(looped_feet(cycle, rig, side), body, cycle.motion.fps, KeyTimeParams())[0][n_in:2 * n_in]
+             for side in SIDES}
+    body_times = dict(zip(result.labels, result.target_times))
+    # MS is the other foot's swing peak: each leg's swing peak stays where the body's warp puts it.
+    anchors = {side: body_times.get(f"MS_{'R' if side == 'left' else 'L'}") for side in SIDES}
+    track, _ = _extended_track(cycle)
+    legs = retime_legs(cycle, rig, body, result.motion.rotations, track, result.warp, input_spans, planned, flags,
+                       _legs_pop_guard(cycle, rig, analysed), anchors)
+    if legs is None:
+        return result, None
+    joints = sorted({j for side in SIDES for j in leg_joints(cycle, rig, side)})
+    motion = with_rotations(result.motion, joints, legs.rotations)
+    input_keys = {k.label: k.frame for k in cycle.keytimes}
+    times = np.array([output_time(legs.warps[_side_of(x)], n_in, input_keys[x]) for x in result.labels])
+    keys = {k.label: k for k in cycle.keytimes}
+    out_keys = [KeyTime(keys[x].kind, keys[x].foot, int(round(t)) % n_out) for x, t in zip(result.labels, times)]
+    out_cycle = replace(result.cycle, motion=motion, keytimes=out_keys)
+
+    def listed(found: dict) -> dict:
+        return {side: None if span is None else [round(span.start, 3), round(span.length, 3)]
+                for side, span in found.items()}
+    contact = {"input": listed(input_spans), "planned": listed(planned), "reached": listed(legs.reached),
+               "frames": n_out, "strength": legs.strength}
+    warnings = []
+    if legs.strength < 1.0:
+        warnings.append(f"legs: each leg went {legs.strength:.0%} of the way to the source's contact timing (further "
+                        f"would pop, or pull a foot more than {SHIFT_BOUND:g} leg lengths from its leg's own pose)")
+    for side in SIDES:
+        if legs.strength == 1.0 and abs(legs.reached[side].length - planned[side].length) > 1.0:
+            warnings.append(f"legs: the {side} foot is down {legs.reached[side].length:.0f} of {n_out} frames where "
+                            f"the source's share gives {planned[side].length:.0f} (a leg's stance or swing changes "
+                            f"at most {LEG_BOUND:g}x against the body's warp)")
+    return replace(result, motion=motion, cycle=out_cycle, keytimes=out_keys, target_times=times,
+                   leg_warps=legs.warps, contact=contact, warnings=result.warnings + tuple(warnings)), legs.plans
+
+
 def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "rhythm",
              shift: bool = True, scale: bool = True, cycles: int = 1, stretch: dict[str, float] | None = None,
              fps: float | None = None, progress: Callable[[float, str], None] | None = None,
              measure: bool = True, lock: bool = True, succession: str = "natural",
-             warp: str = "paced", mirror_half: bool = False) -> tuple[Motion, dict]:
+             warp: str = "paced", mirror_half: bool = False, legs: bool = True) -> tuple[Motion, dict]:
     """Re-time `input_motion` with the weighted timing of `sources`: global then upper-body transfer, repeated.
 
     succession: "natural" (coordination.py) or "paper" (succession.py, Eq. 3-4 read literally);
@@ -771,11 +762,15 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     result = retime(target.cycle, target.rig, target.body,
                     [(a.cycle, a.rig, a.body, w) for a, w in analysed], method=method, stretch=stretch, fps=fps,
                     warp=warp)
+    plans = None
+    if legs and analysed and method in LEG_METHODS and result.warp_kind != "linear":
+        result, plans = retime_legs_to_sources(result, target, [a for a, _ in analysed],
+                                                 np.array([w for _, w in analysed], dtype=float))
     foot_lock = None
     unlocked = result
     if lock:
         tell(0.6, "locking planted feet")
-        locked, foot_lock = lock_feet(result.cycle, target.rig, target.body)
+        locked, foot_lock = lock_feet(result.cycle, target.rig, target.body, plans)
         result = replace(result, motion=locked, cycle=replace(result.cycle, motion=locked))
     tell(0.7, "upper-body timing transfer")
     upper = upper_body(result, target, [(a, w) for a, w in analysed], method=succession, shift=shift, scale=scale)
@@ -787,9 +782,10 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
             input_events = _detected_events(target.cycle, target.rig, target.body)
             measured = measure_output(result, target.cycle, target.rig, target.body, input_events)
             # The foot lock holds ankles still, which can move where the detector sees a foot lift:
-            # the time warp itself is judged before it.
+            # the time warp itself is judged before it, unless the legs are on warps of their own, which only
+            # the lock makes whole.
             global_errors = (measure_output(unlocked, target.cycle, target.rig, target.body, input_events)["errors"]
-                             if lock else measured["errors"])
+                             if lock and plans is None else measured["errors"])
         except (ValueError, IndexError) as error:
             measured = {"keytimes": None, "phases": None, "error": str(error)}
         result = replace(result, measured=measured)
@@ -811,6 +807,8 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
     report["input_fps"] = round(input_motion.fps, 6)
     report["source_fps"] = [round(a.motion.fps, 6) for a, _ in analysed]
     report["time_warp"] = [round(float(v), 4) for v in result.warp]
+    # Each leg's own warp (contact.py), the same way: the input-cycle time its joints play at every output frame.
+    report["leg_warps"] = {side: [round(float(v), 4) for v in warp] for side, warp in result.leg_warps.items()} or None
     report["loop_transform"] = {"root_joint": input_motion.skeleton.names[cycle.root_joint],
                                 "rotation_vector": [round(float(v), 8) for v in cycle.transform.rotation.as_rotvec()],
                                 "pivot": [round(float(v), 6) for v in cycle.transform.pivot],

@@ -295,6 +295,9 @@ class TransferJob(BaseModel):
                                                        "phase's share kept within a bound, paced inside each "
                                                        "phase by the source's pelvis speed (paced) or not "
                                                        "(smooth), or piecewise linear (linear)")
+    leg_timing: bool = Field(True, description="methods rhythm and shares: each leg on a time warp of its own, so "
+                             "each foot's ground contact takes the source's share and place (false: one warp for the "
+                             "whole body)")
     shift: bool = Field(True, description="transfer the upper-body peak shifts")
     scale: bool = Field(True, description="transfer the upper-body amplitude ratios")
     cycles: int = Field(1, ge=1, le=100, description="output cycles")
@@ -320,7 +323,7 @@ class TransferJob(BaseModel):
     def options(self) -> dict:
         return {"method": self.method, "shift": self.shift, "scale": self.scale, "cycles": self.cycles,
                 "stretch": self.stretch, "fps": self.fps, "succession": self.succession, "warp": self.warp,
-                "mirror_half": bool(self.mirror_half)}
+                "mirror_half": bool(self.mirror_half), "leg_timing": self.leg_timing}
 
 
 class SynthesizeJob(BaseModel):

@@ -228,8 +228,10 @@ def test_real_pairs_stay_natural(real_reports):
                                                         src["head_orientation_range_deg"]) + HEAD_SLACK_DEG, where
         assert out["hinge_violations"]["count"] == 0, where
         assert out["joint_range_violations"]["count"] == 0, where
-        # Only reports of near-zero source phases (spread, not snapped) may remain.
-        assert all(w.startswith("timing source phase") for w in quality["warnings"]), (where, quality["warnings"])
+        # Only timing notes may remain: near-zero source phases (spread, not snapped) and legs that could not take
+        # the whole of the source's contact share.
+        assert all(w.startswith(("timing source phase", "legs:")) for w in quality["warnings"]), \
+            (where, quality["warnings"])
 
 
 def test_the_papers_literal_method_stays_reachable_and_its_faults_are_reported(real_reports):

@@ -131,6 +131,17 @@ def warp_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], s
     (curve,) = axes.plot(warp / input_fps, out_frames / output_fps, color=ROLE_COLOURS["output"], linewidth=2,
                          label=f"time warp of {names.get('output') or 'the output'}")
     curve.set_gid("warp-curve")
+    for side, colour in (("left", "#1f77b4"), ("right", "#ff7f0e")):
+        leg = (report.get("leg_warps") or {}).get(side)
+        if leg:
+            # Played modulo the cycle: a break where it wraps.
+            played = np.mod(np.asarray(leg, dtype=float), n_in)
+            times = np.arange(played.size, dtype=float)
+            wraps = np.flatnonzero(np.diff(played) < 0) + 1
+            x, y = np.insert(played, wraps, np.nan), np.insert(times, wraps, np.nan)
+            (line,) = axes.plot(x / input_fps, y / output_fps, color=colour, linewidth=1.2, linestyle="--",
+                                label=f"{side} leg's own warp (its contact at the source's share)")
+            line.set_gid(f"leg-warp-{side}")
     for label, x, y in zip(labels, knots_in, knots_out):
         (knot,) = axes.plot([x / input_fps], [y / output_fps], linestyle="none", marker="o", markersize=8,
                             markerfacecolor="white", markeredgecolor="black", zorder=5, clip_on=False)
@@ -144,8 +155,9 @@ def warp_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], s
                                 color="#d62728", zorder=6)
             mark.set_gid(f"measured-{label}")
     axes.plot([], [], linestyle="none", marker="o", markerfacecolor="white", markeredgecolor="black",
-              label="key-time knot (Eq. 1 target)" if report.get("method", "ratio") == "ratio"
-              else "key-time knot (where the arc-length warp puts it)")
+              label={"ratio": "key-time knot (Eq. 1 target)", "arclength": "key-time knot (where the arc-length "
+                     "warp puts it)"}.get(report.get("method", "ratio"), "key-time knot (its target on the warp that "
+                                                                          "places it)"))
     if any(v is not None for v in measured):
         axes.plot([], [], linestyle="none", marker="x", color="#d62728", label="key time measured on the output")
     axes.set_xlim(0, n_in / input_fps)
