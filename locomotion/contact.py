@@ -6,7 +6,9 @@ a different few frames in every walk, so the output's contact and double-support
 mostly the input's. Here each leg (the hip and every joint below it) is sampled on the body's warp
 composed with a small monotone correction that puts the input's contact span where the source
 has its own: the source's share of the cycle, and the source's offset between the two feet.
-The foot lock then holds each foot still over its new span (`planted_on_warp`).
+Each leg's swing peak (the other foot's MS) stays where the body's warp puts it. The foot lock
+then moves each foot as the input's moved at its leg's time and holds it over its new span
+(FootPlan, footlock.py).
 
 A foot is down, for the spans here, while its ankle or its toe is within CONTACT_HEIGHT leg
 lengths of that joint's planted level (its 5th-percentile height) and slower than CONTACT_SPEED
@@ -14,7 +16,9 @@ leg lengths per second, with a CONTACT_SMOOTHING median filter: the rule issue 9
 
 No stance is stretched or squeezed by the correction past LEG_BOUND times what the body's warp
 gives it (nor its swing); where the source's span would need more, the span goes as far as the
-bound lets it.
+bound lets it. The legs go toward the plan only as far (STRENGTHS) as keeps the predicted pop
+within the pop guard and every foot within SHIFT_BOUND of where its leg's own pose puts it under
+the body: a longer stance with the body travelling as before stretches the leg into a lunge.
 """
 from __future__ import annotations
 
@@ -34,8 +38,7 @@ CONTACT_SPEED = 0.2      # leg lengths per second
 CONTACT_SMOOTHING = 0.1  # seconds, median filter
 LEG_BOUND = 1.5          # a leg's stance or swing runs at most this much faster or slower than the body's warp
 STRENGTHS = (1.0, 0.75, 0.5, 0.25, 0.0)   # how far toward the plan the legs go, tried in turn by the guards
-SHIFT_BOUND = 0.1
-SLIDES = np.array([0.0])   # cycle shares both spans may move together (searched: moving them did not help)
+SHIFT_BOUND = 0.1        # leg lengths: the most a foot may be moved from where its leg's own pose puts it
 
 
 @dataclass(frozen=True)
@@ -250,7 +253,8 @@ def looped_rotations_at(rotations: np.ndarray, cycle: Cycle, times: np.ndarray) 
     n = rotations.shape[0]
     times = np.asarray(times, dtype=float)
     turn = cycle.transform.rotation
-    frames = Rotation.from_matrix(np.concatenate([rotations, (turn * Rotation.from_matrix(rotations[0])).as_matrix()[None]]))
+    wrap = (turn * Rotation.from_matrix(rotations[0])).as_matrix()[None]
+    frames = Rotation.from_matrix(np.concatenate([rotations, wrap]))
     laps = np.floor(times / n).astype(np.int64)
     local = times - laps * n
     low = np.minimum(np.floor(local).astype(np.int64), n - 1)
@@ -322,22 +326,12 @@ def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.n
     n_input = float(cycle.frames)
     rotations = np.array(body_rotations, copy=True)
     warps, reached, flags = {}, {}, {}
-    n_output = body_warp.size - 1
     for strength in STRENGTHS:
-        # Moving both spans together keeps every share and the double support: the place the feet reach
-        # least far from their legs' own poses.
-        best = None
-        for slide in SLIDES * n_output:
-            tried = {side: leg_warp(body_warp, n_input, input_spans[side], Span(planned[side].start + slide,
-                                                                                 planned[side].length), strength,
-                                    (anchors or {}).get(side)) for side in SIDES}
-            worst = max(foot_shift(cycle, rig, body, *tried[s], body_warp=body_warp) for s in SIDES)
-            if best is None or worst < best[0] - 1e-9:
-                best = (worst, tried)
         for side in SIDES:
-            warps[side], reached[side] = best[1][side]
-        if best[0] <= SHIFT_BOUND and (pop_guard is None or _predicted_pop(pop_guard[0], warps, body_warp)
-                                       <= pop_guard[1]):
+            warps[side], reached[side] = leg_warp(body_warp, n_input, input_spans[side], planned[side], strength,
+                                                  (anchors or {}).get(side))
+        within_reach = all(foot_shift(cycle, rig, body, warps[s], reached[s], body_warp) <= SHIFT_BOUND for s in SIDES)
+        if within_reach and (pop_guard is None or _predicted_pop(pop_guard[0], warps, body_warp) <= pop_guard[1]):
             break
     for side in SIDES:
         warp = warps[side]

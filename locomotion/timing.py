@@ -35,7 +35,7 @@ from .warp import (GUARD_STEPS, PACE_SHARE, POP_GUARD, WARPS, activity, check_ph
 
 IN_PLACE_SPEED = 0.15   # leg lengths per second: below this a phase counts as walking on the spot
 METHODS = ("rhythm", "shares", "ratio", "arclength")
-LEG_METHODS = ("rhythm", "shares")   # the methods that carry the source's contact timing with legs on warps of their own
+LEG_METHODS = ("rhythm", "shares")   # the methods whose legs carry the source's contact timing (contact.py)
 
 
 class TransferError(ValueError):
@@ -668,9 +668,9 @@ def _legs_pop_guard(cycle: Cycle, rig: Rig, sources: Sequence[Analysis]) -> tupl
 
 def retime_legs_to_sources(result: TimingResult, target: Analysis, analysed: Sequence[Analysis],
                            weights: np.ndarray) -> tuple[TimingResult, dict | None]:
-    """Each leg on its own warp so each foot's contact span takes the sources' share and place (contact.py);
-    with each foot's planted ankle and toe flags read through its warp, for the foot lock (the result unchanged
-    and None when a foot has no clear contact span in the input or a source)."""
+    """Each leg on its own warp so each foot's contact span takes the sources' share and place (contact.py), and
+    each foot's FootPlan for the foot lock (the result unchanged and None when a foot has no clear contact span
+    in the input or a source)."""
     from .contact import cycle_spans, key_map, looped_feet, planned_spans, retime_legs
     from .keytimes import KeyTimeParams, planted_flags
     from .succession import with_rotations
@@ -688,8 +688,8 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, analysed: Seq
                             source.cycle.frames, n_out))
     input_spans = cycle_spans(cycle, rig, body)
     planned = planned_spans(spans, maps, [s.cycle.frames for s in analysed], weights / weights.sum(), n_out)
-    flags = {side: planted_flags(looped_feet(cycle, rig, side), body, cycle.motion.fps, KeyTimeParams())[0][n_in:2 * n_in]
-             for side in SIDES}
+    flags = {side: planted_flags(looped_feet(cycle, rig, side), body, cycle.motion.fps,
+                                 KeyTimeParams())[0][n_in:2 * n_in] for side in SIDES}
     body_times = dict(zip(result.labels, result.target_times))
     # MS is the other foot's swing peak: each leg's swing peak stays where the body's warp puts it.
     anchors = {side: body_times.get(f"MS_{'R' if side == 'left' else 'L'}") for side in SIDES}
@@ -733,8 +733,9 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
 
     succession: "natural" (coordination.py) or "paper" (succession.py, Eq. 3-4 read literally);
     method and warp: see retime; mirror_half: clips without a whole gait cycle loop a half cycle
-    and its mirror, with a warning. The report's `quality` block judges the output (None when `measure` is
-    False).
+    and its mirror, with a warning; legs (methods rhythm and shares, smooth or paced warp, no phase edits):
+    each leg on a warp of its own so each foot's contact takes the sources' share (contact.py). The
+    report's `quality` block judges the output (None when `measure` is False).
     """
     from .coordination import SUCCESSION_METHODS, upper_body
     from .quality import quality_of_transfer
@@ -763,7 +764,8 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
                     [(a.cycle, a.rig, a.body, w) for a, w in analysed], method=method, stretch=stretch, fps=fps,
                     warp=warp)
     plans = None
-    if legs and analysed and method in LEG_METHODS and result.warp_kind != "linear":
+    # The legs carry the sources' contact shares: not under phase edits (the caller's own timing) nor unlocked.
+    if legs and lock and analysed and method in LEG_METHODS and result.warp_kind != "linear" and not stretch:
         result, plans = retime_legs_to_sources(result, target, [a for a, _ in analysed],
                                                  np.array([w for _, w in analysed], dtype=float))
     foot_lock = None

@@ -226,10 +226,11 @@ def test_legs_go_only_as_far_as_the_foot_shift_bound_allows(monkeypatch):
     np.testing.assert_allclose(held["leg_warps"]["left"], held["time_warp"], atol=1e-3)
 
 
-def test_methods_ratio_and_paper_keep_one_warp():
+def test_methods_ratio_and_paper_and_phase_edits_keep_one_warp():
     basic = synth_walk("basic", cycles=4, fps=30).motion
     tired = synth_walk("tired", cycles=4, fps=30).motion
-    for options in ({"method": "ratio"}, {"method": "ratio", "warp": "linear", "succession": "paper"}):
+    for options in ({"method": "ratio"}, {"method": "ratio", "warp": "linear", "succession": "paper"},
+                    {"stretch": {"MS-ES": 1.3}}, {"legs": False}):
         _, report = transfer(basic, [(tired, 1.0)], **options)
         assert report["contact"] is None
 
