@@ -311,13 +311,15 @@ def leg_joints(cycle: Cycle, rig: Rig, side: str) -> list[int]:
 def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.ndarray, track: np.ndarray,
                 body_warp: np.ndarray, input_spans: dict[str, Span | None], planned: dict[str, Span | None],
                 ankle_planted: dict[str, np.ndarray], pop_guard: tuple[dict, float] | None = None,
-                anchors: dict[str, float | None] | None = None) -> LegTiming | None:
+                anchors: dict[str, float | None] | None = None,
+                strengths: Sequence[float] = STRENGTHS) -> LegTiming | None:
     """Each leg of the input loop cycle on its own warp (see leg_warp): `body_rotations` (N_out, J, 4) sampled on
     the body's warp, `track` (N + 1, J, 4) the input cycle's local rotations with its wrap frame, `ankle_planted`
     the input cycle's planted-ankle flags (N,) per side. `pop_guard`: the input cycle's frame moves relative to
     the pelvis (N,) of each leg's joints and of the rest ("left", "right", "body"), and the largest frame change
     over its median allowed: the legs go only as far toward the plan (STRENGTHS) as keeps within it. `anchors`:
-    per side, the output time of its swing peak on the body's warp (see leg_warp). None when
+    per side, the output time of its swing peak on the body's warp (see leg_warp); `strengths`: those tried,
+    in order (the last is taken if none keeps the guards). None when
     a foot has no span in the input or the plan."""
     from .ops import sample_track
 
@@ -326,7 +328,7 @@ def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.n
     n_input = float(cycle.frames)
     rotations = np.array(body_rotations, copy=True)
     warps, reached, flags = {}, {}, {}
-    for strength in STRENGTHS:
+    for strength in strengths:
         for side in SIDES:
             warps[side], reached[side] = leg_warp(body_warp, n_input, input_spans[side], planned[side], strength,
                                                   (anchors or {}).get(side))

@@ -20,7 +20,7 @@ from scipy.optimize import isotonic_regression
 
 from . import analysis
 from .analysis import Analysis
-from .contact import LEG_BOUND, SHIFT_BOUND, leg_joints, output_time
+from .contact import LEG_BOUND, SHIFT_BOUND, STRENGTHS, leg_joints, output_time
 from .cycle import Cycle, KeyTime, mirrored_label, move_root, parent_transform, repeat, repeated_pose
 from .footlock import lock_feet
 from .keytimes import detect_keytimes
@@ -667,10 +667,11 @@ def _legs_pop_guard(cycle: Cycle, rig: Rig, sources: Sequence[Analysis]) -> tupl
 
 
 def retime_legs_to_sources(result: TimingResult, target: Analysis, analysed: Sequence[Analysis],
-                           weights: np.ndarray) -> tuple[TimingResult, dict | None]:
+                           weights: np.ndarray, strengths: Sequence[float] = STRENGTHS
+                           ) -> tuple[TimingResult, dict | None]:
     """Each leg on its own warp so each foot's contact span takes the sources' share and place (contact.py), and
     each foot's FootPlan for the foot lock (the result unchanged and None when a foot has no clear contact span
-    in the input or a source)."""
+    in the input or a source). `strengths`: how far toward the sources' timing the legs may go, tried in turn."""
     from .contact import cycle_spans, key_map, looped_feet, planned_spans, retime_legs
     from .keytimes import KeyTimeParams, planted_flags
     from .succession import with_rotations
@@ -695,7 +696,7 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, analysed: Seq
     anchors = {side: body_times.get(f"MS_{'R' if side == 'left' else 'L'}") for side in SIDES}
     track, _ = _extended_track(cycle)
     legs = retime_legs(cycle, rig, body, result.motion.rotations, track, result.warp, input_spans, planned, flags,
-                       _legs_pop_guard(cycle, rig, analysed), anchors)
+                       _legs_pop_guard(cycle, rig, analysed), anchors, strengths)
     if legs is None:
         return result, None
     joints = sorted({j for side in SIDES for j in leg_joints(cycle, rig, side)})
@@ -722,6 +723,35 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, analysed: Seq
                             f"at most {LEG_BOUND:g}x against the body's warp)")
     return replace(result, motion=motion, cycle=out_cycle, keytimes=out_keys, target_times=times,
                    leg_warps=legs.warps, contact=contact, warnings=result.warnings + tuple(warnings)), legs.plans
+
+
+SKATE_GUARD = 1.1   # legs on warps of their own keep the locked output's foot skate within this x the input cycle's
+SKATE_FLOOR = 0.02  # ... or within this many leg lengths per second (a clean input slides not at all; 1.8 cm/s at 1 m)
+
+
+def _legs_locked(result: TimingResult, target: Analysis, analysed: Sequence[tuple[Analysis, float]]
+                 ) -> tuple[TimingResult, TimingResult, dict, dict | None]:
+    """retime_legs_to_sources, then the foot lock; where the locked cycle's foot skate passes SKATE_GUARD x the
+    input cycle's (and SKATE_FLOOR), the legs go less far toward the sources (the next STRENGTHS). The locked and unlocked
+    results, the lock's report and the feet's plans (None: one warp)."""
+    from .metrics import foot_skate
+
+    sources = [a for a, _ in analysed]
+    weights = np.array([w for _, w in analysed], dtype=float)
+    rig, body = target.rig, target.body
+    allowed = max(SKATE_GUARD * foot_skate(repeat(target.cycle, 3), rig, body), SKATE_FLOOR)
+    strengths = STRENGTHS
+    while True:
+        legged, plans = retime_legs_to_sources(result, target, sources, weights, strengths)
+        locked, foot_lock = lock_feet(legged.cycle, rig, body, plans)
+        done = replace(legged, motion=locked, cycle=replace(legged.cycle, motion=locked))
+        strength = legged.contact["strength"] if plans is not None else 0.0
+        if plans is None or strength == 0.0 or foot_skate(repeat(done.cycle, 3), rig, body) <= allowed:
+            return done, legged, foot_lock, plans
+        strengths = tuple(s for s in STRENGTHS if s < strength)
+        note = (f"legs: at {strength:.0%} of the way to the source's contact timing the feet skated past "
+                f"{SKATE_GUARD:g}x the input's")
+        result = replace(result, warnings=result.warnings + (note,))
 
 
 def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, method: str = "rhythm",
@@ -764,15 +794,15 @@ def transfer(input_motion: Motion, sources: list[tuple[Motion, float]], *, metho
                     [(a.cycle, a.rig, a.body, w) for a, w in analysed], method=method, stretch=stretch, fps=fps,
                     warp=warp)
     plans = None
-    # The legs carry the sources' contact shares: not under phase edits (the caller's own timing) nor unlocked.
-    if legs and lock and analysed and method in LEG_METHODS and result.warp_kind != "linear" and not stretch:
-        result, plans = retime_legs_to_sources(result, target, [a for a, _ in analysed],
-                                                 np.array([w for _, w in analysed], dtype=float))
     foot_lock = None
     unlocked = result
-    if lock:
+    # The legs carry the sources' contact shares: not under phase edits (the caller's own timing) nor unlocked.
+    if legs and lock and analysed and method in LEG_METHODS and result.warp_kind != "linear" and not stretch:
+        tell(0.6, "re-timing the legs and locking planted feet")
+        result, unlocked, foot_lock, plans = _legs_locked(result, target, analysed)
+    elif lock:
         tell(0.6, "locking planted feet")
-        locked, foot_lock = lock_feet(result.cycle, target.rig, target.body, plans)
+        locked, foot_lock = lock_feet(result.cycle, target.rig, target.body)
         result = replace(result, motion=locked, cycle=replace(result.cycle, motion=locked))
     tell(0.7, "upper-body timing transfer")
     upper = upper_body(result, target, [(a, w) for a, w in analysed], method=succession, shift=shift, scale=scale)

@@ -226,6 +226,17 @@ def test_legs_go_only_as_far_as_the_foot_shift_bound_allows(monkeypatch):
     np.testing.assert_allclose(held["leg_warps"]["left"], held["time_warp"], atol=1e-3)
 
 
+def test_legs_that_make_the_feet_skate_go_less_far(monkeypatch):
+    import locomotion.timing as timing
+    basic = synth_walk("basic", cycles=4, fps=30, noise=0.0).motion
+    energetic = synth_walk("energetic", cycles=4, fps=30, noise=0.0).motion
+    monkeypatch.setattr(timing, "SKATE_GUARD", 0.0)       # any skate at all is too much ...
+    monkeypatch.setattr(timing, "SKATE_FLOOR", 0.0)
+    _, report = transfer(basic, [(energetic, 1.0)], cycles=1)
+    assert report["contact"]["strength"] == 0.0             # ... so the legs end on the body's warp
+    assert any("skated past" in w for w in report["timing_warnings"]), report["timing_warnings"]
+
+
 def test_methods_ratio_and_paper_and_phase_edits_keep_one_warp():
     basic = synth_walk("basic", cycles=4, fps=30).motion
     tired = synth_walk("tired", cycles=4, fps=30).motion
