@@ -714,8 +714,9 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, analysed: Seq
                "frames": n_out, "strength": legs.strength}
     warnings = []
     if legs.strength < 1.0:
-        warnings.append(f"legs: each leg went {legs.strength:.0%} of the way to the source's contact timing (further "
-                        f"would pop, or pull a foot more than {SHIFT_BOUND:g} leg lengths from its leg's own pose)")
+        warnings.append(f"legs: each leg went {legs.strength:.0%} of the way to the source's contact timing (the "
+                        f"guards: a pop, a foot more than {SHIFT_BOUND:g} leg lengths from its leg's own pose, or "
+                        "foot skate)")
     for side in SIDES:
         if legs.strength == 1.0 and abs(legs.reached[side].length - planned[side].length) > 1.0:
             warnings.append(f"legs: the {side} foot is down {legs.reached[side].length:.0f} of {n_out} frames where "
