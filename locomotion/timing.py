@@ -733,8 +733,8 @@ SKATE_FLOOR = 0.02  # ... or within this many leg lengths per second (a clean in
 def _legs_locked(result: TimingResult, target: Analysis, analysed: Sequence[tuple[Analysis, float]]
                  ) -> tuple[TimingResult, TimingResult, dict, dict | None]:
     """retime_legs_to_sources, then the foot lock; where the locked cycle's foot skate passes SKATE_GUARD x the
-    input cycle's (and SKATE_FLOOR), the legs go less far toward the sources (the next STRENGTHS). The locked and unlocked
-    results, the lock's report and the feet's plans (None: one warp)."""
+    input cycle's (and SKATE_FLOOR), the legs go less far toward the sources (the next STRENGTHS). The locked
+    and unlocked results, the lock's report and the feet's plans (None: one warp)."""
     from .metrics import foot_skate
 
     sources = [a for a, _ in analysed]
