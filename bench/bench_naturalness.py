@@ -87,7 +87,8 @@ def judge(pair, out_m, in_m, src_m, axes) -> dict:
             "hinge": hinge_out[0] <= hinge_allowed,
             "pop_ratio": out_m.pop / max(in_m.pop, src_m.pop), "arm_leg": a_out,
             "arms_checked": arms_checked, "head_excess": out_m.head_range - max(in_m.head_range, src_m.head_range),
-            "hinge_frames": hinge_out[0], "hinge_worst_deg": hinge_out[1]}
+            "hinge_frames": hinge_out[0], "hinge_worst_deg": hinge_out[1],
+            "reach_ratio": out_m.reach / max(in_m.reach, src_m.reach), "step_ratio": out_m.step / max(in_m.step, src_m.step)}
 
 
 def run(methods: list[str], limit: int | None, json_path: str | None) -> None:
@@ -171,6 +172,10 @@ def summarise(method, group, results, failures, elapsed, skate, key_errors) -> N
           f"median {np.median(arm) if arm.size else float('nan'):.2f}; head excess max "
           f"{max(r['head_excess'] for r in results):.1f} deg; hinge frames max {max(r['hinge_frames'] for r in results)}"
           f" (worst {max(r['hinge_worst_deg'] for r in results):.1f} deg)")
+    reach = np.array([r["reach_ratio"] for r in results])
+    step = np.array([r["step_ratio"] for r in results])
+    print(f"  ankle reach from the pelvis over max(input, source): max {reach.max():.3f}, above 1.1: "
+          f"{int(np.sum(reach > 1.1))}; longest step: max {step.max():.3f}, above 1.1: {int(np.sum(step > 1.1))}")
     if skate:
         skate = np.array(skate)
         errors = np.array(key_errors)

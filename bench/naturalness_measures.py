@@ -75,6 +75,8 @@ class Measured:
     head_range: float
     features: np.ndarray
     hinge_axes: dict
+    reach: float       # farthest an ankle gets from the pelvis on the ground plane, leg lengths
+    step: float        # farthest apart the two ankles get on the ground plane, leg lengths
     positions: np.ndarray
     matrices: np.ndarray
     roles: dict
@@ -153,7 +155,14 @@ def measure(motion, copies: int, reference_axes: dict | None = None) -> Measured
             local = _hinge_local(positions, matrices, r, side, kind)
             total = local.sum(axis=0)
             axes[f"{side}_{kind}"] = total / max(np.linalg.norm(total), 1e-12)
-    return Measured(float(pop), arm_leg, head_range, features, axes, positions, matrices, r)
+    def ground(vector):
+        flat_only = np.array(vector, dtype=float)
+        flat_only[..., up] = 0.0
+        return np.linalg.norm(flat_only, axis=-1)
+
+    reach = max(float(ground(positions[:, r[f"{s}_ankle"]] - pelvis).max()) for s in "lr") / leg
+    step = float(ground(positions[:, r["l_ankle"]] - positions[:, r["r_ankle"]]).max()) / leg
+    return Measured(float(pop), arm_leg, head_range, features, axes, reach, step, positions, matrices, r)
 
 
 def hinge_reversals(m: Measured, axes: dict, slack_deg: float = 1.0) -> tuple[int, float]:
