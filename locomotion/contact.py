@@ -32,6 +32,7 @@ from scipy.spatial.transform import Rotation
 
 from .cycle import Cycle
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
+from .warp import played_moves, pop_ratio
 
 CONTACT_HEIGHT = 0.03    # leg lengths above the joint's planted level
 CONTACT_SPEED = 0.2      # leg lengths per second
@@ -360,14 +361,9 @@ def _held(span: Span, ankle_planted: np.ndarray, frames: int) -> tuple[np.ndarra
 
 def _predicted_pop(moves: dict[str, np.ndarray], warps: dict[str, np.ndarray], body_warp: np.ndarray) -> float:
     """The largest frame change over its median that legs on `warps` and the body on `body_warp` will show."""
-    n = moves["body"].size
-
-    def played(input_moves: np.ndarray, warp: np.ndarray) -> np.ndarray:
-        middle = 0.5 * (warp[:-1] + warp[1:])
-        return np.interp(middle % n, np.arange(n) + 0.5, input_moves, period=n) * np.diff(warp)
-
-    frame = np.maximum.reduce([played(moves["body"], body_warp)] + [played(moves[s], warps[s]) for s in SIDES])
-    return float(frame.max() / max(float(np.median(frame)), 1e-12))
+    frame = np.maximum.reduce([played_moves(moves["body"], body_warp)]
+                              + [played_moves(moves[s], warps[s]) for s in SIDES])
+    return pop_ratio(frame)
 
 
 def output_time(warp: np.ndarray, n_input: float, input_frame: float) -> float:

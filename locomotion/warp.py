@@ -179,10 +179,14 @@ def pop_ratio(moves: np.ndarray) -> float:
     return float(moves.max() / max(float(np.median(moves)), 1e-12))
 
 
-def predicted_pop(input_moves: np.ndarray, warp: np.ndarray) -> float:
-    """`pop_ratio` the output of a warp (N_out + 1,) over a cyclic input with per-frame moves (N,) will show:
-    each output step moves as the input does where it samples, times the playback speed."""
+def played_moves(input_moves: np.ndarray, warp: np.ndarray) -> np.ndarray:
+    """(N_out,) per-frame moves the output of a warp (N_out + 1,) over a cyclic input with per-frame moves (N,)
+    will show: each output step moves as the input does where it samples, times the playback speed."""
     n = input_moves.size
     middle = 0.5 * (warp[:-1] + warp[1:])
-    moves = np.interp(middle % n, np.arange(n) + 0.5, input_moves, period=n) * np.diff(warp)
-    return pop_ratio(moves)
+    return np.interp(middle % n, np.arange(n) + 0.5, input_moves, period=n) * np.diff(warp)
+
+
+def predicted_pop(input_moves: np.ndarray, warp: np.ndarray) -> float:
+    """`pop_ratio` the output of a warp (N_out + 1,) will show (see played_moves)."""
+    return pop_ratio(played_moves(input_moves, warp))
