@@ -31,6 +31,7 @@ from scipy.ndimage import median_filter
 from scipy.spatial.transform import Rotation
 
 from .cycle import Cycle
+from .kinematics import joints_below
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
 from .warp import played_moves, pop_ratio
 
@@ -300,13 +301,7 @@ def foot_plan(cycle: Cycle, rig: Rig, body: BodyMeasures, side: str, leg: np.nda
 
 def leg_joints(cycle: Cycle, rig: Rig, side: str) -> list[int]:
     """The hip of one side and every joint below it."""
-    parents = cycle.motion.skeleton.parents
-    hip = rig[f"{side}_hip"]
-    joints = [hip]
-    for j in range(len(parents)):
-        if parents[j] in joints:
-            joints.append(j)
-    return joints
+    return joints_below(cycle.motion.skeleton, rig[f"{side}_hip"]).tolist()
 
 
 def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.ndarray, track: np.ndarray,

@@ -70,6 +70,16 @@ def chain_joints(skeleton: Skeleton, joints) -> list[int]:
     return sorted(needed)
 
 
+def joints_below(skeleton: Skeleton, joint: int) -> np.ndarray:
+    """Indices of `joint` and every joint below it, ascending (the skeleton lists parents first)."""
+    parents = np.asarray(skeleton.parents)
+    inside = np.zeros(parents.size, dtype=bool)
+    inside[joint] = True
+    for k in range(joint + 1, parents.size):
+        inside[k] = parents[k] >= 0 and inside[parents[k]]
+    return np.flatnonzero(inside)
+
+
 def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
                        joints=None) -> Pose:
     """Global positions and rotations from local quaternions (F, J, 4) and translations (F, J, 3).

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .keytimes import KeyTimes, Stance, median_rows
-from .kinematics import Pose
+from .kinematics import Pose, joints_below
 from .rig import SIDES, BodyMeasures, Rig
 from .skeleton import Skeleton
 
@@ -81,20 +81,11 @@ def body_relative(positions: np.ndarray, forward: np.ndarray, skeleton: Skeleton
     whatever the walker's place and heading (joints above the pelvis, such as a static world root, are
     left out)."""
     pelvis = rig["pelvis"]
-    joints = _descendants(np.asarray(skeleton.parents), pelvis) if joints is None else np.asarray(joints)
+    joints = joints_below(skeleton, pelvis) if joints is None else np.asarray(joints)
     side = np.cross(body.up, forward)
     axes = np.stack([forward, np.broadcast_to(body.up, forward.shape), side], axis=1)   # (F, 3, 3)
     relative = (positions[:, joints] - positions[:, pelvis:pelvis + 1]) / body.leg_length
     return np.einsum("fjk,fak->fja", relative, axes)
-
-
-def _descendants(parents: np.ndarray, joint: int) -> np.ndarray:
-    """Indices of `joint` and every joint below it (depth-first order: a parent precedes its children)."""
-    inside = np.zeros(parents.size, dtype=bool)
-    inside[joint] = True
-    for k in range(joint + 1, parents.size):
-        inside[k] = parents[k] >= 0 and inside[parents[k]]
-    return np.flatnonzero(inside)
 
 
 def stance_features(keytimes: KeyTimes, skeleton: Skeleton, pose: Pose, rig: Rig,

@@ -24,7 +24,7 @@ from .contact import LEG_BOUND, SHIFT_BOUND, STRENGTHS, leg_joints, output_time
 from .cycle import Cycle, KeyTime, mirrored_label, move_root, parent_transform, repeat, repeated_pose
 from .footlock import lock_feet
 from .keytimes import detect_keytimes
-from .kinematics import Pose, chain_joints
+from .kinematics import Pose, joints_below
 from .ops import sample_track
 from .quat import continuous
 from .rig import SIDES, BodyMeasures, Rig, RigError
@@ -561,7 +561,7 @@ def _cycle_moves(cycle: Cycle, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
     motion = cycle.motion
     positions = cycle.pose.positions
     pelvis = rig["pelvis"]
-    below = [j for j in range(motion.skeleton.joint_count) if pelvis in chain_joints(motion.skeleton, [j])]
+    below = joints_below(motion.skeleton, pelvis)
     relative = positions[:, below] - positions[:, pelvis:pelvis + 1]
     track = np.vstack([positions[:, pelvis], cycle.transform.apply(positions[:1, pelvis])])
     return activity(relative), np.linalg.norm(np.diff(track, axis=0), axis=1)
@@ -655,8 +655,7 @@ def _legs_pop_guard(cycle: Cycle, rig: Rig, sources: Sequence[Analysis]) -> tupl
     of the body relative to the pelvis, and POP_GUARD x the largest frame-change ratio of input and sources."""
     positions = cycle.pose.positions
     pelvis = rig["pelvis"]
-    skeleton = cycle.motion.skeleton
-    below = [j for j in range(skeleton.joint_count) if j != pelvis and pelvis in chain_joints(skeleton, [j])]
+    below = [j for j in joints_below(cycle.motion.skeleton, pelvis) if j != pelvis]
     legs = {side: leg_joints(cycle, rig, side) for side in SIDES}
     rest = [j for j in below if not any(j in joints for joints in legs.values())]
     moves = {name: activity(positions[:, joints] - positions[:, pelvis:pelvis + 1])
