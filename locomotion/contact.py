@@ -30,7 +30,7 @@ from scipy.interpolate import PchipInterpolator
 from scipy.ndimage import median_filter
 from scipy.spatial.transform import Rotation
 
-from .cycle import Cycle
+from .cycle import Cycle, looped_track
 from .kinematics import joints_below
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
 from .warp import played_moves, pop_ratio
@@ -59,11 +59,7 @@ class Span:
 def looped_feet(cycle: Cycle, rig: Rig, side: str, copies: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Ankle and toe positions (copies x N, 3) of a loop cycle laid `copies` times end to end."""
     ankle, toe = foot_positions(cycle.motion, cycle.pose, rig, side)
-    ankles, toes = [ankle], [toe]
-    for _ in range(copies - 1):
-        ankles.append(cycle.transform.apply(ankles[-1]))
-        toes.append(cycle.transform.apply(toes[-1]))
-    return np.concatenate(ankles), np.concatenate(toes)
+    return looped_track(ankle, cycle.transform, copies), looped_track(toe, cycle.transform, copies)
 
 
 def contact_mask(ankle: np.ndarray, toe: np.ndarray, body: BodyMeasures, fps: float) -> np.ndarray:

@@ -752,6 +752,15 @@ def _with_joint_pose(motion: Motion, channels: np.ndarray, joint: int, rotations
     return Motion(skeleton, motion.frame_time, channels, name=motion.name)
 
 
+def looped_track(track: np.ndarray, transform: GroundTransform, count: int) -> np.ndarray:
+    """(count x N, 3) a loop cycle's positions (N, 3) laid `count` times end to end: each copy is the last
+    moved by the cycle's ground transform."""
+    copies = [np.asarray(track, dtype=float)]
+    for _ in range(count - 1):
+        copies.append(transform.apply(copies[-1]))
+    return np.concatenate(copies)
+
+
 def repeated_pose(cycle: Cycle, pose: Pose, count: int) -> Pose:
     """The global pose of `repeat(cycle, count)` from the cycle's own pose (F, J, ...): each copy is the
     last moved by the cycle's ground transform (the root-motion joint and everything below it)."""

@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .cycle import Cycle, parent_transform
+from .cycle import Cycle, looped_track, parent_transform
 from .ik import Leg, pelvis_drop, solve_legs, toe_pivot
 from .keytimes import KeyTimeParams, planted_flags
 from .rig import SIDES, BodyMeasures, Rig, foot_positions
@@ -113,9 +113,7 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures,
     pose = cycle.pose
     params = KeyTimeParams()
     ramp = max(2, int(round(0.12 * motion.fps)))
-    once = cycle.transform
-    twice = once.then(once)
-    back = once.rotation.inv()
+    back = cycle.transform.rotation.inv()
     rotations = np.array(motion.rotations)
     translations = np.array(motion.translations)
     largest = 0.0
@@ -128,8 +126,7 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures,
         # puts it. Three copies laid end to end, from the ground transform alone (no second forward kinematics).
         moved = foot_positions(motion, pose, rig, side)
         ankle, toe = moved if plan is None else (plan.ankle, plan.toe)
-        ankle3 = np.concatenate([ankle, once.apply(ankle), twice.apply(ankle)])
-        toe3 = np.concatenate([toe, once.apply(toe), twice.apply(toe)])
+        ankle3, toe3 = looped_track(ankle, cycle.transform, 3), looped_track(toe, cycle.transform, 3)
         ankle_planted, toe_planted = planted_flags((ankle3, toe3), body, motion.fps, params)
         if plan is not None:
             # The planned span, and the frames next to it where the foot is already down; the ankle is held
