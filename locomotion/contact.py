@@ -215,7 +215,7 @@ class FootPlan:
 class LegTiming:
     """The legs re-timed: local rotations (N_out, J, 4) with each leg's joints on its own warp, the warps
     (side -> (N_out + 1,)), the planned and reached spans, each foot's FootPlan for the foot lock, and how far
-    toward the plan the pop guard let the legs go (STRENGTHS)."""
+    toward the plan the guards let the legs go (STRENGTHS)."""
 
     rotations: np.ndarray
     warps: dict
@@ -268,15 +268,22 @@ def _pelvis_offset(cycle: Cycle, rig: Rig, body: BodyMeasures, leg: np.ndarray, 
     return body.horizontal(looped_at(pelvis, cycle, body_warp[:-1]) - looped_at(pelvis, cycle, leg[:-1]))
 
 
+def _contact_offset(cycle: Cycle, rig: Rig, body: BodyMeasures, leg: np.ndarray, reached: Span,
+                    body_warp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pelvis offset (N_out, 3) between the body's time and the leg's, and its mean (3,) over the contact
+    (over the whole cycle for an empty one): the shift the foot's track carries (see foot_plan)."""
+    offset = _pelvis_offset(cycle, rig, body, leg, body_warp)
+    inside = span_mask(reached, offset.shape[0])
+    return offset, (offset[inside].mean(axis=0) if inside.any() else offset.mean(axis=0))
+
+
 def foot_shift(cycle: Cycle, rig: Rig, body: BodyMeasures, leg: np.ndarray, reached: Span,
                body_warp: np.ndarray) -> float:
     """How far (leg lengths) the foot lock moves a foot from where its leg's pose on its own warp puts it
     under the body: the largest departure of the pelvis offset (body's time against leg's) from its mean
     over the contact, the offset the foot's track carries (see foot_plan). Past SHIFT_BOUND the leg would
     stretch or fold visibly (a lunge): the legs then go less far toward the plan."""
-    offset = _pelvis_offset(cycle, rig, body, leg, body_warp)
-    inside = span_mask(reached, offset.shape[0])
-    mean = offset[inside].mean(axis=0) if inside.any() else offset.mean(axis=0)
+    offset, mean = _contact_offset(cycle, rig, body, leg, reached, body_warp)
     return float(np.linalg.norm(offset - mean, axis=1).max() / body.leg_length)
 
 
@@ -287,9 +294,7 @@ def foot_plan(cycle: Cycle, rig: Rig, body: BodyMeasures, side: str, leg: np.nda
     times = leg[:-1]
     frames = body_warp.size - 1
     held_ankle, held_toe = _held(reached, planted_on_warp(ankle_planted, leg), frames)
-    offset = _pelvis_offset(cycle, rig, body, leg, body_warp)
-    inside = span_mask(reached, frames)
-    shift = offset[inside].mean(axis=0) if inside.any() else offset.mean(axis=0)
+    _, shift = _contact_offset(cycle, rig, body, leg, reached, body_warp)
     rotations = looped_rotations_at(cycle.pose.rotations[:, rig[f"{side}_ankle"]], cycle, times)
     return FootPlan(held_ankle, held_toe, looped_at(ankle, cycle, times) + shift, looped_at(toe, cycle, times) + shift,
                     rotations)
@@ -330,7 +335,7 @@ def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.n
     for side in SIDES:
         warp = warps[side]
         joints = leg_joints(cycle, rig, side)
-        sampled, _ = sample_track(track[:, joints], np.zeros(track.shape[:2] + (3,))[:, joints],
+        sampled, _ = sample_track(track[:, joints], np.zeros((track.shape[0], len(joints), 3)),
                                   np.mod(warp[:-1], n_input))
         rotations[:, joints] = sampled
         flags[side] = foot_plan(cycle, rig, body, side, warp, body_warp, reached[side], ankle_planted[side])
@@ -343,11 +348,20 @@ def _held(span: Span, ankle_planted: np.ndarray, frames: int) -> tuple[np.ndarra
     left free before its heel is planted would slide), the toe over the whole span. A frame next to the span
     moves, so a central difference there reads the foot as moving: one frame either side is held too."""
     inside = span_mask(Span(span.start - 1.0, span.length + 2.0), frames)
-    order = (np.arange(frames) - np.floor(span.start - 1.0)) % frames   # frames counted from the span's start
-    planted = np.flatnonzero(ankle_planted & inside)
-    if planted.size == 0:
-        return np.zeros(frames, dtype=bool), inside
-    return inside & (order <= order[planted].max()), inside
+    first = int(np.floor(span.start - 1.0)) % frames   # rolled to start there, the span does not wrap
+    held = held_through(np.roll(inside, -first), np.roll(ankle_planted & inside, -first))
+    return np.roll(held, first), inside
+
+
+def held_through(contact: np.ndarray, ankle_planted: np.ndarray) -> np.ndarray:
+    """(F,) in each run of `contact`, True from its first frame through its last frame in `ankle_planted`."""
+    padded = np.concatenate([[False], contact, [False]]).astype(np.int8)
+    out = np.zeros_like(contact)
+    for start, stop in np.flatnonzero(np.diff(padded)).reshape(-1, 2):
+        planted = np.flatnonzero(ankle_planted[start:stop])
+        if planted.size:
+            out[start:start + planted[-1] + 1] = True
+    return out
 
 
 def _predicted_pop(moves: dict[str, np.ndarray], warps: dict[str, np.ndarray], body_warp: np.ndarray) -> float:

@@ -12,6 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .contact import held_through
 from .cycle import Cycle, looped_track, parent_transform
 from .ik import Leg, pelvis_drop, solve_legs, toe_pivot
 from .keytimes import KeyTimeParams, planted_flags
@@ -80,17 +81,6 @@ def _grown_into(span: np.ndarray, flags: np.ndarray) -> np.ndarray:
 PELVIS_DROP = 0.08   # leg lengths: the most the foot lock lowers the pelvis for a leg on its own warp
 
 
-def _held_through(contact: np.ndarray, ankle_planted: np.ndarray) -> np.ndarray:
-    """(F,) in each run of `contact`, True from its first frame through its last frame in `ankle_planted`."""
-    padded = np.concatenate([[False], contact, [False]]).astype(np.int8)
-    out = np.zeros_like(contact)
-    for start, stop in np.flatnonzero(np.diff(padded)).reshape(-1, 2):
-        planted = np.flatnonzero(ankle_planted[start:stop])
-        if planted.size:
-            out[start:start + planted[-1] + 1] = True
-    return out
-
-
 def _lowered(motion: Motion, translations: np.ndarray, root: int, world_shift: np.ndarray) -> np.ndarray:
     """Local translations (F, J, 3) with the root-motion joint moved by world-space shifts (F, 3) (its parent is
     static: frame 0's transform)."""
@@ -133,7 +123,7 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures,
             # from each contact's start through the last frame it is planted on (the plan's or the detector's),
             # so a planted ankle never moves.
             near = _grown_into(np.tile(plan.toe_planted, 3), ankle_planted | toe_planted)
-            ankle_planted = _held_through(near, np.tile(plan.ankle_planted, 3) | (ankle_planted & near))
+            ankle_planted = held_through(near, np.tile(plan.ankle_planted, 3) | (ankle_planted & near))
             toe_planted = near
         shifts = _contact_corrections(body.horizontal(ankle3), body.horizontal(toe3), ankle_planted,
                                       toe_planted, ramp if plan is None else 2 * ramp)[n:2 * n]
