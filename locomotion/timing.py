@@ -665,15 +665,23 @@ def _legs_pop_guard(cycle: Cycle, rig: Rig, sources: Sequence[Analysis]) -> tupl
     return moves, allowed
 
 
-def retime_legs_to_sources(result: TimingResult, target: Analysis, analysed: Sequence[Analysis],
-                           weights: np.ndarray, strengths: Sequence[float] = STRENGTHS
-                           ) -> tuple[TimingResult, dict | None]:
-    """Each leg on its own warp so each foot's contact span takes the sources' share and place (contact.py), and
-    each foot's FootPlan for the foot lock (the result unchanged and None when a foot has no clear contact span
-    in the input or a source). `strengths`: how far toward the sources' timing the legs may go, tried in turn."""
-    from .contact import cycle_spans, key_map, looped_feet, planned_spans, retime_legs
+class _LegSetup(NamedTuple):
+    """What contact.retime_legs reads that does not depend on how far the legs go: each foot's span in the input
+    and on the output as planned, the input's planted-ankle flags, each leg's swing-peak anchor, the input's
+    rotation track (N + 1, J, 4) and the pop guard."""
+
+    input_spans: dict
+    planned: dict
+    ankle_planted: dict
+    anchors: dict
+    track: np.ndarray
+    pop_guard: tuple
+
+
+def _leg_setup(result: TimingResult, target: Analysis, analysed: Sequence[Analysis], weights: np.ndarray) -> _LegSetup:
+    """The sources' contact spans planned on the output cycle (contact.planned_spans) and the rest of _LegSetup."""
+    from .contact import cycle_spans, key_map, looped_feet, planned_spans
     from .keytimes import KeyTimeParams, planted_flags
-    from .succession import with_rotations
 
     cycle, rig, body = target.cycle, target.rig, target.body
     n_in, n_out = cycle.frames, result.motion.frame_count
@@ -693,16 +701,29 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, analysed: Seq
     body_times = dict(zip(result.labels, result.target_times))
     # MS is the other foot's swing peak: each leg's swing peak stays where the body's warp puts it.
     anchors = {side: body_times.get(f"MS_{'R' if side == 'left' else 'L'}") for side in SIDES}
-    track, _ = _extended_track(cycle)
-    legs = retime_legs(cycle, rig, body, result.motion.rotations, track, result.warp, input_spans, planned, flags,
-                       _legs_pop_guard(cycle, rig, analysed), anchors, strengths)
+    return _LegSetup(input_spans, planned, flags, anchors, _extended_track(cycle)[0],
+                     _legs_pop_guard(cycle, rig, analysed))
+
+
+def retime_legs_to_sources(result: TimingResult, target: Analysis, setup: _LegSetup,
+                           strengths: Sequence[float] = STRENGTHS) -> tuple[TimingResult, dict | None]:
+    """Each leg on its own warp so each foot's contact span takes the sources' share and place (contact.py), and
+    each foot's FootPlan for the foot lock (the result unchanged and None when a foot has no clear contact span
+    in the input or a source). `strengths`: how far toward the sources' timing the legs may go, tried in turn."""
+    from .contact import retime_legs
+    from .succession import with_rotations
+
+    cycle, rig, body = target.cycle, target.rig, target.body
+    n_in, n_out = cycle.frames, result.motion.frame_count
+    input_spans, planned = setup.input_spans, setup.planned
+    legs = retime_legs(cycle, rig, body, result.motion.rotations, setup.track, result.warp, input_spans, planned,
+                       setup.ankle_planted, setup.pop_guard, setup.anchors, strengths)
     if legs is None:
         return result, None
     joints = sorted({j for side in SIDES for j in leg_joints(cycle, rig, side)})
     motion = with_rotations(result.motion, joints, legs.rotations)
-    input_keys = {k.label: k.frame for k in cycle.keytimes}
-    times = np.array([output_time(legs.warps[_side_of(x)], n_in, input_keys[x]) for x in result.labels])
     keys = {k.label: k for k in cycle.keytimes}
+    times = np.array([output_time(legs.warps[_side_of(x)], n_in, keys[x].frame) for x in result.labels])
     out_keys = [KeyTime(keys[x].kind, keys[x].foot, int(round(t)) % n_out) for x, t in zip(result.labels, times)]
     out_cycle = replace(result.cycle, motion=motion, keytimes=out_keys)
 
@@ -736,13 +757,12 @@ def _legs_locked(result: TimingResult, target: Analysis, analysed: Sequence[tupl
     and unlocked results, the lock's report and the feet's plans (None: one warp)."""
     from .metrics import foot_skate
 
-    sources = [a for a, _ in analysed]
-    weights = np.array([w for _, w in analysed], dtype=float)
+    setup = _leg_setup(result, target, [a for a, _ in analysed], np.array([w for _, w in analysed], dtype=float))
     rig, body = target.rig, target.body
     allowed = max(SKATE_GUARD * foot_skate(repeat(target.cycle, 3), rig, body), SKATE_FLOOR)
     strengths = STRENGTHS
     while True:
-        legged, plans = retime_legs_to_sources(result, target, sources, weights, strengths)
+        legged, plans = retime_legs_to_sources(result, target, setup, strengths)
         locked, foot_lock = lock_feet(legged.cycle, rig, body, plans)
         done = replace(legged, motion=locked, cycle=replace(legged.cycle, motion=locked))
         strength = legged.contact["strength"] if plans is not None else 0.0
