@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..skeleton import Motion
-from .style import ROLE_COLOURS, PlotError, new_figure, role_label, seconds_axis
+from .style import FOOT_COLOURS, ROLE_COLOURS, PlotError, new_figure, role_label, seconds_axis
 
 PHASE_PALETTE = ("#8dd3c7", "#bebada", "#fb8072", "#80b1d3", "#fdb462", "#b3de69", "#fccde5", "#d9d9d9")
 
@@ -131,7 +131,7 @@ def warp_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], s
     (curve,) = axes.plot(warp / input_fps, out_frames / output_fps, color=ROLE_COLOURS["output"], linewidth=2,
                          label=f"time warp of {names.get('output') or 'the output'}")
     curve.set_gid("warp-curve")
-    for side, colour in (("left", "#1f77b4"), ("right", "#ff7f0e")):
+    for side in ("left", "right"):
         leg = (report.get("leg_warps") or {}).get(side)
         if leg:
             # Played modulo the cycle: a break where it wraps.
@@ -139,7 +139,7 @@ def warp_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], s
             times = np.arange(played.size, dtype=float)
             wraps = np.flatnonzero(np.diff(played) < 0) + 1
             x, y = np.insert(played, wraps, np.nan), np.insert(times, wraps, np.nan)
-            (line,) = axes.plot(x / input_fps, y / output_fps, color=colour, linewidth=1.2, linestyle="--",
+            (line,) = axes.plot(x / input_fps, y / output_fps, color=FOOT_COLOURS[side], linewidth=1.2, linestyle="--",
                                 label=f"{side} leg's own warp (its contact at the source's share)")
             line.set_gid(f"leg-warp-{side}")
     for label, x, y in zip(labels, knots_in, knots_out):
