@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from locomotion import read_bvh, write_bvh  # noqa: E402
-from locomotion.kinematics import forward_kinematics, global_pose  # noqa: E402
+from locomotion.core.kinematics import forward_kinematics, global_pose  # noqa: E402
 
 DEFAULT_CLIP = ROOT.parent / "shared" / "data" / "bandai" / "walk_not-confident_001.bvh"
 

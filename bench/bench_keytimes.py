@@ -23,12 +23,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from locomotion.bvh import read_bvh  # noqa: E402
-from locomotion.keytimes import detect_keytimes  # noqa: E402
-from locomotion.ops import resample, sample  # noqa: E402
+from locomotion.io.bvh import read_bvh  # noqa: E402
+from locomotion.gait.keytimes import detect_keytimes  # noqa: E402
+from locomotion.core.ops import resample, sample  # noqa: E402
 from locomotion.pipeline import analyse  # noqa: E402
-from locomotion.skeleton import Motion, Skeleton  # noqa: E402
-from locomotion.synth import PROFILES, synth_walk  # noqa: E402
+from locomotion.core.skeleton import Motion, Skeleton  # noqa: E402
+from locomotion.samples.synth import PROFILES, synth_walk  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "bandai"
 # Extra joints that carry no motion, as capture skeletons with fingers have: (name, parent name).

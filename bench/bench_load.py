@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "e2e"))
 
-from locomotion.bvh import read_bvh  # noqa: E402
+from locomotion.io.bvh import read_bvh  # noqa: E402
 from service_support import Server  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "bandai"

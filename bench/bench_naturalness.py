@@ -41,15 +41,16 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from naturalness_measures import FEATURES, hinge_reversals, measure  # noqa: E402
 
-from locomotion.bvh import read_bvh  # noqa: E402
-from locomotion.cycle import repeat  # noqa: E402
-from locomotion.metrics import foot_skate  # noqa: E402
-from locomotion.synth import synth_walk  # noqa: E402
-from locomotion.timing import TransferError, analyse, transfer  # noqa: E402
+from locomotion.io.bvh import read_bvh  # noqa: E402
+from locomotion.gait.cycle import repeat  # noqa: E402
+from locomotion.quality.skate import foot_skate  # noqa: E402
+from locomotion.samples.synth import synth_walk  # noqa: E402
+from locomotion.errors import TransferError
+from locomotion.transfer.transfer import analyse, transfer  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 METHODS = {"natural": {"succession": "natural", "warp": "paced", "method": "rhythm"},
-           "natural-one-warp": {"succession": "natural", "warp": "paced", "method": "rhythm", "legs": False},
+           "natural-one-warp": {"succession": "natural", "warp": "paced", "method": "rhythm", "leg_timing": False},
            "natural-shares": {"succession": "natural", "warp": "paced", "method": "shares"},
            "natural-ratio": {"succession": "natural", "warp": "paced", "method": "ratio"},
            "natural-unpaced": {"succession": "natural", "warp": "smooth", "method": "shares"},

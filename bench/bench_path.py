@@ -18,8 +18,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from locomotion.bvh import read_bvh  # noqa: E402
-from locomotion.path import plain_cycles, synthesize  # noqa: E402
+from locomotion.io.bvh import read_bvh  # noqa: E402
+from locomotion.path.synthesize import plain_cycles, synthesize  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 SOURCES = ("walk_normal_001", "walk_happy_001", "walk_tired_001")

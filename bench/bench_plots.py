@@ -22,9 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from locomotion import pipeline, read_bvh  # noqa: E402
-from locomotion.analysis import analyse  # noqa: E402
+from locomotion.gait.analysis import analyse  # noqa: E402
 from locomotion.plots import CLIP_KINDS, render_clip_plot, render_report_plot, report_kinds  # noqa: E402
-from locomotion.synth import PROFILES, synth_walk  # noqa: E402
+from locomotion.samples.synth import PROFILES, synth_walk  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 SIZE = (1200, 700)

@@ -32,8 +32,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "e2e"))
 
-from locomotion.bvh import write_bvh  # noqa: E402
-from locomotion.synth import synth_walk  # noqa: E402
+from locomotion.io.bvh import write_bvh  # noqa: E402
+from locomotion.samples.synth import synth_walk  # noqa: E402
 from service_support import Server, new_session, upload  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "bandai"

@@ -31,12 +31,13 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from locomotion.bvh import read_bvh, write_bvh  # noqa: E402
-from locomotion.cycle import repeat  # noqa: E402
-from locomotion.metrics import foot_skate  # noqa: E402
-from locomotion.ops import resample, sample  # noqa: E402
-from locomotion.synth import synth_walk  # noqa: E402
-from locomotion.timing import TransferError, analyse, transfer  # noqa: E402
+from locomotion.io.bvh import read_bvh, write_bvh  # noqa: E402
+from locomotion.gait.cycle import repeat  # noqa: E402
+from locomotion.quality.skate import foot_skate  # noqa: E402
+from locomotion.core.ops import resample, sample  # noqa: E402
+from locomotion.samples.synth import synth_walk  # noqa: E402
+from locomotion.errors import TransferError
+from locomotion.transfer.transfer import analyse, transfer  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 

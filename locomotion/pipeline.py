@@ -1,27 +1,27 @@
 """The library's front door: whole operations on clips, shared by the CLI and the service.
 
 Every function takes Motions and plain parameters and returns JSON-ready dicts (and a
-Motion where one is made); every user-facing failure is a PipelineError with a message
+Motion where one is made); every user-facing failure is a LocomotionError with a message
 that says what is wrong.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Mapping
+from typing import Any, Callable
 
-from . import analysis
-from .analysis import Analysis
-from .cycle import CycleError, repeat
-from .keytimes import KeyTimeParams
-from .kinematics import Pose, global_pose
-from .rig import BodyMeasures, Rig, RigError, find_rig, measure_body
-from .skeleton import Motion
+from locomotion.core.kinematics import Pose, global_pose
+from locomotion.core.skeleton import Motion
+from locomotion.errors import LocomotionError, TransferError
+from locomotion.gait import analysis
+from locomotion.gait.analysis import Analysis
+from locomotion.gait.contact import KeyTimeParams
+from locomotion.gait.cycle import repeat
+from locomotion.gait.rig import BodyMeasures, Rig, find_rig, measure_body
+from locomotion.transfer.options import TransferOptions
+from locomotion.transfer.transfer import Clip, transfer
 
 Progress = Callable[..., None]
 AXES = "xyz"
-
-
-class PipelineError(ValueError):
-    """A clear, user-facing reason why an operation cannot be done on these clips."""
 
 
 def _no_progress(fraction: float, message: str = "") -> None:
@@ -31,22 +31,17 @@ def _no_progress(fraction: float, message: str = "") -> None:
 def rig_of(motion: Motion, roles: dict | None = None) -> tuple[Rig, BodyMeasures, Pose]:
     """Rig roles (the given ones, else the clip's `meta["roles"]`), body measures and global pose."""
     roles = motion.meta.get("roles") if roles is None else roles
-    try:
-        rig = find_rig(motion.skeleton, roles)
-        pose = global_pose(motion)
-        return rig, measure_body(motion, rig, pose), pose
-    except RigError as error:
-        raise PipelineError(str(error)) from None
+    rig = find_rig(motion.skeleton, roles)
+    pose = global_pose(motion)
+    return rig, measure_body(motion, rig, pose), pose
 
 
 def analyse(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None,
             start_stance: int | None = None, params: KeyTimeParams = KeyTimeParams(),
             mirror_half: bool = False) -> Analysis:
-    """Rig, key times (or the caller's `stances`) and the loop cycle of a clip; PipelineError when impossible."""
-    try:
-        return analysis.analyse(motion, roles, stances, start_stance, params=params, mirror_half=mirror_half)
-    except ValueError as error:  # RigError, or a malformed key-time override
-        raise PipelineError(str(error)) from None
+    """Rig, key times (or the caller's `stances`) and the loop cycle of a clip; RigError, KeyTimeError
+    (a malformed override) when impossible."""
+    return analysis.analyse(motion, roles, stances, start_stance, params=params, mirror_half=mirror_half)
 
 
 def clip_info(motion: Motion, roles: dict | None = None, result: Analysis | None = None) -> dict:
@@ -116,12 +111,12 @@ def run_cycle(motion: Motion, params: dict | None = None, progress: Progress = _
     params = dict(params or {})
     repeats = int(params.get("repeat", 1))
     if repeats < 1:
-        raise PipelineError(f"repeat must be at least 1, got {repeats}")
+        raise LocomotionError(f"repeat must be at least 1, got {repeats}")
     progress(0.1, "analysing")
     result = analyse(motion, params.get("roles"), params.get("stances"), params.get("start_stance"),
                      mirror_half=bool(params.get("mirror_half", False)))
     if result.cycle is None:
-        raise PipelineError(result.cycle_error or "no loop cycle")
+        raise LocomotionError(result.cycle_error or "no loop cycle")
     progress(0.7, "repeating")
     out = repeat(result.cycle, repeats)
     progress(1.0, "done")
@@ -131,38 +126,21 @@ def run_cycle(motion: Motion, params: dict | None = None, progress: Progress = _
     return out, report
 
 
-def run_transfer(input_motion: Motion, timing: list[tuple[Motion, float]], params: dict | None = None,
+def run_transfer(input_motion: Clip, timing: list[tuple[Clip, float]],
+                 params: Mapping[str, Any] | TransferOptions | None = None,
                  progress: Progress = _no_progress) -> tuple[Motion, dict]:
     """Re-time `input_motion` with the weighted timing of the sources (global + upper-body transfer).
 
-    params: method ("rhythm"|"shares"|"ratio"|"arclength"), shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps,
-    mirror_half, succession ("natural"|"paper": the upper-body step), warp ("paced"|"smooth"|"linear"), leg_timing
-    (methods rhythm and shares: each leg's contact on the source's timing, a warp per leg; false: one warp for the
-    whole body). The report's `quality`
-    block judges the output against input and sources.
-    With no timing source, `stretch` alone edits the input's own phase lengths.
+    params: a TransferOptions, or its public fields as a mapping (a job's JSON; unknown keys are an error):
+    method, warp, succession, leg_timing, shift, scale, cycles, stretch ({"MS-ES": 1.5, ...}), fps,
+    mirror_half. The clips are Motions or their Analyses (reused). The report's `quality` block judges the
+    output against input and sources. With no timing source, `stretch` alone edits the input's own phase
+    lengths.
     """
-    from .timing import TransferError, transfer
-    params = dict(params or {})
-    known = {"method", "shift", "scale", "cycles", "stretch", "fps", "succession", "warp", "mirror_half", "leg_timing"}
-    unknown = set(params) - known
-    if unknown:
-        raise PipelineError(f"unknown transfer parameter(s) {sorted(unknown)}; known: {sorted(known)}")
-    if not timing and not params.get("stretch"):
-        raise PipelineError("give at least one timing source, or a stretch to edit the input's own timing")
-    cycles = params.get("cycles")
-    cycles = 1 if cycles is None else int(cycles)
-    if cycles < 1:
-        raise PipelineError(f"cycles must be at least 1, got {cycles}")
-    try:
-        return transfer(input_motion, list(timing), method=params.get("method") or "rhythm",
-                        shift=bool(params.get("shift", True)), scale=bool(params.get("scale", True)),
-                        cycles=cycles, stretch=params.get("stretch"), fps=params.get("fps"), progress=progress,
-                        succession=params.get("succession") or "natural", warp=params.get("warp") or "paced",
-                        mirror_half=bool(params.get("mirror_half", False)),
-                        legs=bool(params.get("leg_timing", True)))
-    except (TransferError, RigError, CycleError) as error:
-        raise PipelineError(str(error)) from None
+    options = params if isinstance(params, TransferOptions) else TransferOptions.from_mapping(params)
+    if not timing and not options.stretch:
+        raise TransferError("give at least one timing source, or a stretch to edit the input's own timing")
+    return transfer(input_motion, list(timing), options, progress=progress)
 
 
 def schedule_clip_keys(schedule) -> list[str]:
@@ -182,26 +160,22 @@ def run_synthesize(input_motion: Motion, path: dict, schedule: list[dict], timin
 
     params: foot_lock (default true), end ("finish"|"trim"), handover (seconds, default 0.25), mirror_half.
     """
-    from .path import PathError, ScheduleError, retimed_cycles, synthesize
-    from .timing import TransferError
+    from locomotion.path.synthesize import retimed_cycles, synthesize
     params = dict(params or {})
     known = {"foot_lock", "end", "handover", "mirror_half"}
     unknown = set(params) - known
     if unknown:
-        raise PipelineError(f"unknown synthesis parameter(s) {sorted(unknown)}; known: {sorted(known)}")
+        raise LocomotionError(f"unknown synthesis parameter(s) {sorted(unknown)}; known: {sorted(known)}")
     end = params.get("end") or "finish"
     if end not in ("finish", "trim"):
-        raise PipelineError(f"end must be 'finish' or 'trim', got {end!r}")
+        raise LocomotionError(f"end must be 'finish' or 'trim', got {end!r}")
     handover = float(params.get("handover", 0.25))
     if not handover >= 0:
-        raise PipelineError(f"handover must be a non-negative number of seconds, got {handover}")
-    try:
-        source = retimed_cycles(input_motion, timing_clips, mirror_half=True) if params.get("mirror_half") else None
-        out, report = synthesize(input_motion, path, schedule, timing_clips,
-                                 foot_lock=bool(params.get("foot_lock", True)), end=end, handover=handover,
-                                 progress=progress, cycle_source=source)
-    except (PathError, ScheduleError, TransferError, RigError, CycleError) as error:
-        raise PipelineError(str(error)) from None
+        raise LocomotionError(f"handover must be a non-negative number of seconds, got {handover}")
+    source = retimed_cycles(input_motion, timing_clips, mirror_half=True) if params.get("mirror_half") else None
+    out, report = synthesize(input_motion, path, schedule, timing_clips,
+                             foot_lock=bool(params.get("foot_lock", True)), end=end, handover=handover,
+                             progress=progress, cycle_source=source)
     clips = {"input": input_motion, **{f"timing {k!r}": m for k, m in timing_clips.items()}}
     report["warnings"] = _mirror_warnings(clips) if params.get("mirror_half") else []
     return out, report

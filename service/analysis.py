@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from locomotion.bvh import BvhError, BvhLimits, read_bvh
-from locomotion.skeleton import Motion
+from locomotion.errors import BvhError, LocomotionError
+from locomotion.io.bvh import BvhLimits, read_bvh
+from locomotion.core.skeleton import Motion
 
 from .problems import ApiError
 
@@ -24,14 +25,9 @@ def pipeline() -> ModuleType:
 
 
 def user_errors() -> tuple[type[BaseException], ...]:
-    """Exceptions whose message is meant for the user: bad BVH, pipeline and rig problems."""
-    errors: list[type[BaseException]] = [BvhError, pipeline().PipelineError]
-    try:
-        from locomotion.rig import RigError
-        errors.append(RigError)
-    except ImportError:  # pragma: no cover - rig always has it today
-        pass
-    return tuple(errors)
+    """Exceptions whose message is meant for the user: the library's root error (bad BVH, rig, key times,
+    cycle, transfer, path, plot)."""
+    return (LocomotionError,)
 
 
 def jsonable(value: Any) -> Any:

@@ -15,8 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from locomotion.path import PathError, ScheduleError, Segment, parse_schedule, path_points
-from locomotion.timing import TransferError, parse_stretch
+from locomotion.errors import PathError, ScheduleError
+from locomotion.path.synthesize import Segment, parse_schedule, path_points
+from locomotion.errors import TransferError
+from locomotion.transfer.phases import parse_stretch
 
 from .config import Settings
 

@@ -11,8 +11,8 @@ import secrets
 import warnings
 from pathlib import Path
 
-from locomotion.bvh import BvhLimits, read_bvh, write_bvh
-from locomotion.skeleton import Motion
+from locomotion.io.bvh import BvhLimits, read_bvh, write_bvh
+from locomotion.core.skeleton import Motion
 
 from .analysis import pipeline, user_errors, with_clip_meta
 
@@ -63,7 +63,7 @@ def render_report_plot(report: dict, clips: dict[str, dict], kind: str, fmt: str
 
 
 def convert_layout(source: str, name: str, layout: str, target: str, limits: dict) -> str | None:
-    """Rewrite a BVH file in `layout` (see locomotion.bvh.LAYOUTS) into `target`."""
+    """Rewrite a BVH file in `layout` (see locomotion.io.bvh.LAYOUTS) into `target`."""
     try:
         motion = read_bvh(source, BvhLimits(**limits))
         with warnings.catch_warnings():

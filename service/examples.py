@@ -1,6 +1,6 @@
 """The bundled example library: generated once per library version, shared by every new session.
 
-Clips come from `locomotion.synth.write_example_library`, are analysed once, and are kept
+Clips come from `locomotion.samples.synth.write_example_library`, are analysed once, and are kept
 under `<examples dir>/<fingerprint>/` with a manifest. Sessions get hard links to the files,
 so a newer library version can replace the folder without touching existing sessions.
 """
@@ -16,7 +16,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from locomotion.bvh import BvhLimits, read_bvh
+from locomotion.io.bvh import BvhLimits, read_bvh
 
 from .analysis import describe
 from .problems import ApiError
@@ -47,7 +47,7 @@ def library_fingerprint() -> str:
 
 
 def _generate(folder: Path, limits: BvhLimits) -> list[dict]:
-    synth = importlib.import_module("locomotion.synth")
+    synth = importlib.import_module("locomotion.samples.synth")
     paths = [Path(p) for p in synth.write_example_library(folder)]
     entries = []
     for path in paths:

@@ -18,7 +18,7 @@ import time
 from dataclasses import asdict, dataclass
 from multiprocessing.connection import Connection, wait
 
-from locomotion.bvh import BvhLimits
+from locomotion.io.bvh import BvhLimits
 
 from . import worker
 from .config import Settings

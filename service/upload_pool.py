@@ -11,7 +11,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-from locomotion.bvh import BvhLimits
+from locomotion.io.bvh import BvhLimits
 
 from . import worker
 from .config import Settings

@@ -21,8 +21,8 @@ import threading
 import time
 import warnings
 
-from locomotion.bvh import BvhLayoutWarning, BvhLimits, read_bvh, write_bvh
-from locomotion.skeleton import Motion
+from locomotion.io.bvh import BvhLayoutWarning, BvhLimits, read_bvh, write_bvh
+from locomotion.core.skeleton import Motion
 
 from .analysis import describe, jsonable, parse_bvh, pipeline, user_errors, with_clip_meta
 from .problems import ApiError

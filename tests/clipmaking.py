@@ -4,12 +4,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from locomotion.cycle import GroundTransform, facing, move_root, parent_transform, root_motion_joint, signed_angle
-from locomotion.kinematics import global_pose
-from locomotion.ops import slice_motion, smoothstep
-from locomotion.quat import continuous, slerp
-from locomotion.rig import find_rig, measure_body
-from locomotion.skeleton import Motion
+from locomotion.gait.cycle import GroundTransform, move_root, parent_transform, root_motion_joint
+from locomotion.gait.rig import facing, signed_angle
+from locomotion.core.kinematics import global_pose
+from locomotion.core.ops import slice_motion, smoothstep
+from locomotion.core.quat import continuous, slerp
+from locomotion.gait.rig import find_rig, measure_body
+from locomotion.core.skeleton import Motion
 
 
 def cut(motion: Motion, start: int, stop: int) -> Motion:

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from locomotion import read_bvh, write_bvh
-from locomotion.ops import resample
+from locomotion.core.ops import resample
 
 BLENDER_CHECK = Path(__file__).resolve().parents[1].parent / "shared" / "tools" / "blender_check.py"
 BLENDER_OK = re.compile(r"^BLENDER_OK bones=(\d+) start=(-?\d+) end=(-?\d+) fps=([0-9.]+)$", re.M)
@@ -72,7 +72,7 @@ def blender_import(blender: str, path: Path) -> BlenderImport:
 def locomotion_cli(*args: str) -> subprocess.CompletedProcess:
     """The `locomotion` console script of this environment (the module when the script is not installed)."""
     script = Path(sys.executable).with_name("locomotion")
-    command = [str(script)] if script.is_file() else [sys.executable, "-m", "locomotion.cli"]
+    command = [str(script)] if script.is_file() else [sys.executable, "-m", "locomotion.cli.main"]
     result = subprocess.run([*command, *args], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, f"locomotion {' '.join(args)} failed:\n{result.stderr[-2000:]}"
     return result

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from locomotion import BvhError, BvhLimits, Motion, Skeleton, read_bvh, write_bvh
-from locomotion.skeleton import ALL_CHANNELS
+from locomotion.core.skeleton import ALL_CHANNELS
 
 MALFORMED = Path(__file__).parent / "malformed"
 
@@ -328,7 +328,7 @@ def test_deep_hierarchy_is_parsed_without_recursion():
     assert motion.skeleton.joint_count == 300
     np.testing.assert_array_equal(motion.skeleton.parents, np.arange(300) - 1)
     assert read_bvh(write_bvh(motion), BvhLimits(max_depth=400)).skeleton.names == motion.skeleton.names
-    from locomotion.kinematics import global_pose
+    from locomotion.core.kinematics import global_pose
     positions = global_pose(motion).positions
     assert positions.shape == (1, 300, 3) and np.isfinite(positions).all()
 
@@ -366,7 +366,7 @@ def test_limit_on_file_size(tmp_path):
 
 
 def test_bad_token_in_a_later_chunk_is_located(monkeypatch):
-    import locomotion.bvh as bvh
+    import locomotion.io.bvh as bvh
     monkeypatch.setattr(bvh, "_CHUNK_BYTES", 64)  # many small chunks
     lines = SIMPLE.split("\n")
     rows = ["0 90 %d 0 0 0 1 2 3" % k for k in range(40)]

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from locomotion import read_bvh, write_bvh
-from locomotion.bvh import LAYOUTS, BvhLayoutWarning, rotations_layout
-from locomotion.cli import main
-from locomotion.kinematics import global_pose
+from locomotion.io.bvh import LAYOUTS, BvhLayoutWarning, rotations_layout
+from locomotion.cli.main import main
+from locomotion.core.kinematics import global_pose
 from locomotion.pipeline import rig_of
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,13 +7,13 @@ import sys
 
 import pytest
 
-from locomotion.cli import build_parser, main
+from locomotion.cli.main import build_parser, main
 
 SUBCOMMANDS = ["info", "convert", "synth", "analyze", "cycle", "table", "transfer", "synthesize", "serve"]
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "locomotion.cli", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run([sys.executable, "-m", "locomotion.cli.main", *args], capture_output=True, text=True, timeout=120)
 
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from locomotion.bvh import read_bvh, write_bvh
-from locomotion.cli import build_parser, main
-from locomotion.synth import synth_walk
+from locomotion.io.bvh import read_bvh, write_bvh
+from locomotion.cli.main import build_parser, main
+from locomotion.samples.synth import synth_walk
 
 
 def run(*args: str, stdin: bytes | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "locomotion.cli", *args], input=stdin, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "locomotion.cli.main", *args], input=stdin, capture_output=True,
                           timeout=300, cwd=cwd)
 
 

@@ -8,18 +8,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locomotion.bvh import read_bvh
-from locomotion.contact import (LEG_BOUND, STRENGTHS, Span, contact_mask, cycle_spans, leg_warp, longest_run,
-                                looped_at, looped_feet, span_mask)
-from locomotion.cycle import repeat
-from locomotion.ik import pelvis_drop, solve_leg, toe_pivot
-from locomotion.kinematics import global_pose
-from locomotion.metrics import foot_skate
-from locomotion.quality import find_hinges, signed_bend
-from locomotion.rig import SIDES
-from locomotion.synth import synth_walk
-from locomotion.timing import _side_of, analyse, transfer
-from locomotion.warp import smooth_warp
+from locomotion.io.bvh import read_bvh
+from locomotion.transfer.legs import LEG_BOUND, STRENGTHS, leg_warp
+from locomotion.gait.contact import Span, contact_mask, longest_run, span_mask
+from locomotion.gait.cycle import cycle_spans, looped_at, looped_feet
+from locomotion.gait.cycle import repeat
+from locomotion.core.ik import pelvis_drop, solve_leg, toe_pivot
+from locomotion.core.kinematics import global_pose
+from locomotion.quality.skate import foot_skate
+from locomotion.gait.joints import find_hinges, signed_bend
+from locomotion.gait.rig import SIDES
+from locomotion.samples.synth import synth_walk
+from locomotion.gait.cycle import _side_of
+from locomotion.transfer.transfer import analyse, transfer
+from locomotion.transfer.warp import smooth_warp
 
 
 def _shares(motion, analysis, copies: int = 3) -> dict[str, float]:
@@ -28,7 +30,7 @@ def _shares(motion, analysis, copies: int = 3) -> dict[str, float]:
     n = motion.frame_count // copies
     out = {}
     for side in SIDES:
-        from locomotion.rig import foot_positions
+        from locomotion.gait.rig import foot_positions
         ankle, toe = foot_positions(motion, pose, analysis.rig, side)
         out[side] = float(contact_mask(ankle, toe, analysis.body, motion.fps)[n:2 * n].mean())
     return out
@@ -179,7 +181,7 @@ def test_knee_ik_bends_a_straight_knee_forward_never_backward():
     turn = Rotation.from_rotvec(np.radians(-(bend[frames] + 3.0))[:, None] * hinge.axis[None])
     rotations[frames, knee] = (turn * Rotation.from_quat(rotations[frames, knee])).as_quat()
     assert np.all(signed_bend(rotations, translations, hinge)[frames] == pytest.approx(-3.0, abs=0.5))
-    from locomotion.kinematics import forward_kinematics
+    from locomotion.core.kinematics import forward_kinematics
     pose = forward_kinematics(motion.skeleton, rotations, translations)
     hip, ankle = pose.positions[:, rig["left_hip"]], pose.positions[:, rig["left_ankle"]]
     target = hip + 0.85 * (ankle - hip)                               # closer: the knee must bend
@@ -202,7 +204,7 @@ def test_synthetic_output_takes_the_sources_contact_shares():
     wanted, before = _cycle_shares(source), _cycle_shares(given)
     output, report = transfer(basic, [(energetic, 1.0)], cycles=3)
     got = _shares(output, given)
-    one_warp, _ = transfer(basic, [(energetic, 1.0)], cycles=3, legs=False)
+    one_warp, _ = transfer(basic, [(energetic, 1.0)], cycles=3, leg_timing=False)
     plain = _shares(one_warp, given)
     frame = 1.0 / report["output_frames"]
     for side in SIDES:
@@ -213,12 +215,12 @@ def test_synthetic_output_takes_the_sources_contact_shares():
 
 
 def test_legs_go_only_as_far_as_the_foot_shift_bound_allows(monkeypatch):
-    import locomotion.contact as contact
+    import locomotion.transfer.legs as legs
     basic = synth_walk("basic", cycles=4, fps=30, noise=0.0).motion
     energetic = synth_walk("energetic", cycles=4, fps=30, noise=0.0).motion
     _, free = transfer(basic, [(energetic, 1.0)], cycles=1)
     assert free["contact"]["strength"] == 1.0 and not any("of the way" in w for w in free["timing_warnings"])
-    monkeypatch.setattr(contact, "SHIFT_BOUND", 1e-6)     # no foot may leave its leg's own pose
+    monkeypatch.setattr(legs, "SHIFT_BOUND", 1e-6)     # no foot may leave its leg's own pose
     _, held = transfer(basic, [(energetic, 1.0)], cycles=1)
     assert any("went 0% of the way" in w for w in held["timing_warnings"]), held["timing_warnings"]
     assert held["contact"]["strength"] == 0.0
@@ -227,11 +229,11 @@ def test_legs_go_only_as_far_as_the_foot_shift_bound_allows(monkeypatch):
 
 
 def test_legs_that_make_the_feet_skate_go_less_far(monkeypatch):
-    import locomotion.timing as timing
+    import locomotion.transfer.legs as legs
     basic = synth_walk("basic", cycles=4, fps=30, noise=0.0).motion
     energetic = synth_walk("energetic", cycles=4, fps=30, noise=0.0).motion
-    monkeypatch.setattr(timing, "SKATE_GUARD", 0.0)       # any skate at all is too much ...
-    monkeypatch.setattr(timing, "SKATE_FLOOR", 0.0)
+    monkeypatch.setattr(legs, "SKATE_GUARD", 0.0)       # any skate at all is too much ...
+    monkeypatch.setattr(legs, "SKATE_FLOOR", 0.0)
     _, report = transfer(basic, [(energetic, 1.0)], cycles=1)
     assert report["contact"]["strength"] == 0.0             # ... so the legs end on the body's warp
     assert any("skated past" in w for w in report["timing_warnings"]), report["timing_warnings"]
@@ -241,7 +243,7 @@ def test_methods_ratio_and_paper_and_phase_edits_keep_one_warp():
     basic = synth_walk("basic", cycles=4, fps=30).motion
     tired = synth_walk("tired", cycles=4, fps=30).motion
     for options in ({"method": "ratio"}, {"method": "ratio", "warp": "linear", "succession": "paper"},
-                    {"stretch": {"MS-ES": 1.3}}, {"legs": False}):
+                    {"stretch": {"MS-ES": 1.3}}, {"leg_timing": False}):
         _, report = transfer(basic, [(tired, 1.0)], **options)
         assert report["contact"] is None
 

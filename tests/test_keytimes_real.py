@@ -5,11 +5,14 @@ import numpy as np
 import pytest
 
 from locomotion import read_bvh
-from locomotion.cycle import CycleError, build_cycle, repeat
-from locomotion.keytimes import _runs, detect_keytimes
-from locomotion.kinematics import global_pose
-from locomotion.metrics import foot_skate, frame_jumps, planted_speeds, seam_ratio
-from locomotion.rig import SIDES, find_rig, foot_positions, measure_body
+from locomotion.errors import CycleError
+from locomotion.gait.cycle import build_cycle, repeat
+from locomotion.gait.contact import _runs
+from locomotion.gait.keytimes import detect_keytimes
+from locomotion.core.kinematics import global_pose
+from locomotion.quality.skate import foot_skate, frame_jumps, seam_ratio
+from locomotion.gait.contact import planted_speeds
+from locomotion.gait.rig import SIDES, find_rig, foot_positions, measure_body
 
 
 def _analyse(path):

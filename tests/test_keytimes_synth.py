@@ -4,13 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locomotion.cycle import build_cycle, repeat
-from locomotion.keytimes import KeyTimes, detect_keytimes, override_stances
-from locomotion.kinematics import global_pose
-from locomotion.metrics import frame_jumps, seam_ratio
+from locomotion.gait.cycle import build_cycle, repeat
+from locomotion.gait.keytimes import KeyTimes, detect_keytimes, override_stances
+from locomotion.core.kinematics import global_pose
+from locomotion.quality.skate import frame_jumps, seam_ratio
 from locomotion.pipeline import analyse
-from locomotion.rig import find_rig, measure_body
-from locomotion.synth import PROFILES, synth_walk
+from locomotion.gait.rig import find_rig, measure_body
+from locomotion.samples.synth import PROFILES, synth_walk
 
 # Issue 3: SS and ES within 1 frame at 30 fps (2 at 120 fps) for at least 95% of stances, MS within 2 (4).
 TOLERANCE = {30: (1, 2), 120: (2, 4)}
@@ -159,8 +159,9 @@ def test_fast_filters_and_statistics_give_scipys_and_numpys_numbers():
     against the library calls they stand in for."""
     from scipy.signal import savgol_filter
 
-    from locomotion.cycle import dtw_path, dtw_paths
-    from locomotion.keytimes import _savgol, median_rows, percentile
+    from locomotion.gait.cycle import dtw_path, dtw_paths
+    from locomotion.gait.contact import _savgol, percentile
+    from locomotion.gait.contact import median_rows
     rng = np.random.default_rng(5)
     for frames, window, degree, deriv in ((12, 11, 3, 0), (40, 11, 2, 1), (390, 9, 3, 0), (1200, 5, 2, 1)):
         track = rng.normal(size=(frames, 3)) * 40.0

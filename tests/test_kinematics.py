@@ -6,8 +6,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from locomotion import Motion, Skeleton, read_bvh
-from locomotion.kinematics import end_site_positions, forward_kinematics, global_pose, quat_to_matrix
-from locomotion.skeleton import euler_to_quat, quat_to_euler
+from locomotion.core.kinematics import end_site_positions, forward_kinematics, global_pose, quat_to_matrix
+from locomotion.core.skeleton import euler_to_quat, quat_to_euler
 
 
 def rx(degrees: float) -> np.ndarray:
@@ -151,8 +151,8 @@ def test_real_clip_stands_on_the_ground(bandai_walks):
 
 def test_both_legs_in_one_ik_pass_equal_one_leg_after_the_other(shared_data):
     """solve_legs batches the legs' frames; on a real walk it gives the bits of solve_leg called per leg."""
-    from locomotion.ik import Leg, solve_leg, solve_legs
-    from locomotion.rig import find_rig
+    from locomotion.core.ik import Leg, solve_leg, solve_legs
+    from locomotion.gait.rig import find_rig
     motion = read_bvh(shared_data / "bandai" / "walk_normal_001.bvh")
     rig = find_rig(motion.skeleton)
     rotations, translations = np.array(motion.rotations), np.array(motion.translations)

@@ -9,14 +9,15 @@ import json
 import numpy as np
 import pytest
 
-from locomotion.bvh import read_bvh
-from locomotion.coordination import cyclic_shift, dominant_order, harmonic, peak_phase
-from locomotion.keytimes import KeyTimeParams, _toe_tip
-from locomotion.quality import ARM_LIMIT, HEAD_SLACK_DEG, POP_LIMIT, quality_warnings
-from locomotion.synth import synth_walk
-from locomotion.timing import TransferError, analyse, transfer
-from locomotion.warp import (PACE_RAMP, PACE_SHARE, PHASE_BOUND, bound_phases, check_phases, paced_warp, smooth_warp,
-                             speed_range)
+from locomotion.io.bvh import read_bvh
+from locomotion.transfer.upper_body import cyclic_shift, dominant_order, harmonic, peak_phase
+from locomotion.gait.contact import KeyTimeParams
+from locomotion.gait.keytimes import _toe_tip
+from locomotion.quality.report import ARM_LIMIT, HEAD_SLACK_DEG, POP_LIMIT, quality_warnings
+from locomotion.samples.synth import synth_walk
+from locomotion.errors import TransferError
+from locomotion.transfer.transfer import analyse, transfer
+from locomotion.transfer.warp import PACE_RAMP, PACE_SHARE, PHASE_BOUND, bound_phases, check_phases, paced_warp, smooth_warp, speed_range
 
 MEASURE_KEYS = {"name", "max_frame_change_ratio", "arm_leg_correlation", "head_orientation_range_deg",
                 "joint_range_violations", "hinge_violations"}
@@ -157,8 +158,8 @@ def test_natural_step_gives_the_hand_the_sources_lag_behind_the_upper_arm(synthe
     names = output.skeleton.names
 
     def lag(analysis_rotations, frames):
-        from locomotion.quat import continuous
-        from locomotion.succession import joint_curve
+        from locomotion.core.quat import continuous
+        from locomotion.gait.curves import joint_curve
         rot = continuous(analysis_rotations, axis=0)
         upper, hand = names.index("UpperArm_L"), names.index("Hand_L")
         a = peak_phase(joint_curve(rot[:, upper]).curve, 1)
@@ -300,7 +301,7 @@ def test_modelled_toe_tips_are_left_alone():
 
 
 def test_cli_transfer_takes_the_succession_by_name_and_reports_quality(shared_data, tmp_path, capsys):
-    from locomotion.cli import main
+    from locomotion.cli.main import main
     bandai = shared_data / "bandai"
     for succession in ("paper", "natural"):
         report_path = tmp_path / f"{succession}.json"

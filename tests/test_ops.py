@@ -6,9 +6,9 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from locomotion import Motion, Skeleton, read_bvh
-from locomotion.kinematics import global_pose
-from locomotion.ops import concatenate, resample, sample, sample_pose, slice_motion
-from locomotion.quat import slerp
+from locomotion.core.kinematics import global_pose
+from locomotion.core.ops import concatenate, resample, sample, sample_pose, slice_motion
+from locomotion.core.quat import slerp
 
 
 def two_joint_motion(values, frame_time: float = 0.1) -> Motion:

@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locomotion.bvh import read_bvh
-from locomotion.kinematics import global_pose
-from locomotion.path import (PathError, ScheduleError, make_path, parse_schedule, plain_cycles, retimed_cycles,
-                             synthesize)
-from locomotion.rig import BodyMeasures, find_rig, measure_body
+from locomotion.io.bvh import read_bvh
+from locomotion.core.kinematics import global_pose
+from locomotion.errors import PathError, ScheduleError
+from locomotion.path.synthesize import make_path, parse_schedule, plain_cycles, retimed_cycles, synthesize
+from locomotion.gait.rig import BodyMeasures, find_rig, measure_body
 
 SOURCES = ("walk_normal_001", "walk_happy_001", "walk_tired_001")
 
@@ -204,15 +204,16 @@ def test_retimed_path_reports_the_quality_of_its_cycles(walked):
 
 
 def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
-    from locomotion import timing
-    from locomotion.path import parse_schedule
+    from locomotion.transfer.retime import retime
+    from locomotion.transfer.transfer import analyse
+    from locomotion.path.synthesize import parse_schedule
 
     input_motion = clips[SOURCES[0]]
     segment = parse_schedule([{"timing": SOURCES[2], "cycles": 1}], list(clips))[0]
     (cycle, weight), = retimed_cycles(input_motion, clips)(segment)
-    target = timing.analyse(input_motion)
-    source = timing.analyse(clips[SOURCES[2]], foot=target.cycle.foot)
-    plain = timing.retime(target.cycle, target.rig, target.body, [(source.cycle, source.rig, source.body, 1.0)],
+    target = analyse(input_motion)
+    source = analyse(clips[SOURCES[2]], foot=target.cycle.foot)
+    plain = retime(target.cycle, target.rig, target.body, [(source.cycle, source.rig, source.body, 1.0)],
                           fps=input_motion.fps, method="ratio")   # path synthesis keeps Eq. (1): see retimed_cycles
     rig = target.rig
     legs = [rig[f"{s}_{r}"] for s in ("left", "right") for r in ("hip", "knee", "ankle")]
@@ -223,7 +224,7 @@ def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
 
 def test_timing_sources_may_have_another_skeleton(clips):
     # Only timing crosses over: a CMU-named, metre, Z-up synthetic walk can drive a Bandai clip along a path.
-    from locomotion.synth import synth_walk
+    from locomotion.samples.synth import synth_walk
 
     other = synth_walk("tired", cycles=4, fps=60, units="m", naming="cmu", up="z").motion
     path = {"points": [[0, 0], [0, 8]], "units": "leg", "smooth": False}

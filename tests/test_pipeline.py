@@ -4,8 +4,9 @@ from __future__ import annotations
 import pytest
 
 from locomotion import pipeline
-from locomotion.skeleton import Motion
-from locomotion.synth import synth_walk
+from locomotion.errors import LocomotionError
+from locomotion.core.skeleton import Motion
+from locomotion.samples.synth import synth_walk
 
 
 def _with_meta(motion: Motion, **meta) -> Motion:
@@ -27,7 +28,7 @@ def test_stances_carried_by_the_clip_replace_detection(walk):
 def test_roles_carried_by_the_clip_are_used_and_checked(walk):
     info = pipeline.clip_info(_with_meta(walk.motion, roles={"head": "Neck"}))
     assert info["rig"]["head"] == "Neck"
-    with pytest.raises(pipeline.PipelineError, match="'NoSuchJoint', which is not a joint"):
+    with pytest.raises(LocomotionError, match="'NoSuchJoint', which is not a joint"):
         pipeline.analyse(_with_meta(walk.motion, roles={"left_ankle": "NoSuchJoint"}))
 
 
@@ -46,11 +47,11 @@ def test_transfer_uses_the_timing_clips_own_overrides(walk):
 
 
 def test_transfer_parameters_are_checked(walk):
-    with pytest.raises(pipeline.PipelineError, match="give at least one timing source"):
+    with pytest.raises(LocomotionError, match="give at least one timing source"):
         pipeline.run_transfer(walk.motion, [], {})
-    with pytest.raises(pipeline.PipelineError, match=r"unknown transfer parameter\(s\) \['speed'\]"):
+    with pytest.raises(LocomotionError, match=r"unknown transfer parameter\(s\) \['speed'\]"):
         pipeline.run_transfer(walk.motion, [(walk.motion, 1.0)], {"speed": 2})
-    with pytest.raises(pipeline.PipelineError, match="cycles must be at least 1"):
+    with pytest.raises(LocomotionError, match="cycles must be a whole number from 1 to 100, got 0"):
         pipeline.run_transfer(walk.motion, [(walk.motion, 1.0)], {"cycles": 0})
 
 
@@ -61,9 +62,9 @@ def test_stretch_alone_edits_the_inputs_own_timing(walk):
 
 def test_synthesis_parameters_are_checked(walk):
     path = {"points": [[0, 0], [0, 10]], "units": "leg", "smooth": False}
-    with pytest.raises(pipeline.PipelineError, match="end must be 'finish' or 'trim'"):
+    with pytest.raises(LocomotionError, match="end must be 'finish' or 'trim'"):
         pipeline.run_synthesize(walk.motion, path, [{"timing": "a"}], {"a": walk.motion}, {"end": "stop"})
-    with pytest.raises(pipeline.PipelineError, match="schedule segment 0: 'timing' clip 'b' is not loaded"):
+    with pytest.raises(LocomotionError, match="schedule segment 0: 'timing' clip 'b' is not loaded"):
         pipeline.run_synthesize(walk.motion, path, [{"timing": "b"}], {"a": walk.motion}, {})
     assert pipeline.schedule_clip_keys([{"timing": "a", "cycles": 1},
                                         {"timing": [{"clip": "b", "weight": 1}, {"clip": "a", "weight": 1}]}]) == ["a", "b"]
@@ -71,5 +72,5 @@ def test_synthesis_parameters_are_checked(walk):
 
 def test_cycle_of_a_clip_without_one_says_why(walk):
     still = walk.motion.with_channels(walk.motion.channels[:1].repeat(40, axis=0))
-    with pytest.raises(pipeline.PipelineError, match="not locomotion"):
+    with pytest.raises(LocomotionError, match="not locomotion"):
         pipeline.run_cycle(still, {})

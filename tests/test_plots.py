@@ -13,10 +13,11 @@ import pytest
 from matplotlib.image import imread
 
 from locomotion import pipeline, read_bvh
-from locomotion.analysis import analyse
-from locomotion.cli import build_parser, main
-from locomotion.plots import CLIP_KINDS, REPORT_KINDS, PlotError, render_clip_plot, render_report_plot, report_kinds
-from locomotion.synth import synth_walk
+from locomotion.gait.analysis import analyse
+from locomotion.cli.main import build_parser, main
+from locomotion.plots import CLIP_KINDS, REPORT_KINDS, render_clip_plot, render_report_plot, report_kinds
+from locomotion.errors import PlotError
+from locomotion.samples.synth import synth_walk
 
 SVG = "{http://www.w3.org/2000/svg}"
 

@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locomotion.bvh import read_bvh
-from locomotion.rhythm import BLENDS, PACE_SHARES, blend, cycle_rhythm, preference, rhythm
-from locomotion.synth import synth_walk
-from locomotion.timing import analyse, cumulative_arc, retime, transfer
+from locomotion.io.bvh import read_bvh
+from locomotion.transfer.rhythm import BLENDS, PACE_SHARES, blend, cycle_rhythm, preference, rhythm
+from locomotion.samples.synth import synth_walk
+from locomotion.transfer.transfer import analyse, transfer
+from locomotion.transfer.phases import cumulative_arc
+from locomotion.transfer.retime import retime
 
 
 def test_rhythm_reads_stance_shares_across_the_cycle_end_and_the_pelvis_speed_variation():

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from locomotion import Motion, Skeleton, read_bvh, write_bvh
-from locomotion.kinematics import global_pose
-from locomotion.rig import RigError, find_rig, foot_positions, measure_body, split_name
+from locomotion.core.kinematics import global_pose
+from locomotion.errors import RigError
+from locomotion.gait.rig import find_rig, foot_positions, measure_body, split_name
 
 ROLE_ORDER = ("pelvis", "spine", "chest", "neck", "head",
               "left_shoulder", "left_upper_arm", "left_forearm", "left_hand",

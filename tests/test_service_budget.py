@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from locomotion import pipeline
-from locomotion.bvh import read_bvh
+from locomotion.io.bvh import read_bvh
 from service.budget import JobBudget, OverBudget, check_job
 from service.config import Settings
 from service.models import CycleJob, SynthesizeJob, TransferJob

@@ -84,7 +84,7 @@ def test_a_foreign_service_package_is_refused_by_serve(tmp_path):
     fake = tmp_path / "service"
     fake.mkdir()
     (fake / "__init__.py").write_text("")
-    result = subprocess.run([sys.executable, "-c", "import sys; from locomotion.cli import main; "
+    result = subprocess.run([sys.executable, "-c", "import sys; from locomotion.cli.main import main; "
                              "sys.exit(main(['serve', '--port', '1']))"], capture_output=True, text=True,
                             timeout=60, env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)}, cwd=tmp_path)
     assert result.returncode == 1

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from locomotion import pipeline as real_pipeline
-from locomotion.bvh import read_bvh, write_bvh
-from locomotion.skeleton import Motion, Skeleton
+from locomotion.io.bvh import read_bvh, write_bvh
+from locomotion.core.skeleton import Motion, Skeleton
 from service import worker
 from service.analysis import jsonable
 from service.app import clean_name, parse_roles

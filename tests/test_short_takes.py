@@ -7,12 +7,12 @@ import pytest
 
 from clipmaking import cut, join, standing_start, turned
 from locomotion import pipeline, read_bvh
-from locomotion.analysis import analyse
-from locomotion.cycle import repeat
-from locomotion.kinematics import global_pose
-from locomotion.metrics import frame_jumps, seam_ratio
-from locomotion.ops import resample
-from locomotion.synth import synth_walk
+from locomotion.gait.analysis import analyse
+from locomotion.gait.cycle import repeat
+from locomotion.core.kinematics import global_pose
+from locomotion.quality.skate import frame_jumps, seam_ratio
+from locomotion.core.ops import resample
+from locomotion.samples.synth import synth_walk
 from service.models import CycleJob, SynthesizeJob, TransferJob
 
 
@@ -170,7 +170,7 @@ def test_synthetic_walks_of_two_styles_joined_cycle_on_one_side(first, second):
 
 
 def test_synthetic_takes_cut_to_one_gait_cycle_keep_the_true_period():
-    from locomotion.synth import PROFILES
+    from locomotion.samples.synth import PROFILES
     errors = {}
     for name in PROFILES:
         walk = synth_walk(name, cycles=3, fps=30, noise=0.005, seed=1)

@@ -5,12 +5,15 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from locomotion.bvh import read_bvh
-from locomotion.quat import continuous
-from locomotion.succession import (FLAT_AMPLITUDE, _leg_joints, cyclic_peak, joint_curve, pair_measures,
-                                   transfer_upper_body, upper_pairs, wrap_fraction)
-from locomotion.synth import synth_walk
-from locomotion.timing import analyse, retime, transfer
+from locomotion.io.bvh import read_bvh
+from locomotion.core.quat import continuous
+from locomotion.gait.curves import FLAT_AMPLITUDE, cyclic_peak, joint_curve
+from locomotion.gait.rig import _leg_joints, upper_pairs
+from locomotion.transfer.succession import pair_measures, transfer_upper_body
+from locomotion.core.quat import wrap_fraction
+from locomotion.samples.synth import synth_walk
+from locomotion.transfer.transfer import analyse, transfer
+from locomotion.transfer.retime import retime
 
 
 def _rotations(motion):

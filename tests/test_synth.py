@@ -15,10 +15,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from locomotion import read_bvh, write_bvh
-from locomotion.kinematics import global_pose
-from locomotion.rig import find_rig, foot_positions, measure_body
-from locomotion.synth import (METRES_PER_UNIT, PROFILES, GaitProfile, SynthWalk, TrueStance, synth_walk,
-                              write_example_library)
+from locomotion.core.kinematics import global_pose
+from locomotion.gait.rig import find_rig, foot_positions, measure_body
+from locomotion.samples.synth import METRES_PER_UNIT, PROFILES, GaitProfile, SynthWalk, TrueStance, synth_walk, write_example_library
 
 TABLE2 = {  # frames at 120 fps: left FS FF PO, right FS FF PO (paper, Table 2)
     "basic": (28, 18, 37, 24, 16, 38), "female": (42, 14, 49, 38, 12, 42), "jogging": (18, 19, 16, 17, 19, 15),

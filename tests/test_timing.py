@@ -8,14 +8,17 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from locomotion.bvh import read_bvh, write_bvh
-from locomotion.cycle import KeyTime, repeat
-from locomotion.kinematics import global_pose
-from locomotion.metrics import distance_to_track, foot_skate, root_relative
-from locomotion.synth import synth_walk
-from locomotion.warp import GUARD_STEPS
-from locomotion.timing import (TransferError, analyse, match_keytimes, parse_stretch,
-                               ratio_phases, retime, transfer)
+from locomotion.io.bvh import read_bvh, write_bvh
+from locomotion.gait.cycle import KeyTime, repeat
+from locomotion.core.kinematics import global_pose
+from locomotion.quality.skate import distance_to_track, foot_skate, root_relative
+from locomotion.samples.synth import synth_walk
+from locomotion.transfer.warp import GUARD_STEPS
+from locomotion.errors import TransferError
+from locomotion.transfer.transfer import analyse, transfer
+from locomotion.transfer.match import match_keytimes
+from locomotion.transfer.phases import parse_stretch, ratio_phases
+from locomotion.transfer.retime import retime
 
 LABELS = ["SS_L", "MS_L", "ES_L", "SS_R", "MS_R", "ES_R"]
 
@@ -316,8 +319,8 @@ def test_real_non_walk_source_names_the_problem(real_walks, shared_data):
 def test_foot_lock_moves_only_the_legs_and_holds_planted_ankles(analyses):
     from dataclasses import replace
 
-    from locomotion.metrics import planted_speeds
-    from locomotion.timing import lock_feet
+    from locomotion.gait.contact import planted_speeds
+    from locomotion.gait.footlock import lock_feet
     a, b = analyses["basic"], analyses["sneaky"]
     result = retime(a.cycle, a.rig, a.body, [(b.cycle, b.rig, b.body, 1.0)])
     locked, info = lock_feet(result.cycle, a.rig, a.body)

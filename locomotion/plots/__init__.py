@@ -9,9 +9,10 @@ Every key-time mark, knot and footprint carries an SVG id (gid) so that tests an
 """
 from __future__ import annotations
 
-from ..analysis import Analysis
-from ..skeleton import Motion
-from .style import DEFAULT_SIZE, FORMATS, PlotError, check_format, to_bytes
+from locomotion.core.skeleton import Motion
+from locomotion.errors import PlotError
+from locomotion.gait.analysis import Analysis
+from locomotion.plots.style import DEFAULT_SIZE, FORMATS, check_format, to_bytes
 
 CLIP_KINDS = ("gait", "curves", "path")
 REPORT_KINDS = ("gait", "curves", "phases", "upper-body", "warp", "path", "quality")
@@ -21,7 +22,7 @@ __all__ = ["CLIP_KINDS", "REPORT_KINDS", "FORMATS", "PlotError", "render_clip_pl
 
 
 def _analysis_of(motion: Motion, what: str) -> Analysis:
-    from ..analysis import analyse
+    from locomotion.gait.analysis import analyse
     try:
         return analyse(motion)
     except (KeyError, ValueError) as error:  # RigError and bad key-time overrides are ValueErrors
@@ -29,8 +30,8 @@ def _analysis_of(motion: Motion, what: str) -> Analysis:
 
 
 def _clip_figure(motion: Motion, result: Analysis, kind: str, name: str, size, loop=None):
-    from .gait import curves_figure, gait_figure
-    from .top_view import clip_path_figure
+    from locomotion.plots.gait import curves_figure, gait_figure
+    from locomotion.plots.top_view import clip_path_figure
     if kind == "gait":
         return gait_figure(result, name, size, loop)
     if kind == "curves":
@@ -66,7 +67,7 @@ def render_report_plot(report: dict, clips: dict[str, Motion], kind: str, fmt: s
 
     names: display names by role (default: each clip's `name`, then the report's "clips" paths).
     """
-    from .report import report_figure
+    from locomotion.plots.report import report_figure
     if kind not in REPORT_KINDS:
         raise PlotError(f"unknown report plot {kind!r}; report plots: {', '.join(REPORT_KINDS)}")
     fmt = check_format(fmt)
@@ -78,7 +79,7 @@ def render_report_plot(report: dict, clips: dict[str, Motion], kind: str, fmt: s
         raise PlotError(f"this report has no {what}, so it cannot draw {kind!r}; it can draw "
                         f"{', '.join(available)}")
     if kind in ("gait", "curves"):
-        from .looped import looped_output
+        from locomotion.plots.looped import looped_output
         motion, loop = looped_output(report, _clip(clips, "output", kind))
         result = _analysis_of(motion, "output")
         return to_bytes(_clip_figure(motion, result, kind, _names(report, clips, names)["output"], size, loop), fmt)

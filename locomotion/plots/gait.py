@@ -7,10 +7,19 @@ import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from ..analysis import Analysis
-from ..rig import SIDES
-from .style import (CYCLE_COLOUR, FOOT_COLOURS, KEY_MARKS, PHASE_NAMES, PHASE_SHADES, fit_title, new_figure,
-                    pixel_margins, seconds_axis)
+from locomotion.gait.analysis import Analysis
+from locomotion.gait.rig import SIDES
+from locomotion.plots.style import (
+    CYCLE_COLOUR,
+    FOOT_COLOURS,
+    KEY_MARKS,
+    PHASE_NAMES,
+    PHASE_SHADES,
+    fit_title,
+    new_figure,
+    pixel_margins,
+    seconds_axis,
+)
 
 KEY_KINDS = ("SS", "MS", "ES")
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..cycle import Cycle, GroundTransform, repeat
-from ..skeleton import Motion
-from .style import PlotError
+from locomotion.core.skeleton import Motion
+from locomotion.errors import PlotError
+from locomotion.gait.cycle import Cycle, GroundTransform, repeat
 
 COPIES = 3
 

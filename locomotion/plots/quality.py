@@ -6,7 +6,8 @@ import textwrap
 
 import numpy as np
 
-from .style import ROLE_COLOURS, PlotError, new_figure
+from locomotion.errors import PlotError
+from locomotion.plots.style import ROLE_COLOURS, new_figure
 
 # (key, sub-key or None, title, y label)
 MEASURES = (

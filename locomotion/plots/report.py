@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..skeleton import Motion
-from .style import FOOT_COLOURS, ROLE_COLOURS, PlotError, new_figure, role_label, seconds_axis
+from locomotion.core.skeleton import Motion
+from locomotion.errors import PlotError
+from locomotion.plots.style import FOOT_COLOURS, ROLE_COLOURS, new_figure, role_label, seconds_axis
 
 PHASE_PALETTE = ("#8dd3c7", "#bebada", "#fb8072", "#80b1d3", "#fdb462", "#b3de69", "#fccde5", "#d9d9d9")
 
@@ -17,13 +18,13 @@ def report_figure(report: dict, clips: dict[str, Motion], kind: str, names: dict
     if kind == "warp":
         return warp_figure(report, clips, names, size)
     if kind == "upper-body":
-        from .upper_body import upper_body_figure
+        from locomotion.plots.upper_body import upper_body_figure
         return upper_body_figure(report, clips, names, size)
     if kind == "quality":
-        from .quality import quality_figure
+        from locomotion.plots.quality import quality_figure
         return quality_figure(report, names, size)
-    from . import _analysis_of, _clip
-    from .top_view import report_path_figure
+    from locomotion.plots import _analysis_of, _clip
+    from locomotion.plots.top_view import report_path_figure
     return report_path_figure(report, _analysis_of(_clip(clips, "output", kind), "output"), names, size)
 
 

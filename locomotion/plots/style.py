@@ -12,6 +12,8 @@ import threading
 import matplotlib
 from matplotlib.figure import Figure
 
+from locomotion.errors import PlotError
+
 FORMATS = ("png", "svg")
 DPI = 100
 DEFAULT_SIZE = (1000, 600)
@@ -31,10 +33,6 @@ SEGMENT_PALETTE = ("#8dd3c7", "#fb8072", "#80b1d3", "#fdb462", "#b3de69", "#fccd
                    "#bc80bd", "#ccebc5")
 
 _SAVE_LOCK = threading.Lock()   # rc_context below changes matplotlib's process-wide settings while saving
-
-
-class PlotError(ValueError):
-    """A plot cannot be made: unknown kind or format, bad size, or data the plot needs is missing."""
 
 
 def check_format(fmt: str) -> str:

@@ -6,9 +6,9 @@ from pathlib import PurePath
 import numpy as np
 from matplotlib.lines import Line2D
 
-from ..analysis import Analysis
-from ..rig import foot_positions
-from .style import FOOT_COLOURS, ROLE_COLOURS, SEGMENT_PALETTE, fit_title, new_figure, pixel_margins
+from locomotion.gait.analysis import Analysis
+from locomotion.gait.rig import foot_positions
+from locomotion.plots.style import FOOT_COLOURS, ROLE_COLOURS, SEGMENT_PALETTE, fit_title, new_figure, pixel_margins
 
 AXES = "xyz"
 

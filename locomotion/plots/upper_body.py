@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..analysis import analyse
-from ..quat import continuous
-from ..skeleton import Motion
-from ..succession import joint_curve
-from .style import ROLE_COLOURS, SOURCE_STYLES, PlotError, fit_title, new_figure, role_label
+from locomotion.core.quat import continuous
+from locomotion.core.skeleton import Motion
+from locomotion.errors import PlotError
+from locomotion.gait.analysis import analyse
+from locomotion.gait.curves import joint_curve
+from locomotion.plots.style import ROLE_COLOURS, SOURCE_STYLES, fit_title, new_figure, role_label
 
 MAX_PANELS = 12
 
@@ -56,7 +57,7 @@ def _index(motion: Motion, name: str, what: str) -> int:
 
 def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], size):
     """One panel per upper-body pair (at most MAX_PANELS): child rotation against cycle fraction."""
-    from . import _clip
+    from locomotion.plots import _clip
     rows = [r for r in report.get("upper_body") or [] if r.get("child")]
     if not rows:
         joints = [r for r in report.get("upper_body") or [] if "phase_input" in r]
@@ -158,7 +159,7 @@ def joint_phase_figure(report: dict, clips: dict[str, Motion], names: dict[str, 
     """The natural upper-body step (coordination.py): one panel per joint, its curve in input, source(s) and
     output over the loop cycle, the dominant-harmonic phase of input and source as vertical lines, and the
     shift and scale applied (or why the joint was left alone). Moving joints first."""
-    from . import _clip
+    from locomotion.plots import _clip
     rows = sorted(rows, key=lambda r: r.get("limited_by") == "still")[:MAX_PANELS]
     input_motion, output = _clip(clips, "input", "upper-body"), _clip(clips, "output", "upper-body")
     input_rot = _cycle_rotations(input_motion, report["input_cycle"])

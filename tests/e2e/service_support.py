@@ -69,7 +69,7 @@ class Worker(_Process):
     def start(self) -> "Worker":
         log = open(self.log_path, "ab")
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "locomotion.cli", "worker", "--concurrency", str(self.concurrency)],
+            [sys.executable, "-m", "locomotion.cli.main", "worker", "--concurrency", str(self.concurrency)],
             cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT)
         log.close()
         return self

@@ -9,11 +9,11 @@ import sys
 
 import pytest
 
-from locomotion.bvh import read_bvh, write_bvh
-from locomotion.cli import main
-from locomotion.ops import slice_motion
+from locomotion.io.bvh import read_bvh, write_bvh
+from locomotion.cli.main import main
+from locomotion.core.ops import slice_motion
 from locomotion.client import AsyncClient, Client, JobFailed, ProblemError
-from locomotion.synth import synth_walk
+from locomotion.samples.synth import synth_walk
 
 BROKEN = (b"HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Xposition Yposition Wrotation\n}\n"
           b"MOTION\nFrames: 1\nFrame Time: 0.0333\n0 0 0\n")
@@ -30,7 +30,7 @@ def walks(tmp_path_factory):
 
 
 def _cli(*args: str, stdin: bytes | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "locomotion.cli", *args], input=stdin, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "locomotion.cli.main", *args], input=stdin, capture_output=True,
                           timeout=300)
 
 

@@ -14,9 +14,9 @@ import httpx
 import pytest
 from openapi_spec_validator import validate
 
-from locomotion.bvh import write_bvh
-from locomotion.cli import main
-from locomotion.synth import synth_walk
+from locomotion.io.bvh import write_bvh
+from locomotion.cli.main import main
+from locomotion.samples.synth import synth_walk
 
 ROOT = Path(__file__).resolve().parents[2]
 GENERATOR = Path(sys.executable).with_name("openapi-python-client")

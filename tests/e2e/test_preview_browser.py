@@ -179,8 +179,8 @@ def test_the_camera_frames_the_skeleton_in_any_units(page, shared_data, screens,
     """A clip opens with its skeleton filling about half to two thirds of the view's height, inside the view,
     whether it is in centimetres (a shared take), metres or inches (synthetic walks)."""
     driver, _ = page
-    from locomotion.bvh import write_bvh
-    from locomotion.synth import synth_walk
+    from locomotion.io.bvh import write_bvh
+    from locomotion.samples.synth import synth_walk
     if units == "cm":
         path = shared_data / "bandai" / "walk_happy_001.bvh"
     else:

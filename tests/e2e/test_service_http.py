@@ -5,8 +5,8 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from locomotion.bvh import write_bvh
-from locomotion.synth import synth_walk
+from locomotion.io.bvh import write_bvh
+from locomotion.samples.synth import synth_walk
 from service_support import assert_problem, new_session, wait_job
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locomotion.bvh import read_bvh, write_bvh
-from locomotion.skeleton import Motion
+from locomotion.io.bvh import read_bvh, write_bvh
+from locomotion.core.skeleton import Motion
 from service_support import assert_problem, new_session, upload, wait_job
 
 LONG_CYCLE = 1000  # repeats: a cycle job that runs for a few seconds (about 40 MB of output)

@@ -9,8 +9,8 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
-from locomotion.bvh import read_bvh
-from locomotion.kinematics import global_pose
+from locomotion.io.bvh import read_bvh
+from locomotion.core.kinematics import global_pose
 from service_support import assert_problem, new_session, upload, wait_job
 
 URL = re.compile(r"""(?:src|href)=["']([^"']+)["']|from\s+["']([^"']+)["']|import\s+["']([^"']+)["']""")

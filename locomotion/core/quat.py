@@ -1,0 +1,96 @@
+"""Vectorised quaternion helpers (x, y, z, w order, as scipy)."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def align_hemisphere(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Flip each quaternion of `q` to the hemisphere of `reference` (same shapes (..., 4))."""
+    sign = np.where(np.sum(q * reference, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    return q * sign
+
+
+def continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Flip signs along `axis` so consecutive quaternions stay in one hemisphere."""
+    q = np.moveaxis(np.asarray(q, dtype=np.float64), axis, 0)
+    later, earlier = q[1:], q[:-1]
+    # The four products summed in np.sum's order, without a reduction over an axis of four.
+    dots = (later[..., 0] * earlier[..., 0] + later[..., 1] * earlier[..., 1] + later[..., 2] * earlier[..., 2]
+            + later[..., 3] * earlier[..., 3])
+    sign = np.ones(q.shape[:-1])
+    sign[1:][np.cumsum(dots < 0, axis=0) % 2 == 1] = -1.0
+    return np.moveaxis(q * sign[..., None], 0, axis)
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical interpolation from q0 to q1 (..., 4) by weights t broadcast against (...,).
+
+    Takes the shorter arc: q1 is flipped into q0's hemisphere first, since q and -q are the
+    same rotation and interpolating towards the far one would spin the long way round.
+    """
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = align_hemisphere(np.asarray(q1, dtype=np.float64), q0)
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    dot = np.clip(np.sum(q0 * q1, axis=-1, keepdims=True), -1.0, 1.0)
+    theta = np.arccos(dot)
+    sin_theta = np.sin(theta)
+    small = sin_theta < 1e-6
+    safe = np.where(small, 1.0, sin_theta)
+    w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+    w1 = np.where(small, t, np.sin(t * theta) / safe)
+    out = w0 * q0 + w1 * q1
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def about_axis(angles: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) rotating by `angles` (radians) about the unit 3-vector `axis`."""
+    return Rotation.from_rotvec(np.asarray(angles)[..., None] * np.asarray(axis)).as_quat()
+
+
+def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of (..., 4) quaternions (x, y, z, w)."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def mean_rotation(quaternions: np.ndarray) -> np.ndarray:
+    """Chordal L2 mean (4,) of (N, 4) unit quaternions: the top eigenvector of sum q q^T (as scipy's mean)."""
+    _, vectors = np.linalg.eigh(quaternions.T @ quaternions)
+    mean = vectors[:, -1]
+    return mean if mean[3] >= 0 else -mean
+
+
+def deviation(quaternions: np.ndarray) -> tuple[np.ndarray, Rotation]:
+    """Rotation vectors (N, 3) of (N, 4) rotations relative to their mean rotation, and that mean."""
+    mean = mean_rotation(quaternions)
+    conjugate = mean * np.array([-1.0, -1.0, -1.0, 1.0])
+    relative = multiply(np.broadcast_to(conjugate, quaternions.shape), quaternions)
+    relative *= np.where(relative[:, 3:] < 0, -1.0, 1.0)
+    sine = np.linalg.norm(relative[:, :3], axis=1)
+    angle = 2.0 * np.arctan2(sine, relative[:, 3])
+    # angle / sin(angle / 2) -> 2 as the rotation vanishes
+    factor = np.where(sine > 1e-12, angle / np.maximum(sine, 1e-12), 2.0)
+    return relative[:, :3] * factor[:, None], Rotation.from_quat(mean)
+
+
+def wrap_fraction(value: float) -> float:
+    """A cycle fraction wrapped into [-0.5, 0.5)."""
+    return float((value + 0.5) % 1.0 - 0.5)
+
+
+def relative_rotvec(quaternions: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """(N, ..., 3) rotation vectors of (N, ..., 4) rotations relative to the rotation(s) `mean` ((4,), or (..., 4)
+    one per column: several joints at once)."""
+    conjugate = np.asarray(mean) * np.array([-1.0, -1.0, -1.0, 1.0])
+    relative = multiply(np.broadcast_to(conjugate, quaternions.shape), quaternions)
+    relative = relative * np.where(relative[..., 3:] < 0, -1.0, 1.0)
+    sine = np.linalg.norm(relative[..., :3], axis=-1)
+    angle = 2.0 * np.arctan2(sine, relative[..., 3])
+    # angle / sin(angle / 2) -> 2 as the rotation vanishes
+    factor = np.where(sine > 1e-12, angle / np.maximum(sine, 1e-12), 2.0)
+    return relative[..., :3] * factor[..., None]
