@@ -12,9 +12,7 @@ from typing import Any, Callable
 from locomotion.core.kinematics import Pose, global_pose
 from locomotion.core.skeleton import Motion
 from locomotion.errors import LocomotionError, TransferError
-from locomotion.gait import analysis
-from locomotion.gait.analysis import Analysis
-from locomotion.gait.contact import KeyTimeParams
+from locomotion.gait.analysis import Analysis, analyse
 from locomotion.gait.cycle import repeat
 from locomotion.gait.rig import BodyMeasures, Rig, find_rig, measure_body
 from locomotion.transfer.options import TransferOptions
@@ -34,14 +32,6 @@ def rig_of(motion: Motion, roles: dict | None = None) -> tuple[Rig, BodyMeasures
     rig = find_rig(motion.skeleton, roles)
     pose = global_pose(motion)
     return rig, measure_body(motion, rig, pose), pose
-
-
-def analyse(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None,
-            start_stance: int | None = None, params: KeyTimeParams = KeyTimeParams(),
-            mirror_half: bool = False) -> Analysis:
-    """Rig, key times (or the caller's `stances`) and the loop cycle of a clip; RigError, KeyTimeError
-    (a malformed override) when impossible."""
-    return analysis.analyse(motion, roles, stances, start_stance, params=params, mirror_half=mirror_half)
 
 
 def clip_info(motion: Motion, roles: dict | None = None, result: Analysis | None = None) -> dict:
@@ -185,7 +175,7 @@ def _mirror_warnings(clips: dict[str, Motion]) -> list[str]:
     """For each clip whose loop cycle comes from a mirrored half cycle, the cycle's reason (with its warning)."""
     warnings = []
     for what, motion in clips.items():
-        result = analysis.analyse(motion, mirror_half=True)
+        result = analyse(motion, mirror_half=True)
         if result.cycle is not None and result.cycle.mirrored:
             warnings.append(f"{what}: {result.cycle.reason}")
     return warnings

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from locomotion import pipeline as real_pipeline
+from locomotion.errors import LocomotionError
 from locomotion.io.bvh import read_bvh, write_bvh
 from locomotion.core.skeleton import Motion, Skeleton
 from service import worker
@@ -75,7 +75,7 @@ def has_result(store: Store, session_id: str, job_id: str) -> bool:
 
 
 def fake_pipeline(run_cycle) -> SimpleNamespace:
-    return SimpleNamespace(run_cycle=run_cycle, PipelineError=real_pipeline.PipelineError)
+    return SimpleNamespace(run_cycle=run_cycle)
 
 
 def test_settings_from_environment(monkeypatch, tmp_path):
@@ -150,7 +150,7 @@ def test_run_job_failures_give_reasons_without_internals(store, monkeypatch):
     session_id, job_id = add_job(store)
 
     def refuse(motion, params, progress):
-        raise real_pipeline.PipelineError("no loop cycle: only one stance of the left foot")
+        raise LocomotionError("no loop cycle: only one stance of the left foot")
 
     monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(refuse))
     assert worker.run_job(store, job_id, {}) == "failed"

@@ -7,6 +7,7 @@ import pytest
 
 from clipmaking import cut, join, standing_start, turned
 from locomotion import pipeline, read_bvh
+from locomotion.errors import LocomotionError
 from locomotion.gait.analysis import analyse
 from locomotion.gait.cycle import repeat
 from locomotion.core.kinematics import global_pose
@@ -111,7 +112,7 @@ def test_a_take_with_less_than_a_cycle_says_what_is_missing(shared_data):
     assert result.cycle_error.startswith("the clip holds a left stance (frames ")
     assert "and two partial right stances (frames " in result.cycle_error
     assert "a loop cycle needs SS of one foot and that foot's next SS" in result.cycle_error
-    with pytest.raises(pipeline.PipelineError, match="the clip holds a left stance"):
+    with pytest.raises(LocomotionError, match="the clip holds a left stance"):
         pipeline.run_cycle(motion, {})
 
 

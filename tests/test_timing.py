@@ -14,7 +14,7 @@ from locomotion.core.kinematics import global_pose
 from locomotion.quality.skate import distance_to_track, foot_skate, root_relative
 from locomotion.samples.synth import synth_walk
 from locomotion.transfer.warp import GUARD_STEPS
-from locomotion.errors import TransferError
+from locomotion.errors import CycleError, TransferError
 from locomotion.transfer.transfer import analyse, transfer
 from locomotion.transfer.match import match_keytimes
 from locomotion.transfer.phases import parse_stretch, ratio_phases
@@ -263,7 +263,7 @@ def test_bad_requests_fail_with_clear_errors(walks):
     with pytest.raises(TransferError, match="cycles"):
         transfer(basic, [(basic, 1.0)], cycles=0)
     standing = basic.with_channels(np.repeat(basic.channels[:1], 60, axis=0))
-    with pytest.raises(TransferError, match="timing source 1"):
+    with pytest.raises(CycleError, match="timing source 1"):
         transfer(basic, [(standing, 1.0)])
 
 
@@ -312,7 +312,7 @@ def test_real_walk_foot_skate_and_key_times(real_walks):
 
 def test_real_non_walk_source_names_the_problem(real_walks, shared_data):
     bow = read_bvh(shared_data / "bandai" / "bow_normal_001.bvh")
-    with pytest.raises(TransferError, match="timing source 1"):
+    with pytest.raises(CycleError, match="timing source 1"):
         transfer(real_walks["walk_normal_001.bvh"], [(bow, 1.0)])
 
 

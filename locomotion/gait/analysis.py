@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 from locomotion.core.kinematics import Pose, global_pose
 from locomotion.core.skeleton import Motion
-from locomotion.errors import CycleError
+from locomotion.errors import CycleError, LocomotionError, RigError
 from locomotion.gait.contact import KeyTimeParams
 from locomotion.gait.cycle import Cycle, build_cycle, infer_start_stances
 from locomotion.gait.keytimes import KeyTimes, detect_keytimes, override_stances
@@ -39,16 +39,51 @@ class Analysis:
         return self.motion.fps
 
 
-def analyse(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None,
-            start_stance: int | None = None, foot: str | None = None,
-            params: KeyTimeParams = KeyTimeParams(), mirror_half: bool = False) -> Analysis:
+def analyse(clip: Motion | Analysis, roles: dict | None = None, stances: list[dict] | None = None,
+            start_stance: int | None = None, foot: str | None = None, params: KeyTimeParams = KeyTimeParams(),
+            mirror_half: bool = False, *, require_cycle: bool = False, what: str | None = None) -> Analysis:
     """Rig, key times (detected, or the caller's `stances`), steady stances and the loop cycle of a clip.
 
-    With `mirror_half`, a clip that holds only half a gait cycle gets a loop from that half and its
-    left-right mirror (the cycle's reason then warns that the gait becomes symmetric). Raises
-    RigError when the rig cannot be found and KeyTimeError for bad overrides; a clip without a loop
-    cycle is not an error here (see `cycle_error`).
+    `clip` is a Motion, or an Analysis made before (at upload, for an earlier plot): that one is reused as
+    it is, and only its loop cycle is built again where `start_stance`, `foot` or `mirror_half` ask for
+    another (its roles and stances are the ones it was made with). With `mirror_half`, a clip that holds
+    only half a gait cycle gets a loop from that half and its left-right mirror (the cycle's reason then
+    warns that the gait becomes symmetric). A clip without a loop cycle is not an error (see
+    `cycle_error`) unless `require_cycle`; then it raises CycleError. RigError and KeyTimeError (bad
+    overrides) as they come; `what` ("input", "timing source 1") and the clip's name lead every message.
     """
+    try:
+        if isinstance(clip, Analysis):
+            result = clip if _cycle_fits(clip, start_stance, foot, mirror_half) else \
+                with_cycle(clip, start_stance, foot, params, mirror_half)
+        else:
+            result = with_cycle(_detected(clip, roles, stances, params), start_stance, foot, params, mirror_half)
+    except (LocomotionError, KeyError) as error:   # KeyError: a role mapped to a joint the skeleton lacks
+        if what is None:
+            raise
+        kind = type(error) if isinstance(error, LocomotionError) else RigError
+        raise kind(f"{_label(clip, what)}: {error}") from None
+    if require_cycle and result.cycle is None:
+        raise CycleError(f"{_label(clip, what)}: {result.cycle_error}" if what is not None else result.cycle_error)
+    return result
+
+
+def _label(clip: Motion | Analysis, what: str) -> str:
+    name = (clip.motion if isinstance(clip, Analysis) else clip).name
+    return f"{what} {name!r}" if name else what
+
+
+def _cycle_fits(analysis: Analysis, start_stance: int | None, foot: str | None, mirror_half: bool) -> bool:
+    """Whether the analysis's own cycle is the one asked for (else only the cycle is built again)."""
+    cycle = analysis.cycle
+    if cycle is None:
+        return not (mirror_half and analysis.keytimes.stances)   # no cycle, and none a mirror could give
+    return start_stance is None and (foot is None or cycle.foot == foot) and (mirror_half or not cycle.mirrored)
+
+
+def _detected(motion: Motion, roles: dict | None, stances: list[dict] | None, params: KeyTimeParams) -> Analysis:
+    """Everything but the loop cycle: roles (given, else `meta["roles"]`), body measures, pose, key times
+    (detected, then the caller's or `meta["stances"]` overrides), inferred start stances, steadiness."""
     roles = motion.meta.get("roles") if roles is None else roles
     stances = motion.meta.get("stances") if stances is None else stances
     rig = find_rig(motion.skeleton, roles)
@@ -59,8 +94,7 @@ def analyse(motion: Motion, roles: dict | None = None, stances: list[dict] | Non
         keytimes = override_stances(keytimes, stances)
     keytimes = infer_start_stances(keytimes, motion.skeleton, pose, rig, body)
     steadiness = assess(keytimes, motion.skeleton, pose, rig, body)
-    found = Analysis(motion, rig, body, pose, keytimes, None, None, steadiness)
-    return with_cycle(found, start_stance, foot, params, mirror_half)
+    return Analysis(motion, rig, body, pose, keytimes, None, None, steadiness)
 
 
 def with_cycle(analysis: Analysis, start_stance: int | None = None, foot: str | None = None,

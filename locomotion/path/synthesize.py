@@ -308,22 +308,23 @@ def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method
     upper-body succession of its sources (coordination.upper_body, `succession` by name). The quality
     block of each distinct re-timed cycle is kept in the returned function's `qualities` (a list)."""
     from locomotion.quality.report import quality_of_transfer
-    from locomotion.errors import TransferError
+    from locomotion.errors import CycleError
+    from locomotion.gait.analysis import analyse
     from locomotion.transfer.retime import retime
-    from locomotion.transfer.transfer import analyse
     from locomotion.transfer.upper_body import upper_body
 
-    target = analyse(input_motion, what="input", mirror_half=mirror_half)
+    target = analyse(input_motion, mirror_half=mirror_half, require_cycle=True, what="input")
     analyses: dict[str, object] = {}
     cache: dict[tuple, Cycle] = {}
 
     def analysed(clip: str):
         if clip not in analyses:
             try:
-                analyses[clip] = analyse(timing_clips[clip], foot=target.cycle.foot, what=f"timing {clip!r}",
-                                                mirror_half=mirror_half)
-            except TransferError:
-                analyses[clip] = analyse(timing_clips[clip], what=f"timing {clip!r}", mirror_half=mirror_half)
+                analyses[clip] = analyse(timing_clips[clip], foot=target.cycle.foot, mirror_half=mirror_half,
+                                         require_cycle=True, what=f"timing {clip!r}")
+            except CycleError:
+                analyses[clip] = analyse(timing_clips[clip], mirror_half=mirror_half, require_cycle=True,
+                                         what=f"timing {clip!r}")
         return analyses[clip]
 
     def source(segment: Segment) -> list[tuple[Cycle, float]]:

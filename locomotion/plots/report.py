@@ -4,28 +4,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from locomotion.core.skeleton import Motion
 from locomotion.errors import PlotError
+from locomotion.plots.clips import Clips, clip_analysis, clip_motion
+from locomotion.plots.quality import quality_figure
+from locomotion.plots.top_view import report_path_figure
+from locomotion.plots.upper_body import upper_body_figure
 from locomotion.plots.style import FOOT_COLOURS, ROLE_COLOURS, new_figure, role_label, seconds_axis
 
 PHASE_PALETTE = ("#8dd3c7", "#bebada", "#fb8072", "#80b1d3", "#fdb462", "#b3de69", "#fccde5", "#d9d9d9")
 
 
-def report_figure(report: dict, clips: dict[str, Motion], kind: str, names: dict[str, str], size):
+def report_figure(report: dict, clips: Clips, kind: str, names: dict[str, str], size):
     """The figure of one report plot other than gait and curves."""
     if kind == "phases":
         return phases_figure(report, names, size)
     if kind == "warp":
         return warp_figure(report, clips, names, size)
     if kind == "upper-body":
-        from locomotion.plots.upper_body import upper_body_figure
         return upper_body_figure(report, clips, names, size)
     if kind == "quality":
-        from locomotion.plots.quality import quality_figure
         return quality_figure(report, names, size)
-    from locomotion.plots import _analysis_of, _clip
-    from locomotion.plots.top_view import report_path_figure
-    return report_path_figure(report, _analysis_of(_clip(clips, "output", kind), "output"), names, size)
+    return report_path_figure(report, clip_analysis(clips, "output", kind), names, size)
 
 
 def phase_names(labels: list[str]) -> list[str]:
@@ -103,10 +102,10 @@ def _input_key_frames(report: dict, labels: list[str]) -> list[float]:
     return [keys[x] for x in labels]
 
 
-def warp_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], size):
+def warp_figure(report: dict, clips: Clips, names: dict[str, str], size):
     """Output time against input time over one loop cycle, with the key-time knots of the warp."""
     labels = list(report["labels"])
-    input_fps = report.get("input_fps") or (clips["input"].fps if clips.get("input") is not None else None)
+    input_fps = report.get("input_fps") or (clip_motion(clips, "input", "warp").fps if clips.get("input") is not None else None)
     output_fps = report.get("output_fps")
     cycle = report.get("input_cycle") or {}
     if not input_fps or not output_fps or "frames" not in cycle:

@@ -9,21 +9,24 @@ from locomotion.core.skeleton import Motion
 from locomotion.errors import PlotError
 from locomotion.gait.analysis import analyse
 from locomotion.gait.curves import joint_curve
+from locomotion.plots.clips import Clip, Clips, clip_motion, given, motion_of
 from locomotion.plots.style import ROLE_COLOURS, SOURCE_STYLES, fit_title, new_figure, role_label
 
 MAX_PANELS = 12
 
 
-def _cycle_rotations(motion: Motion, row: dict) -> np.ndarray:
+def _cycle_rotations(clip: Clip, row: dict) -> np.ndarray:
     """Local rotations (N, J, 4) of the loop cycle the report names: the cycle the transfer built (it
-    blends the seam), found again by analysing the clip; the raw frames if that finds another cycle."""
+    blends the seam), built again from the clip's analysis (a given Analysis is not detected again);
+    the raw frames if that finds another cycle."""
+    motion = motion_of(clip)
     start, end = int(row["start"]), int(row["end"])
     if not 0 <= start < end <= motion.frame_count:
         raise PlotError(f"clip {motion.name!r} has {motion.frame_count} frames, not the cycle {start}-{end} "
                         f"the report names: is it the clip the report was made from?")
     rotations = motion.rotations[start:end]
     try:
-        cycle = analyse(motion, start_stance=row.get("stance_index"), foot=row.get("foot")).cycle
+        cycle = analyse(clip, start_stance=row.get("stance_index"), foot=row.get("foot")).cycle
     except (KeyError, ValueError):
         cycle = None
     if cycle is not None and (cycle.start, cycle.end) == (start, end):
@@ -55,9 +58,8 @@ def _index(motion: Motion, name: str, what: str) -> int:
         raise PlotError(f"the {what} clip has no joint {name!r} the report names") from None
 
 
-def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], size):
+def upper_body_figure(report: dict, clips: Clips, names: dict[str, str], size):
     """One panel per upper-body pair (at most MAX_PANELS): child rotation against cycle fraction."""
-    from locomotion.plots import _clip
     rows = [r for r in report.get("upper_body") or [] if r.get("child")]
     if not rows:
         joints = [r for r in report.get("upper_body") or [] if "phase_input" in r]
@@ -66,16 +68,14 @@ def upper_body_figure(report: dict, clips: dict[str, Motion], names: dict[str, s
         raise PlotError("the report has no upper-body pairs to draw")
     rows = rows[:MAX_PANELS]
     source_count = len(report.get("weights") or [])
-    input_motion, output = _clip(clips, "input", "upper-body"), _clip(clips, "output", "upper-body")
-    input_rot = _cycle_rotations(input_motion, report["input_cycle"])
+    input_motion, output = clip_motion(clips, "input", "upper-body"), clip_motion(clips, "output", "upper-body")
+    input_rot = _cycle_rotations(given(clips, "input"), report["input_cycle"])
     output_rot = continuous(np.array(output.rotations[:int(report["output_frames"])]), axis=0)
     sources = []
     for k in range(source_count):
-        motion = clips.get(f"source{k}") or (clips.get("source") if k == 0 else None)
-        if motion is None:
-            continue
-        row = report["source_cycles"][k]
-        sources.append((k, motion, _cycle_rotations(motion, row)))
+        clip = given(clips, f"source{k}")
+        if clip is not None:
+            sources.append((k, motion_of(clip), _cycle_rotations(clip, report["source_cycles"][k])))
 
     columns = 3 if len(rows) > 4 else 2 if len(rows) > 1 else 1
     lines = -(-len(rows) // columns)
@@ -145,24 +145,23 @@ def _finished(figure, panels, used: int, lines: int, columns: int, xlabel: str, 
     return figure
 
 
-def _source_cycles(report: dict, clips: dict[str, Motion]) -> list[tuple[int, Motion, np.ndarray]]:
+def _source_cycles(report: dict, clips: Clips) -> list[tuple[int, Motion, np.ndarray]]:
     """(index, clip, loop-cycle rotations) of each timing source the caller gave."""
     out = []
     for k in range(len(report.get("weights") or [])):
-        motion = clips.get(f"source{k}") or (clips.get("source") if k == 0 else None)
-        if motion is not None:
-            out.append((k, motion, _cycle_rotations(motion, report["source_cycles"][k])))
+        clip = given(clips, f"source{k}")
+        if clip is not None:
+            out.append((k, motion_of(clip), _cycle_rotations(clip, report["source_cycles"][k])))
     return out
 
 
-def joint_phase_figure(report: dict, clips: dict[str, Motion], names: dict[str, str], size, rows: list[dict]):
+def joint_phase_figure(report: dict, clips: Clips, names: dict[str, str], size, rows: list[dict]):
     """The natural upper-body step (coordination.py): one panel per joint, its curve in input, source(s) and
     output over the loop cycle, the dominant-harmonic phase of input and source as vertical lines, and the
     shift and scale applied (or why the joint was left alone). Moving joints first."""
-    from locomotion.plots import _clip
     rows = sorted(rows, key=lambda r: r.get("limited_by") == "still")[:MAX_PANELS]
-    input_motion, output = _clip(clips, "input", "upper-body"), _clip(clips, "output", "upper-body")
-    input_rot = _cycle_rotations(input_motion, report["input_cycle"])
+    input_motion, output = clip_motion(clips, "input", "upper-body"), clip_motion(clips, "output", "upper-body")
+    input_rot = _cycle_rotations(given(clips, "input"), report["input_cycle"])
     output_rot = continuous(np.array(output.rotations[:int(report["output_frames"])]), axis=0)
     sources = _source_cycles(report, clips)
     columns = 3 if len(rows) > 4 else 2 if len(rows) > 1 else 1

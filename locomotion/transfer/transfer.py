@@ -11,9 +11,8 @@ from dataclasses import replace
 from typing import Any
 
 from locomotion.core.skeleton import Motion
-from locomotion.errors import TransferError
-from locomotion.gait import analysis
-from locomotion.gait.analysis import Analysis, with_cycle
+from locomotion.errors import CycleError
+from locomotion.gait.analysis import Analysis, analyse
 from locomotion.gait.cycle import repeat
 from locomotion.gait.footlock import lock_feet
 from locomotion.quality.report import quality_of_transfer
@@ -28,27 +27,6 @@ Clip = Motion | Analysis
 Progress = Callable[[float, str], None]
 
 
-def analyse(clip: Clip, foot: str | None = None, what: str = "clip", mirror_half: bool = False) -> Analysis:
-    """The clip's analysis with a loop cycle (on `foot` if given; from a mirrored half cycle where the clip
-    holds no whole one and `mirror_half` is set), or TransferError naming `what`. An Analysis is used as it
-    is when its cycle already fits; otherwise only its cycle is built again."""
-    motion = clip.motion if isinstance(clip, Analysis) else clip
-    label = f"{what} {motion.name!r}" if motion.name else what
-    try:
-        if not isinstance(clip, Analysis):
-            result = analysis.analyse(motion, foot=foot, mirror_half=mirror_half)
-        elif clip.cycle is not None and (foot is None or clip.cycle.foot == foot) \
-                and (mirror_half or not clip.cycle.mirrored):
-            result = clip
-        else:
-            result = with_cycle(clip, foot=foot, mirror_half=mirror_half)
-    except (KeyError, ValueError) as error:
-        raise TransferError(f"{label}: {error}") from None
-    if result.cycle is None:
-        raise TransferError(f"{label}: {result.cycle_error}")
-    return result
-
-
 def _analysed_sources(sources: Sequence[tuple[Clip, float]], foot: str, mirror_half: bool,
                       tell: Progress) -> list[tuple[Analysis, float]]:
     """Each timing source's analysis, its cycle on the input's starting foot where it has one there (else on
@@ -58,9 +36,9 @@ def _analysed_sources(sources: Sequence[tuple[Clip, float]], foot: str, mirror_h
         tell(0.1 + 0.4 * k / max(len(sources), 1), f"analysing timing source {k + 1}")
         what = f"timing source {k + 1}"
         try:
-            found = analyse(clip, foot=foot, what=what, mirror_half=mirror_half)
-        except TransferError:
-            found = analyse(clip, what=what, mirror_half=mirror_half)
+            found = analyse(clip, foot=foot, mirror_half=mirror_half, require_cycle=True, what=what)
+        except CycleError:
+            found = analyse(clip, mirror_half=mirror_half, require_cycle=True, what=what)
         analysed.append((found, weight))
     return analysed
 
@@ -85,7 +63,7 @@ def transfer(input: Clip, sources: Sequence[tuple[Clip, float]], options: Transf
             progress(fraction, message)
 
     tell(0.0, "analysing the input")
-    target = analyse(input, what="input", mirror_half=options.mirror_half)
+    target = analyse(input, mirror_half=options.mirror_half, require_cycle=True, what="input")
     analysed = _analysed_sources(sources, target.cycle.foot, options.mirror_half, tell)
     tell(0.5, "global timing transfer")
     result = retime(target.cycle, target.rig, target.body, [(a.cycle, a.rig, a.body, w) for a, w in analysed],
