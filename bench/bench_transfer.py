@@ -36,8 +36,9 @@ from locomotion.gait.cycle import repeat  # noqa: E402
 from locomotion.quality.skate import foot_skate  # noqa: E402
 from locomotion.core.ops import resample, sample  # noqa: E402
 from locomotion.samples.synth import synth_walk  # noqa: E402
-from locomotion.errors import TransferError
-from locomotion.transfer.transfer import analyse, transfer  # noqa: E402
+from locomotion.errors import LocomotionError  # noqa: E402
+from locomotion.gait.analysis import analyse  # noqa: E402
+from locomotion.transfer.transfer import transfer  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 
@@ -66,6 +67,20 @@ def time_pair(a, b, repeats: int, measure: bool) -> tuple[list[float], list[floa
     return times, cpu
 
 
+def time_analysed_pair(a, b, repeats: int, measure: bool) -> tuple[list[float], list[float]]:
+    """As time_pair, on the two clips' Analyses made once before (what a preview slider or a job on
+    clips analysed at upload does): the transfer alone, without writing the BVH."""
+    a, b = analyse(a, require_cycle=True), analyse(b, require_cycle=True)
+    transfer(a, [(b, 1.0)], measure=measure)
+    times, cpu = [], []
+    for _ in range(repeats):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        transfer(a, [(b, 1.0)], measure=measure)
+        times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return times, cpu
+
+
 def speed(repeats: int) -> None:
     pairs = {"synthetic basic <- tired (120 fps, 10 s)": (
         synth_walk("basic", cycles=10 / 1.15, fps=120).motion, synth_walk("tired", cycles=10 / 1.45, fps=120).motion)}
@@ -81,6 +96,12 @@ def speed(repeats: int) -> None:
                   f"best {times.min():.0f} ms, median {np.median(times):.0f} ms "
                   f"({'meets' if np.median(times) < 200 else 'misses'} the 200 ms target); "
                   f"CPU best {cpu.min():.0f} ms, median {np.median(cpu):.0f} ms; load average {os.getloadavg()[0]:.1f}")
+        for measure in (False, True):
+            times, cpu = (np.array(values) * 1000 for values in time_analysed_pair(a, b, repeats, measure))
+            print(f"{label}: given both Analyses, measure={measure}: best {times.min():.0f} ms, median "
+                  f"{np.median(times):.0f} ms ({'meets' if np.median(times) < 30 else 'misses'} the 30 ms "
+                  f"preview target); CPU best {cpu.min():.0f} ms, median {np.median(cpu):.0f} ms; "
+                  f"load average {os.getloadavg()[0]:.1f}")
 
 
 def all_pairs() -> None:
@@ -91,8 +112,8 @@ def all_pairs() -> None:
     inputs = {}
     for name, motion in walks.items():
         try:
-            inputs[name] = analyse(motion, what=name)
-        except TransferError as error:
+            inputs[name] = analyse(motion, require_cycle=True, what=name)
+        except LocomotionError as error:
             print(f"cannot analyse {name}: {error}")
     failures, times, errors, skate_ratios, dropped, corrections, warp_errors = [], [], [], [], 0, [], []
     reordered = 0
@@ -101,7 +122,7 @@ def all_pairs() -> None:
         start = time.perf_counter()
         try:
             output, report = transfer(walks[a], [(walks[b], 1.0)], cycles=3)
-        except TransferError as error:
+        except LocomotionError as error:
             failures.append((a, b, str(error)))
             continue
         times.append(time.perf_counter() - start)

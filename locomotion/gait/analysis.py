@@ -7,7 +7,7 @@ example on a stored clip) follow the clip into every operation.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 from locomotion.core.kinematics import Pose, global_pose
 from locomotion.core.skeleton import Motion
@@ -23,7 +23,9 @@ from locomotion.gait.steadiness import Steadiness, assess
 @dataclass(frozen=True)
 class Analysis:
     """Everything known about one clip; `cycle` is None (and `cycle_error` says why) when it has none;
-    `steadiness` says which of `keytimes.stances` are steady walking."""
+    `steadiness` says which of `keytimes.stances` are steady walking. `cycles` keeps every loop cycle
+    built from these key times, by (start stance, foot, mirror_half, params), shared by the analyses
+    `with_cycle` derives: a stored analysis asked for the other foot's cycle builds it once."""
 
     motion: Motion
     rig: Rig
@@ -33,6 +35,7 @@ class Analysis:
     cycle: Cycle | None
     cycle_error: str | None
     steadiness: Steadiness | None = None
+    cycles: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def fps(self) -> float:
@@ -102,6 +105,10 @@ def with_cycle(analysis: Analysis, start_stance: int | None = None, foot: str | 
     """The analysis with its loop cycle built (again) from its key times: starting at `start_stance`, on
     `foot` if given, from a mirrored half cycle under `mirror_half`. Everything but the cycle is kept, so
     a stored analysis serves a caller that wants the cycle on the other foot without a second detection."""
+    key = (start_stance, foot, mirror_half, params)
+    if key in analysis.cycles:
+        cycle, cycle_error = analysis.cycles[key]
+        return replace(analysis, cycle=cycle, cycle_error=cycle_error)
     a = analysis
     try:
         cycle = build_cycle(a.motion, a.keytimes, a.rig, a.body, start_stance, foot=foot, pose=a.pose, params=params,
@@ -115,4 +122,5 @@ def with_cycle(analysis: Analysis, start_stance: int | None = None, foot: str | 
                 cycle_error = None
             except CycleError as mirror_error:
                 cycle_error = f"{error}; --mirror-half: {mirror_error}"
+    analysis.cycles[key] = (cycle, cycle_error)
     return replace(analysis, cycle=cycle, cycle_error=cycle_error)
