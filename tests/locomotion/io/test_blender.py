@@ -20,7 +20,7 @@ import pytest
 from locomotion import read_bvh, write_bvh
 from locomotion.core.ops import resample
 
-BLENDER_CHECK = Path(__file__).resolve().parents[1].parent / "shared" / "tools" / "blender_check.py"
+BLENDER_CHECK = Path(__file__).resolve().parents[3].parent / "shared" / "tools" / "blender_check.py"
 BLENDER_OK = re.compile(r"^BLENDER_OK bones=(\d+) start=(-?\d+) end=(-?\d+) fps=([0-9.]+)$", re.M)
 
 

@@ -21,7 +21,7 @@ from locomotion.cli.main import main
 from locomotion.core.kinematics import global_pose
 from locomotion.pipeline import rig_of
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 VENDOR = ROOT / "service" / "static" / "vendor"
 THREE_READER = Path(__file__).parent / "js" / "three_bvh_world.mjs"
 
