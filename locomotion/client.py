@@ -19,7 +19,6 @@ generators with a blocking or an asynchronous httpx client.
 """
 from __future__ import annotations
 
-import asyncio
 import json
 import os
 import time
@@ -340,7 +339,7 @@ class AsyncClient(_Operations):
             step = next(operation)
             while True:
                 if isinstance(step, _Pause):
-                    await asyncio.sleep(step.seconds)
+                    await _sleep(step.seconds)
                     step = operation.send(None)
                 else:
                     step = operation.send(await self._send(step))
@@ -354,7 +353,7 @@ class AsyncClient(_Operations):
             except (httpx.TransportError, ProblemError) as error:
                 if attempt == RETRIES or not _retryable(error):
                     raise
-                await asyncio.sleep(0.5 * (attempt + 1))
+                await _sleep(0.5 * (attempt + 1))
         raise AssertionError("unreachable")
 
     async def session(self) -> JsonDict:
@@ -420,3 +419,9 @@ class AsyncClient(_Operations):
 
     async def __aexit__(self, *exc_info: object) -> None:
         await self.aclose()
+
+
+async def _sleep(seconds: float) -> None:
+    # asyncio is imported on first async wait, not with the module: it is a third of the client's import time
+    import asyncio
+    await asyncio.sleep(seconds)

@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 from locomotion.core.kinematics import forward_kinematics
 from locomotion.core.ops import smoothstep
 from locomotion.core.skeleton import Motion, Skeleton
+from locomotion.io.bvh import write_bvh
 
 LEG_LENGTH_M = 0.85
 METRES_PER_UNIT = {"cm": 0.01, "m": 1.0, "inches": 0.0254, "cmu": 0.056444}
@@ -732,7 +733,6 @@ def _true_stances(feet: dict[str, _Foot], frames: int) -> list[TrueStance]:
 
 def write_example_library(folder: str | Path) -> list[Path]:
     """Write the bundled example clips (one per profile: 30 fps, cm, Y-up, Bandai-Namco names, 4 cycles)."""
-    from locomotion.io.bvh import write_bvh
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     paths = []

@@ -48,7 +48,8 @@ class TransferOptions:
         "source's share and place (false: one warp for the whole body)"))
     shift: bool = field(default=True, metadata=_help("transfer the upper-body peak shifts"))
     scale: bool = field(default=True, metadata=_help("transfer the upper-body amplitude ratios"))
-    cycles: int = field(default=1, metadata=_help("output cycles", minimum=1, maximum=MAX_CYCLES))
+    cycles: int = field(default=1, metadata=_help("how many loop cycles the output holds, laid end to end",
+                                                  minimum=1, maximum=MAX_CYCLES))
     stretch: Mapping[str, float] | None = field(default=None, metadata=_help(
         "phase edits: phase span -> duration factor, e.g. {\"MS-ES\": 1.5} (a kind without a foot means each foot)",
         exclusive_minimum=0, maximum=MAX_STRETCH))

@@ -62,3 +62,25 @@ def test_a_retry_that_finds_its_first_try_in_flight_waits_for_the_answer():
     with Client("http://test", "s_1", "t", transport=httpx.MockTransport(lambda request: answers.pop(0))) as api:
         assert api.upload(b"HIERARCHY", name="x") == {"id": "c_1"}
     assert answers == []
+
+
+def test_the_client_imports_without_numpy_scipy_or_the_service():
+    """A `[client]` install has httpx only: importing the client must not reach for the library's science."""
+    import subprocess
+    import sys
+    code = ("import sys, locomotion.client; "
+            "print(sorted(m for m in ('numpy', 'scipy', 'locomotion_service', 'service', 'matplotlib') "
+            "if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+
+
+def test_the_public_api_names_load_on_first_use():
+    import locomotion
+    assert set(locomotion.__all__) >= {"Motion", "Analysis", "analyse", "transfer", "TransferOptions",
+                                       "read_bvh", "write_bvh", "LocomotionError"}
+    for name in locomotion.__all__:
+        assert getattr(locomotion, name) is not None, name
+    assert issubclass(locomotion.TransferError, locomotion.LocomotionError)
+    assert issubclass(locomotion.LocomotionError, ValueError)
