@@ -17,6 +17,7 @@ from locomotion.gait.analysis import Analysis
 from locomotion.gait.contact import KeyTimeParams
 from locomotion.gait.cycle import repeat
 from locomotion.gait.rig import BodyMeasures, Rig, find_rig, measure_body
+from locomotion.path.schedule import schedule_clip_keys  # noqa: F401  (the CLI and the service load clips by it)
 from locomotion.transfer.options import TransferOptions
 from locomotion.transfer.transfer import Clip, transfer
 
@@ -141,17 +142,6 @@ def run_transfer(input_motion: Clip, timing: list[tuple[Clip, float]],
     if not timing and not options.stretch:
         raise TransferError("give at least one timing source, or a stretch to edit the input's own timing")
     return transfer(input_motion, list(timing), options, progress=progress)
-
-
-def schedule_clip_keys(schedule) -> list[str]:
-    """The clip names a schedule refers to, in order of first use (for loading them)."""
-    segments = schedule.get("segments", schedule) if isinstance(schedule, dict) else schedule
-    keys: list[str] = []
-    for row in segments if isinstance(segments, list) else []:
-        timing = row.get("timing") if isinstance(row, dict) else None
-        names = [timing] if isinstance(timing, str) else [t.get("clip") for t in timing or [] if isinstance(t, dict)]
-        keys.extend(n for n in names if isinstance(n, str) and n not in keys)
-    return keys
 
 
 def run_synthesize(input_motion: Motion, path: dict, schedule: list[dict], timing_clips: dict[str, Motion],

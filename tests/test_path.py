@@ -7,7 +7,9 @@ import pytest
 from locomotion.io.bvh import read_bvh
 from locomotion.core.kinematics import global_pose
 from locomotion.errors import PathError, ScheduleError
-from locomotion.path.synthesize import make_path, parse_schedule, plain_cycles, retimed_cycles, synthesize
+from locomotion.path.geometry import make_path
+from locomotion.path.schedule import parse_schedule
+from locomotion.path.synthesize import plain_cycles, retimed_cycles, synthesize
 from locomotion.gait.rig import BodyMeasures, find_rig, measure_body
 
 SOURCES = ("walk_normal_001", "walk_happy_001", "walk_tired_001")
@@ -206,7 +208,6 @@ def test_retimed_path_reports_the_quality_of_its_cycles(walked):
 def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
     from locomotion.transfer.retime import retime
     from locomotion.transfer.transfer import analyse
-    from locomotion.path.synthesize import parse_schedule
 
     input_motion = clips[SOURCES[0]]
     segment = parse_schedule([{"timing": SOURCES[2], "cycles": 1}], list(clips))[0]
