@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from locomotion.io.bvh import read_bvh  # noqa: E402
-from locomotion.path.synthesize import plain_cycles, synthesize  # noqa: E402
+from locomotion.path.sources import plain_cycles  # noqa: E402
+from locomotion.path.synthesize import synthesize  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 SOURCES = ("walk_normal_001", "walk_happy_001", "walk_tired_001")

@@ -99,7 +99,8 @@ sys.path.insert(0, str(ROOT))
 import locomotion  # noqa: E402
 import service  # noqa: E402
 from locomotion.io.bvh import read_bvh, write_bvh  # noqa: E402
-from locomotion.path.synthesize import plain_cycles, synthesize  # noqa: E402
+from locomotion.path.sources import plain_cycles  # noqa: E402
+from locomotion.path.synthesize import synthesize  # noqa: E402
 from locomotion.samples.synth import synth_walk  # noqa: E402
 from locomotion.errors import TransferError  # noqa: E402
 from locomotion.transfer.transfer import transfer  # noqa: E402

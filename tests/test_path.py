@@ -9,7 +9,8 @@ from locomotion.core.kinematics import global_pose
 from locomotion.errors import PathError, ScheduleError
 from locomotion.path.geometry import make_path
 from locomotion.path.schedule import parse_schedule
-from locomotion.path.synthesize import plain_cycles, retimed_cycles, synthesize
+from locomotion.path.sources import plain_cycles, retimed_cycles
+from locomotion.path.synthesize import synthesize
 from locomotion.gait.rig import BodyMeasures, find_rig, measure_body
 
 SOURCES = ("walk_normal_001", "walk_happy_001", "walk_tired_001")
@@ -211,7 +212,7 @@ def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
 
     input_motion = clips[SOURCES[0]]
     segment = parse_schedule([{"timing": SOURCES[2], "cycles": 1}], list(clips))[0]
-    (cycle, weight), = retimed_cycles(input_motion, clips)(segment)
+    (cycle, weight), = retimed_cycles(input_motion, clips)(segment).cycles
     target = analyse(input_motion)
     source = analyse(clips[SOURCES[2]], foot=target.cycle.foot)
     plain = retime(target.cycle, target.rig, target.body, [(source.cycle, source.rig, source.body, 1.0)],

@@ -9,7 +9,7 @@ length walked so far, turned with the path tangent, and planted feet are held wi
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -22,104 +22,16 @@ from locomotion.core.ops import smoothstep
 from locomotion.core.quat import continuous, slerp
 from locomotion.core.skeleton import Motion
 from locomotion.errors import PathError, ScheduleError
-from locomotion.gait.cycle import Cycle, build_cycle, parent_transform
-from locomotion.gait.keytimes import Stance, detect_keytimes
+from locomotion.gait.cycle import Cycle, parent_transform
+from locomotion.gait.keytimes import Stance
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, find_rig, measure_body, signed_angle
 from locomotion.path._json import finite_number
 from locomotion.path.geometry import GroundPath, make_path, path_points, unit  # noqa: F401  (path_points: for service/budget.py)
 from locomotion.path.schedule import Segment, parse_schedule
+from locomotion.path.sources import CycleSource, retimed_cycles
 from locomotion.quality.skate import distance_to_track, foot_skate, frame_jumps
 
 HEEL_OFF = 0.015          # leg lengths the ankle rises above its landing height before the foot turns on the toe
-
-
-# ------------------------------------------------------------------------------------ cycle sources
-
-# A cycle source turns a segment into weighted loop cycles (their stances relative to the cycle start).
-CycleSource = Callable[[Segment], list[tuple[Cycle, float]]]
-
-
-def plain_cycles(timing_clips: dict[str, Motion], input_motion: Motion | None = None) -> CycleSource:
-    """Each timing clip's own (un-retimed) loop cycle; a blend becomes a weighted mixture of cycles.
-
-    The clips' poses are walked, so they must share the skeleton layout (of `input_motion`, if given).
-    """
-    reference = input_motion if input_motion is not None else next(iter(timing_clips.values()), None)
-    for name, clip in timing_clips.items():
-        if reference is not None and not clip.skeleton.same_layout(reference.skeleton):
-            raise PathError(f"timing clip {name!r} has a different skeleton layout from the input: plain cycles "
-                             f"walk the clips' own poses, so they must share one skeleton")
-    cache: dict[str, Cycle] = {}
-
-    def source(segment: Segment) -> list[tuple[Cycle, float]]:
-        out = []
-        for clip, weight in segment.timing:
-            if clip not in cache:
-                motion = timing_clips[clip]
-                rig = find_rig(motion.skeleton)
-                pose = global_pose(motion)
-                body = measure_body(motion, rig, pose)
-                keytimes = detect_keytimes(motion, rig, body, pose=pose)
-                cache[clip] = build_cycle(motion, keytimes, rig, body, pose=pose)
-            out.append((cache[clip], weight))
-        return out
-
-    return source
-
-
-def retimed_cycles(input_motion: Motion, timing_clips: dict[str, Motion], method: str = "ratio",
-                   mirror_half: bool = False, succession: str = "natural") -> CycleSource:
-    """The input's loop cycle re-timed by each segment's timing: global transfer (timing.retime) and the
-    upper-body succession of its sources (coordination.upper_body, `succession` by name). The quality
-    block of each distinct re-timed cycle is kept in the returned function's `qualities` (a list)."""
-    from locomotion.quality.report import quality_of_transfer
-    from locomotion.errors import TransferError
-    from locomotion.transfer.retime import retime
-    from locomotion.transfer.transfer import analyse
-    from locomotion.transfer.upper_body import upper_body
-
-    target = analyse(input_motion, what="input", mirror_half=mirror_half)
-    analyses: dict[str, object] = {}
-    cache: dict[tuple, Cycle] = {}
-
-    def analysed(clip: str):
-        if clip not in analyses:
-            try:
-                analyses[clip] = analyse(timing_clips[clip], foot=target.cycle.foot, what=f"timing {clip!r}",
-                                                mirror_half=mirror_half)
-            except TransferError:
-                analyses[clip] = analyse(timing_clips[clip], what=f"timing {clip!r}", mirror_half=mirror_half)
-        return analyses[clip]
-
-    def source(segment: Segment) -> list[tuple[Cycle, float]]:
-        key = (segment.timing, tuple(sorted((segment.stretch or {}).items())))
-        if key not in cache:
-            weighted = [(analysed(c), w) for c, w in segment.timing]
-            sources = [(a.cycle, a.rig, a.body, w) for a, w in weighted]
-            result = retime(target.cycle, target.rig, target.body, sources, method=method,
-                                   stretch=segment.stretch, fps=input_motion.fps)
-            # The upper body takes the segment's succession too (legs untouched: the path locks them).
-            upper = upper_body(result, target, weighted, method=succession)
-            result = replace(result, motion=upper.motion, cycle=upper.cycle)
-            source.qualities.append(quality_of_transfer(target, [a for a, _ in weighted], upper.cycle,
-                                                        result.phase_factors(), list(result.warnings)))
-            # Stances of the input cycle, carried through the time warp onto the re-timed frames.
-            out_times = np.arange(result.warp.size, dtype=float)
-            n_in = target.cycle.frames
-
-            def to_out(frame: int) -> int:
-                wraps, inside = divmod(frame, n_in)
-                return int(round(np.interp(inside, result.warp, out_times))) + wraps * (result.warp.size - 1)
-
-            stances = [Stance(s.foot, *(to_out(getattr(s, f)) for f in ("ss", "ff", "ms", "ho", "es")), s.strike)
-                       for s in target.cycle.stances]
-            c = result.cycle
-            cache[key] = Cycle(c.motion, c.foot, c.start, c.end, c.keytimes, c.transform, c.root_joint,
-                               c.stance_index, c.dtw_cost, stances)
-        return [(cache[key], 1.0)]
-
-    source.qualities = []   # type: ignore[attr-defined]
-    return source
 
 
 # ---------------------------------------------------------------------------------- in-place cycles
@@ -289,7 +201,7 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     distinct: list[Cycle] = []
     index_of: dict[int, int] = {}
     for mix in mixes:
-        for cycle, _ in mix:
+        for cycle, _ in mix.cycles:
             if id(cycle) not in index_of:
                 index_of[id(cycle)] = len(distinct)
                 distinct.append(cycle)
@@ -302,7 +214,7 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     # (S, C) how much each distinct cycle drives each segment.
     mix_matrix = np.zeros((len(segments), len(inplace)))
     for s, mix in enumerate(mixes):
-        for cycle, w in mix:
+        for cycle, w in mix.cycles:
             mix_matrix[s, index_of[id(cycle)]] += w
     strides = np.array([c.stride for c in inplace])
     frames_per_cycle = np.array([c.frames for c in inplace], dtype=float)
@@ -424,7 +336,10 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     t_bounds = np.interp(np.minimum(bounds_arr, u[-1]), u, np.arange(count))
     report = _report(input_motion, motion, unlocked, foot_lock, rig, body, ground_path, segments, t_bounds, timing_clips,
                      frames_per_cycle, half, input_motion.fps, u_end, s, distinct)
-    qualities = getattr(source, "qualities", None)
+    qualities: list[dict] = []   # each distinct re-timed cycle's, in order of first use
+    for mix in mixes:
+        if mix.quality is not None and not any(q is mix.quality for q in qualities):
+            qualities.append(mix.quality)
     if qualities:
         from locomotion.quality.report import merge_quality
         report["quality"] = merge_quality(qualities)
