@@ -9,7 +9,6 @@ length walked so far, turned with the path tangent, and planted feet are held wi
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -23,143 +22,15 @@ from locomotion.core.quat import continuous, slerp
 from locomotion.core.skeleton import Motion
 from locomotion.errors import PathError, ScheduleError
 from locomotion.gait.cycle import Cycle, parent_transform
-from locomotion.gait.keytimes import Stance
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, find_rig, measure_body, signed_angle
 from locomotion.path._json import finite_number
-from locomotion.path.geometry import GroundPath, make_path, path_points, unit  # noqa: F401  (path_points: for service/budget.py)
+from locomotion.path.geometry import GroundPath, make_path, path_points  # noqa: F401  (path_points: for service/budget.py)
+from locomotion.path.inplace import common_knots, make_in_place, sample_cycle, with_knots
 from locomotion.path.schedule import Segment, parse_schedule
 from locomotion.path.sources import CycleSource, retimed_cycles
 from locomotion.quality.skate import distance_to_track, foot_skate, frame_jumps
 
 HEEL_OFF = 0.015          # leg lengths the ankle rises above its landing height before the foot turns on the toe
-
-
-# ---------------------------------------------------------------------------------- in-place cycles
-
-@dataclass(frozen=True)
-class InPlace:
-    """A loop cycle walking on the spot along the canonical forward axis.
-
-    root_rot (N, 4) and root_pos (N, 3) global root-motion joint (sway and bob only); local (N, J, 4)
-    and local_trans (N, J, 3) every joint's local channels; forward (N + 1,) progress along the
-    travel line (forward[N] = stride); knots (K,) key-time frames of the canonical phase knots
-    (0 ... N); lock (2, N) foot-lock weight per side.
-    """
-
-    root_rot: np.ndarray
-    root_pos: np.ndarray
-    local: np.ndarray
-    local_trans: np.ndarray
-    forward: np.ndarray
-    knots: np.ndarray
-    lock: np.ndarray
-    frames: int
-    stride: float
-    label: str
-
-
-def _lock_curve(stances: list[Stance], foot: str, frames: int, fps: float) -> np.ndarray:
-    """(frames,) periodic lock weight: up from SS to FF, 1 through push off to ES, down to 0 early in the swing."""
-    t = np.arange(frames, dtype=float)
-    out = np.zeros(frames)
-    ramp = max(2.0, 0.05 * fps)
-    for s in stances:
-        if s.foot != foot:
-            continue
-        for shift in (-frames, 0, frames):
-            x = t - shift
-            rise = smoothstep((x - s.ss + 1) / max(s.ff - s.ss + 1, ramp))
-            # Held through push off (the foot turns on its toe then) up to the last frame in contact, and
-            # released over the first `ramp` frames of the swing, when the toe is off the ground.
-            fall = 1.0 - smoothstep((x - s.es) / (ramp + 1))
-            inside = (x >= s.ss) & (x < s.es + ramp + 1)
-            out = np.maximum(out, np.where(inside, np.minimum(rise, fall), 0.0))
-    return out
-
-
-def make_in_place(cycle: Cycle, body: BodyMeasures, start_label: str | None = None) -> InPlace:
-    """The cycle on the spot (see InPlace), optionally rolled to start at key time `start_label`."""
-    motion = cycle.motion
-    n = cycle.frames
-    up = body.up
-    rotations = continuous(np.array(motion.rotations), axis=0)
-    translations = np.array(motion.translations)
-    r = cycle.root_joint
-    parent_rot, parent_pos = parent_transform(motion, r)
-    root_pos = parent_pos + translations[:, r] @ parent_rot.T
-    root_mat = parent_rot @ Rotation.from_quat(rotations[:, r]).as_matrix()
-    ground = body.horizontal(root_pos)
-    end = cycle.transform.apply(root_pos[:1])[0]
-    travel = body.horizontal(end - root_pos[0])
-    stride = float(np.linalg.norm(travel))
-    direction = unit(travel) if stride > 1e-9 * body.leg_length else body.forward
-    lateral_axis = np.cross(up, direction)
-    rel = ground - ground[0]
-    forward = np.append(rel @ direction, stride)
-    lateral = rel @ lateral_axis
-    lateral -= lateral.mean()
-    drift = float(cycle.transform.rotation.as_rotvec() @ up)
-    canonical = np.zeros(3)
-    canonical[body.ground_axes[1]] = 1.0
-    to_canonical = float(signed_angle(direction, canonical, up))
-    turn = Rotation.from_rotvec(np.outer(to_canonical - drift * np.arange(n) / n, up))
-    new_rot = turn.as_matrix() @ root_mat
-    height = root_pos - ground
-    new_pos = height + np.outer(lateral, np.cross(up, canonical))
-    knots = np.array([0.0, float(n)])
-    lock = np.stack([_lock_curve(cycle.stances, side, n, motion.fps) for side in SIDES])
-    inplace = InPlace(continuous(Rotation.from_matrix(new_rot).as_quat(), axis=0), new_pos, rotations, translations,
-                      forward, knots, lock, n, stride, motion.name)
-    if start_label is not None and start_label != f"SS_{cycle.foot[0].upper()}":
-        frame = next((k.frame for k in cycle.keytimes if k.label == start_label), None)
-        if frame:
-            inplace = _roll(inplace, int(frame) % n)
-    return inplace
-
-
-def _roll(c: InPlace, k: int) -> InPlace:
-    """The same in-place cycle starting at its frame k."""
-    n = c.frames
-    order = (np.arange(n) + k) % n
-    f = c.forward
-    ahead = np.arange(n + 1) + k
-    forward = np.where(ahead <= n, f[np.minimum(ahead, n)], f[np.clip(ahead - n, 0, n)] + c.stride) - f[k]
-    return InPlace(continuous(c.root_rot[order], axis=0), c.root_pos[order], c.local[order], c.local_trans[order],
-                   forward, c.knots, c.lock[:, order], n, c.stride, c.label)
-
-
-def _with_knots(c: InPlace, knots: np.ndarray) -> InPlace:
-    return InPlace(c.root_rot, c.root_pos, c.local, c.local_trans, c.forward, knots, c.lock, c.frames, c.stride,
-                   c.label)
-
-
-def _common_knots(cycles: list[Cycle], starts: list[int]) -> list[np.ndarray]:
-    """Per cycle, the frames (after rolling by `starts`) of key times all cycles share, in one order."""
-    rolled = []
-    for cycle, k in zip(cycles, starts):
-        n = cycle.frames
-        rolled.append({kt.label: (kt.frame - k) % n for kt in cycle.keytimes})
-    labels = [lab for lab, _ in sorted(rolled[0].items(), key=lambda item: item[1])]
-    labels = [lab for lab in labels if all(lab in r for r in rolled)]
-    kept: list[str] = []
-    for lab in labels:
-        if all(0 < r[lab] and all(r[lab] > r[x] for x in kept) for r in rolled):
-            kept.append(lab)
-    return [np.array([0.0] + [float(r[lab]) for lab in kept] + [float(c.frames)]) for r, c in zip(rolled, cycles)]
-
-
-def _sample(c: InPlace, x: np.ndarray):
-    """Root rotation/position, locals, forward progress and lock weights at fractional frames x in [0, N]."""
-    low = np.floor(x).astype(int)
-    w = x - low
-    lo, hi = low % c.frames, (low + 1) % c.frames
-    root_rot = slerp(c.root_rot[lo], c.root_rot[hi], w)
-    root_pos = c.root_pos[lo] + (c.root_pos[hi] - c.root_pos[lo]) * w[:, None]
-    local = slerp(c.local[lo], c.local[hi], np.broadcast_to(w[:, None], (w.size, c.local.shape[1])))
-    local_trans = c.local_trans[lo] + (c.local_trans[hi] - c.local_trans[lo]) * w[:, None, None]
-    forward = np.interp(x, np.arange(c.frames + 1), c.forward)
-    lock = c.lock[:, lo] + (c.lock[:, hi] - c.lock[:, lo]) * w
-    return root_rot, root_pos, local, local_trans, forward, lock
 
 
 # -------------------------------------------------------------------------------------- synthesis
@@ -208,8 +79,8 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     start_label = f"SS_{distinct[0].foot[0].upper()}"
     starts = [0 if c.foot == distinct[0].foot else
               next((k.frame for k in c.keytimes if k.label == start_label), 0) for c in distinct]
-    knots = _common_knots(distinct, starts)
-    inplace = [_with_knots(make_in_place(c, body, start_label), k) for c, k in zip(distinct, knots)]
+    knots = common_knots(distinct, starts)
+    inplace = [with_knots(make_in_place(c, body, start_label), k) for c, k in zip(distinct, knots)]
     canonical = np.mean([k / k[-1] for k in knots], axis=0)
     # (S, C) how much each distinct cycle drives each segment.
     mix_matrix = np.zeros((len(segments), len(inplace)))
@@ -291,7 +162,7 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
         wc = weights[c]
         if not np.any(wc > 0):
             continue
-        sample = _sample(cycle, xc)
+        sample = sample_cycle(cycle, xc)
         lock += wc * sample[5]
         if blended is None:
             blended = list(sample[:4])
