@@ -70,6 +70,17 @@ def chain_joints(skeleton: Skeleton, joints) -> list[int]:
     return sorted(needed)
 
 
+def ancestors(skeleton: Skeleton, joint: int) -> list[int]:
+    """The joints above `joint`, nearest first: its parent, the parent's parent, ... the root (chain_joints
+    gives the same set with `joint`, parents first)."""
+    out = []
+    parent = int(skeleton.parents[joint])
+    while parent >= 0:
+        out.append(parent)
+        parent = int(skeleton.parents[parent])
+    return out
+
+
 def joints_below(skeleton: Skeleton, joint: int) -> np.ndarray:
     """Indices of `joint` and every joint below it, ascending (the skeleton lists parents first)."""
     parents = np.asarray(skeleton.parents)

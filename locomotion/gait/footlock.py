@@ -177,3 +177,89 @@ class FootPlan:
     ankle: np.ndarray
     toe: np.ndarray
     ankle_rotation: np.ndarray
+
+
+# ------------------------------------------------------------------------------------ the path's lock
+# lock_path (was path._lock_feet, _pivot_on_toe) stands beside lock_feet until the two are merged, so that
+# the merge is one diff; its own imports stay here with it until then.
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from locomotion.core.ik import solve_leg  # noqa: E402
+from locomotion.core.kinematics import forward_kinematics  # noqa: E402
+
+HEEL_OFF = 0.015   # leg lengths the ankle rises above its landing height before the foot turns on the toe
+
+
+def lock_path(skeleton, rig: Rig, body: BodyMeasures, rotations: np.ndarray, translations: np.ndarray,
+              lock: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Hold each planted ankle at its landing spot (horizontally) and its landing yaw, by two-bone IK.
+
+    Unlike lock_feet (a re-timed loop cycle: contacts detected on it or planned, each foot held where it first
+    lies flat, ground shifts eased over the swing, the pelvis lowered where a leg cannot reach), this locks a
+    walk along a path: the contacts are given as lock weights (2, F) (the cycles' lock curves, blended), each
+    foot is held where and at the yaw it landed, the path's turn since `heading` (F,) at landing undone, and it
+    turns about its toe once the heel rises (_pivot_on_toe), one leg at a time. Returns the rotations (F, J, 4).
+    """
+    pose = forward_kinematics(skeleton, rotations, translations)
+    up = body.up
+    frames = np.arange(rotations.shape[0])
+    for k, side in enumerate(SIDES):
+        weight = lock[k]
+        ankle = rig[f"{side}_ankle"]
+        active = weight > 1e-6
+        if not active.any():
+            continue
+        run_start = active & ~np.concatenate([[False], active[:-1]])
+        run_id = np.cumsum(run_start) - 1
+        # The landing frame of each stance: the first frame where its lock weight is (nearly) full.
+        full = active & (weight >= 0.999)
+        first_full = np.full(run_id.max() + 1, -1)
+        hits = np.flatnonzero(full)
+        ids = run_id[hits]
+        order = np.unique(ids, return_index=True)
+        first_full[order[0]] = hits[order[1]]
+        peak = np.zeros(run_id.max() + 1)
+        np.maximum.at(peak, run_id[active], weight[active])
+        missing = first_full < 0
+        if missing.any():
+            # Stances that never reach full weight land at their heaviest frame.
+            for rid in np.flatnonzero(missing):
+                members = frames[active & (run_id == rid)]
+                first_full[rid] = members[np.argmax(weight[members])]
+        landing = np.where(active, first_full[np.maximum(run_id, 0)], frames)
+        position = pose.positions[:, ankle]
+        target = body.horizontal(position[landing]) + (position - body.horizontal(position))
+        unturn = Rotation.from_rotvec(np.outer(heading[landing] - heading, up)).as_matrix()
+        target_rotation = unturn @ pose.rotations[:, ankle]
+        target = _pivot_on_toe(skeleton, rig, body, side, pose, translations, target, target_rotation, active,
+                               run_id, landing, frames)
+        rotations = solve_leg(skeleton, rotations, translations, rig[f"{side}_hip"], rig[f"{side}_knee"], ankle,
+                              target, np.where(active, weight, 0.0), target_rotation)
+    return rotations
+
+
+def _pivot_on_toe(skeleton, rig: Rig, body: BodyMeasures, side: str, pose, translations: np.ndarray,
+                  target: np.ndarray, target_rotation: np.ndarray, active: np.ndarray, run_id: np.ndarray,
+                  landing: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Once the heel rises (push off), the foot turns about the toe, not the ankle: from then on place the
+    ankle so that the toe stays where it was when the heel left the ground."""
+    ankle, toe = rig[f"{side}_ankle"], rig[f"{side}_toe"]
+    if toe is not None and skeleton.parents[toe] == ankle:
+        toe_offset = translations[:, toe]
+    elif toe is None and skeleton.end_site_of(ankle) is not None:
+        toe_offset = np.broadcast_to(skeleton.end_site_of(ankle), translations[:, ankle].shape)
+    else:
+        return target  # toe not directly on the ankle: keep the ankle pivot
+    height = body.height(pose.positions[:, ankle])
+    heel_up = active & (frames >= landing) & (height - height[landing] > HEEL_OFF * body.leg_length)
+    if not heel_up.any():
+        return target
+    first_up = np.full(run_id.max() + 1, frames.size)
+    np.minimum.at(first_up, run_id[heel_up], frames[heel_up])
+    pivot = first_up[np.maximum(run_id, 0)]
+    toe_rel = np.einsum("fij,fj->fi", target_rotation, toe_offset)
+    on_toe = active & (frames >= pivot)
+    pivot_frame = np.minimum(pivot, frames.size - 1)
+    toe_spot = body.horizontal(target[pivot_frame] + toe_rel[pivot_frame])
+    moved = toe_spot - body.horizontal(toe_rel) + (target - body.horizontal(target))
+    return np.where(on_toe[:, None], moved, target)

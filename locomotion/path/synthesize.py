@@ -14,22 +14,20 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from locomotion.core.ik import solve_leg
-from locomotion.core.kinematics import forward_kinematics, global_pose
+from locomotion.core.kinematics import ancestors, global_pose
 from locomotion.core.ops import smoothstep
 from locomotion.core.quat import continuous, slerp
 from locomotion.core.skeleton import Motion
 from locomotion.errors import PathError, ScheduleError
 from locomotion.gait.cycle import Cycle, parent_transform
-from locomotion.gait.rig import SIDES, BodyMeasures, Rig, find_rig, measure_body, signed_angle
+from locomotion.gait.footlock import lock_path
+from locomotion.gait.rig import find_rig, measure_body, signed_angle
 from locomotion.path._json import finite_number
 from locomotion.path.geometry import GroundPath, make_path, path_points  # noqa: F401  (service/budget.py)
 from locomotion.path.inplace import common_knots, make_in_place, sample_cycle, with_knots
 from locomotion.path.report import synthesis_report
 from locomotion.path.schedule import Segment, parse_schedule
 from locomotion.path.sources import CycleSource, retimed_cycles
-
-HEEL_OFF = 0.015          # leg lengths the ankle rises above its landing height before the foot turns on the toe
 
 
 # -------------------------------------------------------------------------------------- synthesis
@@ -187,7 +185,7 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     parent_rot, parent_pos = parent_transform(input_motion, r)
     rotations = np.array(local)
     translations = np.array(local_trans)
-    above = _ancestors(input_motion, r)
+    above = ancestors(input_motion.skeleton, r)
     rotations[:, above] = np.array(input_motion.rotations)[0, above]
     translations[:, above] = np.array(input_motion.translations)[0, above]
     rotations[:, r] = Rotation.from_matrix(parent_rot.T @ root_global_mat).as_quat()
@@ -199,7 +197,7 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     tell(0.6, "foot locking")
     motion = unlocked
     if foot_lock:
-        locked = _lock_feet(input_motion.skeleton, rig, body, rotations, translations, lock, heading)
+        locked = lock_path(input_motion.skeleton, rig, body, rotations, translations, lock, heading)
         motion = Motion.from_pose(input_motion.skeleton, input_motion.frame_time, locked, translations, name=name)
 
     tell(0.8, "measuring")
@@ -217,80 +215,3 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
 def _knot_labels(cycle: Cycle, start: int, knots: np.ndarray) -> list[str]:
     by_frame = {(k.frame - start) % cycle.frames: k.label for k in cycle.keytimes}
     return [by_frame.get(int(round(f)), "") if 0 < f < cycle.frames else "SS_start" for f in knots]
-
-
-def _ancestors(motion: Motion, joint: int) -> list[int]:
-    out = []
-    parent = int(motion.skeleton.parents[joint])
-    while parent >= 0:
-        out.append(parent)
-        parent = int(motion.skeleton.parents[parent])
-    return out
-
-
-def _lock_feet(skeleton, rig: Rig, body: BodyMeasures, rotations: np.ndarray, translations: np.ndarray,
-               lock: np.ndarray, heading: np.ndarray) -> np.ndarray:
-    """Hold each planted ankle at its landing spot (horizontally) and its landing yaw, by two-bone IK."""
-    pose = forward_kinematics(skeleton, rotations, translations)
-    up = body.up
-    frames = np.arange(rotations.shape[0])
-    for k, side in enumerate(SIDES):
-        weight = lock[k]
-        ankle = rig[f"{side}_ankle"]
-        active = weight > 1e-6
-        if not active.any():
-            continue
-        run_start = active & ~np.concatenate([[False], active[:-1]])
-        run_id = np.cumsum(run_start) - 1
-        # The landing frame of each stance: the first frame where its lock weight is (nearly) full.
-        full = active & (weight >= 0.999)
-        first_full = np.full(run_id.max() + 1, -1)
-        hits = np.flatnonzero(full)
-        ids = run_id[hits]
-        order = np.unique(ids, return_index=True)
-        first_full[order[0]] = hits[order[1]]
-        peak = np.zeros(run_id.max() + 1)
-        np.maximum.at(peak, run_id[active], weight[active])
-        missing = first_full < 0
-        if missing.any():
-            # Stances that never reach full weight land at their heaviest frame.
-            for rid in np.flatnonzero(missing):
-                members = frames[active & (run_id == rid)]
-                first_full[rid] = members[np.argmax(weight[members])]
-        landing = np.where(active, first_full[np.maximum(run_id, 0)], frames)
-        position = pose.positions[:, ankle]
-        target = body.horizontal(position[landing]) + (position - body.horizontal(position))
-        unturn = Rotation.from_rotvec(np.outer(heading[landing] - heading, up)).as_matrix()
-        target_rotation = unturn @ pose.rotations[:, ankle]
-        target = _pivot_on_toe(skeleton, rig, body, side, pose, translations, target, target_rotation, active,
-                               run_id, landing, frames)
-        rotations = solve_leg(skeleton, rotations, translations, rig[f"{side}_hip"], rig[f"{side}_knee"], ankle,
-                              target, np.where(active, weight, 0.0), target_rotation)
-    return rotations
-
-
-def _pivot_on_toe(skeleton, rig: Rig, body: BodyMeasures, side: str, pose, translations: np.ndarray,
-                  target: np.ndarray, target_rotation: np.ndarray, active: np.ndarray, run_id: np.ndarray,
-                  landing: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """Once the heel rises (push off), the foot turns about the toe, not the ankle: from then on place the
-    ankle so that the toe stays where it was when the heel left the ground."""
-    ankle, toe = rig[f"{side}_ankle"], rig[f"{side}_toe"]
-    if toe is not None and skeleton.parents[toe] == ankle:
-        toe_offset = translations[:, toe]
-    elif toe is None and skeleton.end_site_of(ankle) is not None:
-        toe_offset = np.broadcast_to(skeleton.end_site_of(ankle), translations[:, ankle].shape)
-    else:
-        return target  # toe not directly on the ankle: keep the ankle pivot
-    height = body.height(pose.positions[:, ankle])
-    heel_up = active & (frames >= landing) & (height - height[landing] > HEEL_OFF * body.leg_length)
-    if not heel_up.any():
-        return target
-    first_up = np.full(run_id.max() + 1, frames.size)
-    np.minimum.at(first_up, run_id[heel_up], frames[heel_up])
-    pivot = first_up[np.maximum(run_id, 0)]
-    toe_rel = np.einsum("fij,fj->fi", target_rotation, toe_offset)
-    on_toe = active & (frames >= pivot)
-    pivot_frame = np.minimum(pivot, frames.size - 1)
-    toe_spot = body.horizontal(target[pivot_frame] + toe_rel[pivot_frame])
-    moved = toe_spot - body.horizontal(toe_rel) + (target - body.horizontal(target))
-    return np.where(on_toe[:, None], moved, target)
