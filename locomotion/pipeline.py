@@ -17,7 +17,9 @@ from locomotion.gait.analysis import Analysis
 from locomotion.gait.contact import KeyTimeParams
 from locomotion.gait.cycle import repeat
 from locomotion.gait.rig import BodyMeasures, Rig, find_rig, measure_body
+from locomotion.path.options import SynthesisOptions
 from locomotion.path.schedule import schedule_clip_keys  # noqa: F401  (the CLI and the service load clips by it)
+from locomotion.path.synthesize import synthesize
 from locomotion.transfer.options import TransferOptions
 from locomotion.transfer.transfer import Clip, transfer
 
@@ -145,29 +147,17 @@ def run_transfer(input_motion: Clip, timing: list[tuple[Clip, float]],
 
 
 def run_synthesize(input_motion: Motion, path: dict, schedule: list[dict], timing_clips: dict[str, Motion],
-                   params: dict | None = None, progress: Progress = _no_progress) -> tuple[Motion, dict]:
+                   params: Mapping[str, Any] | SynthesisOptions | None = None,
+                   progress: Progress = _no_progress) -> tuple[Motion, dict]:
     """Walk the input along `path`, re-timed segment by segment as `schedule` says.
 
-    params: foot_lock (default true), end ("finish"|"trim"), handover (seconds, default 0.25), mirror_half.
+    params: a SynthesisOptions, or its fields as a mapping (a job's JSON; unknown keys are an error):
+    foot_lock (default true), end ("finish"|"trim"), handover (seconds, default 0.25), mirror_half.
     """
-    from locomotion.path.synthesize import retimed_cycles, synthesize
-    params = dict(params or {})
-    known = {"foot_lock", "end", "handover", "mirror_half"}
-    unknown = set(params) - known
-    if unknown:
-        raise LocomotionError(f"unknown synthesis parameter(s) {sorted(unknown)}; known: {sorted(known)}")
-    end = params.get("end") or "finish"
-    if end not in ("finish", "trim"):
-        raise LocomotionError(f"end must be 'finish' or 'trim', got {end!r}")
-    handover = float(params.get("handover", 0.25))
-    if not handover >= 0:
-        raise LocomotionError(f"handover must be a non-negative number of seconds, got {handover}")
-    source = retimed_cycles(input_motion, timing_clips, mirror_half=True) if params.get("mirror_half") else None
-    out, report = synthesize(input_motion, path, schedule, timing_clips,
-                             foot_lock=bool(params.get("foot_lock", True)), end=end, handover=handover,
-                             progress=progress, cycle_source=source)
+    options = params if isinstance(params, SynthesisOptions) else SynthesisOptions.from_mapping(params)
+    out, report = synthesize(input_motion, path, schedule, timing_clips, options, progress=progress)
     clips = {"input": input_motion, **{f"timing {k!r}": m for k, m in timing_clips.items()}}
-    report["warnings"] = _mirror_warnings(clips) if params.get("mirror_half") else []
+    report["warnings"] = _mirror_warnings(clips) if options.mirror_half else []
     return out, report
 
 

@@ -1,6 +1,8 @@
 """Path synthesis: path geometry, schedule validation, and walking real clips along an S-curve."""
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 
@@ -8,6 +10,7 @@ from locomotion.io.bvh import read_bvh
 from locomotion.core.kinematics import global_pose
 from locomotion.errors import PathError, ScheduleError
 from locomotion.path.geometry import make_path
+from locomotion.path.options import SynthesisOptions
 from locomotion.path.schedule import parse_schedule
 from locomotion.path.sources import plain_cycles, retimed_cycles
 from locomotion.path.synthesize import synthesize
@@ -110,6 +113,29 @@ def test_schedule_blend_weights_are_normalised():
                                   "until": 1.0}], ["a", "b"])
     assert segment.timing == (("a", 0.75), ("b", 0.25))
     assert segment.until == 1.0
+
+
+@pytest.mark.parametrize("values, words", [
+    ({"end": "stop"}, "end must be 'finish' or 'trim', got 'stop'"),
+    ({"handover": -1}, "handover must be a non-negative number of seconds"),
+    ({"handover": float("inf")}, "handover must be a non-negative number of seconds"),
+    ({"foot_lock": "yes"}, "foot_lock must be true or false"),
+    ({"speed": 2}, r"unknown synthesis parameter\(s\) \['speed'\]; known: \['end', 'foot_lock', 'handover', "
+                   r"'mirror_half'\]"),
+])
+def test_synthesis_options_are_checked_once(values, words):
+    with pytest.raises(PathError, match=words):
+        SynthesisOptions.from_mapping(values)
+
+
+def test_synthesis_options_defaults_and_changes():
+    options = SynthesisOptions.from_mapping({"handover": 1, "end": None})
+    assert options.to_dict() == {"foot_lock": True, "end": "finish", "handover": 1.0, "mirror_half": False}
+    assert isinstance(options.handover, float)
+    assert options.with_(end="trim").end == "trim"
+    with pytest.raises(PathError, match="end must be"):
+        options.with_(end="never")
+    assert all(f.metadata["help"] for f in fields(SynthesisOptions))
 
 
 # --------------------------------------------------------------------------------------- real clips

@@ -10,7 +10,7 @@ length walked so far, turned with the path tangent, and planted feet are held wi
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -19,31 +19,38 @@ from locomotion.core.kinematics import ancestors, global_pose
 from locomotion.core.ops import smoothstep
 from locomotion.core.quat import continuous, slerp
 from locomotion.core.skeleton import Motion
-from locomotion.errors import PathError, ScheduleError
+from locomotion.errors import ScheduleError
 from locomotion.gait.cycle import Cycle, parent_transform
 from locomotion.gait.footlock import lock_path
 from locomotion.gait.rig import BodyMeasures, Rig, find_rig, measure_body, signed_angle
-from locomotion.path._json import finite_number
 from locomotion.path.geometry import GroundPath, make_path, path_points  # noqa: F401  (service/budget.py)
 from locomotion.path.inplace import InPlace, common_knots, make_in_place, sample_cycle, with_knots
+from locomotion.path.options import SynthesisOptions
 from locomotion.path.report import synthesis_report
 from locomotion.path.schedule import Segment, parse_schedule
 from locomotion.path.sources import CycleSource, SegmentCycles, retimed_cycles
 
 
 def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | Sequence[Segment],
-               timing_clips: dict[str, Motion], *, foot_lock: bool = True, end: str = "finish",
-               handover: float = 0.25, progress: Callable[[float, str], None] | None = None,
-               cycle_source: CycleSource | None = None) -> tuple[Motion, dict]:
-    """Walk `input_motion`'s skeleton along `path` with the schedule's timing sources; returns motion, report."""
+               timing_clips: dict[str, Motion], options: SynthesisOptions | None = None, *,
+               progress: Callable[[float, str], None] | None = None, cycle_source: CycleSource | None = None,
+               **changes: Any) -> tuple[Motion, dict]:
+    """Walk `input_motion`'s skeleton along `path` with the schedule's timing sources; returns motion, report.
+
+    path: a GroundPath or path JSON (geometry.make_path); schedule: Segments or schedule JSON naming clips of
+    `timing_clips` (schedule.parse_schedule). options: the synthesis's choices (default SynthesisOptions());
+    `changes` (foot_lock=, end=, handover=, mirror_half=) change some of them. cycle_source: the cycles each
+    segment walks (sources.py; default the input's cycle re-timed by the segment's timing, mirror_half as
+    the options say).
+    """
+    options = SynthesisOptions() if options is None else options
+    if changes:
+        options = options.with_(**changes)
+
     def tell(fraction: float, message: str) -> None:
         if progress is not None:
             progress(fraction, message)
 
-    if end not in ("finish", "trim"):
-        raise PathError(f"end must be 'finish' or 'trim', got {end!r}")
-    if not (finite_number(handover) and handover >= 0):
-        raise PathError(f"handover must be a non-negative number of seconds, got {handover!r}")
     tell(0.0, "reading path and schedule")
     rig = find_rig(input_motion.skeleton)
     in_pose = global_pose(input_motion)
@@ -51,25 +58,25 @@ def synthesize(input_motion: Motion, path: GroundPath | dict, schedule: list | S
     ground_path = path if isinstance(path, GroundPath) else make_path(path, body)
     segments = list(schedule) if schedule and isinstance(schedule[0], Segment) else parse_schedule(
         schedule, list(timing_clips))
-    source = cycle_source or retimed_cycles(input_motion, timing_clips)
+    source = cycle_source or retimed_cycles(input_motion, timing_clips, mirror_half=options.mirror_half)
 
     tell(0.05, "loop cycles")
     cycles = _distinct_cycles([source(seg) for seg in segments], body)
-    phase = _segment_bounds(segments, cycles, ground_path.length, body, handover, input_motion.fps)
+    phase = _segment_bounds(segments, cycles, ground_path.length, body, options.handover, input_motion.fps)
     tell(0.15, "time warp")
-    walk = _ended(_time_warp(cycles, phase), cycles, phase, ground_path.length, end)
+    walk = _ended(_time_warp(cycles, phase), cycles, phase, ground_path.length, options.end)
     tell(0.3, "blending poses")
     root_q, root_p, local, local_trans, lock = _blend_poses(cycles.inplace, walk)
     tell(0.45, "placing on the path")
     rotations, translations, heading = _place_on_path(input_motion, body, ground_path, cycles.distinct[0].root_joint,
                                                       root_q, root_p, local, local_trans, walk.s)
     tell(0.6, "foot locking")
-    unlocked, motion = _locked(input_motion, rig, body, rotations, translations, lock, heading, foot_lock)
+    unlocked, motion = _locked(input_motion, rig, body, rotations, translations, lock, heading, options.foot_lock)
     tell(0.8, "measuring")
     t_bounds = np.interp(np.minimum(phase.bounds, walk.u[-1]), walk.u, np.arange(walk.u.size))
-    report = synthesis_report(input_motion, motion, unlocked, foot_lock, rig, body, ground_path, segments, t_bounds,
-                              timing_clips, cycles.frames_per_cycle, phase.half, input_motion.fps, walk.u_end, walk.s,
-                              cycles.distinct, cycles.qualities)
+    report = synthesis_report(input_motion, motion, unlocked, options.foot_lock, rig, body, ground_path, segments,
+                              t_bounds, timing_clips, cycles.frames_per_cycle, phase.half, input_motion.fps,
+                              walk.u_end, walk.s, cycles.distinct, cycles.qualities)
     tell(1.0, "done")
     return motion, report
 
