@@ -37,13 +37,7 @@ def synthesis_report(input_motion: Motion, motion: Motion, unlocked: Motion, foo
     root = pose.positions[:, cycles[0].root_joint]
     track = body.horizontal(root)
     window = int(round(float(np.median(frames_per_cycle))))
-    averaged = uniform_filter1d(track, window, axis=0, mode="nearest")
-    edge = window // 2 + 1
-    inner = averaged[edge:len(averaged) - edge] if len(averaged) > 2 * edge + 2 else averaged
-    tangent = path.tangent(np.array([0.0, path.length]))
-    margin = 2.0 * leg
-    extended = np.vstack([path.samples[0] - tangent[0] * margin, path.samples, path.samples[-1] + tangent[1] * margin])
-    error = distance_to_track(inner, extended) / leg
+    error = _path_error(track, path, window, leg)
     stride = float(np.median([c.displacement @ c.displacement for c in cycles]) ** 0.5)
     end_distance = float(np.linalg.norm(track[-1] - path.samples[-1]))
     jumps = frame_jumps(pose, rig["pelvis"])
@@ -56,19 +50,8 @@ def synthesis_report(input_motion: Motion, motion: Motion, unlocked: Motion, foo
     skate_before = foot_skate(unlocked, rig, body)
     skate_after = foot_skate(motion, rig, body, pose) if foot_lock else skate_before
     input_skate = foot_skate(input_motion, rig, body)
-    used = {c for seg in segments for c, _ in seg.timing}
-    source_skate = {}
-    for name, clip in timing_clips.items():
-        if name in used:  # each source in its own rig and leg lengths (it may be another skeleton)
-            clip_rig = find_rig(clip.skeleton)
-            source_skate[name] = round(foot_skate(clip, clip_rig, measure_body(clip, clip_rig)), 5)
-    rows = []
-    for k, seg in enumerate(segments):
-        start, stop = int(round(t_bounds[k])), int(round(t_bounds[k + 1]))
-        rows.append({"index": k, "timing": seg.label(), "sources": [{"clip": c, "weight": round(w, 4)}
-                                                                     for c, w in seg.timing],
-                     "frames": [start, stop], "seconds": round((stop - start) / fps, 4),
-                     "used": stop > start})
+    source_skate = _source_skate(timing_clips, segments)
+    rows = _segment_rows(segments, t_bounds, fps)
     report = {"frames": motion.frame_count, "seconds": round(motion.frame_count / fps, 4), "cycles": u_end,
               "path_length_legs": round(path.length / leg, 4), "walked_legs": round(float(s[-1]) / leg, 4),
               "segments": rows,
@@ -88,3 +71,38 @@ def synthesis_report(input_motion: Motion, motion: Motion, unlocked: Motion, foo
     if qualities:
         report["quality"] = merge_quality(list(qualities))
     return report
+
+
+def _path_error(track: np.ndarray, path: GroundPath, window: int, leg: float) -> np.ndarray:
+    """Leg lengths from the root's ground track (F, 3), averaged over `window` frames (a cycle, so the sway
+    cancels; the ends, where the average is one-sided, left out), to the path continued 2 legs past its ends."""
+    averaged = uniform_filter1d(track, window, axis=0, mode="nearest")
+    edge = window // 2 + 1
+    inner = averaged[edge:len(averaged) - edge] if len(averaged) > 2 * edge + 2 else averaged
+    tangent = path.tangent(np.array([0.0, path.length]))
+    margin = 2.0 * leg
+    extended = np.vstack([path.samples[0] - tangent[0] * margin, path.samples, path.samples[-1] + tangent[1] * margin])
+    return distance_to_track(inner, extended) / leg
+
+
+def _source_skate(timing_clips: dict[str, Motion], segments: Sequence[Segment]) -> dict[str, float]:
+    """The foot skate of each timing clip the schedule uses."""
+    used = {c for seg in segments for c, _ in seg.timing}
+    source_skate = {}
+    for name, clip in timing_clips.items():
+        if name in used:  # each source in its own rig and leg lengths (it may be another skeleton)
+            clip_rig = find_rig(clip.skeleton)
+            source_skate[name] = round(foot_skate(clip, clip_rig, measure_body(clip, clip_rig)), 5)
+    return source_skate
+
+
+def _segment_rows(segments: Sequence[Segment], t_bounds: np.ndarray, fps: float) -> list[dict]:
+    """Each segment's timing, sources and output frames (a segment the walk never reaches is not `used`)."""
+    rows = []
+    for k, seg in enumerate(segments):
+        start, stop = int(round(t_bounds[k])), int(round(t_bounds[k + 1]))
+        rows.append({"index": k, "timing": seg.label(), "sources": [{"clip": c, "weight": round(w, 4)}
+                                                                     for c, w in seg.timing],
+                     "frames": [start, stop], "seconds": round((stop - start) / fps, 4),
+                     "used": stop > start})
+    return rows
