@@ -45,8 +45,9 @@ from locomotion.io.bvh import read_bvh  # noqa: E402
 from locomotion.gait.cycle import repeat  # noqa: E402
 from locomotion.quality.skate import foot_skate  # noqa: E402
 from locomotion.samples.synth import synth_walk  # noqa: E402
-from locomotion.errors import TransferError
-from locomotion.transfer.transfer import analyse, transfer  # noqa: E402
+from locomotion.errors import CycleError, LocomotionError
+from locomotion.gait.analysis import analyse  # noqa: E402
+from locomotion.transfer.transfer import transfer  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 METHODS = {"natural": {"succession": "natural", "warp": "paced", "method": "rhythm"},
@@ -99,15 +100,15 @@ def run(methods: list[str], limit: int | None, json_path: str | None) -> None:
     start = time.perf_counter()
     analyses, measured, as_source = {}, {}, {}
     for name, motion in clips.items():
-        analyses[name] = analyse(motion, what=name)
+        analyses[name] = analyse(motion, require_cycle=True, what=name)
         measured[name] = measure(repeat(analyses[name].cycle, COPIES), COPIES)
 
     def source_measures(name: str, foot: str):
         """The source judged on the loop cycle the transfer takes from it (on the input's cycle foot if it can)."""
         if (name, foot) not in as_source:
             try:
-                cycle = analyse(clips[name], foot=foot, what=name).cycle
-            except TransferError:
+                cycle = analyse(analyses[name], foot=foot, require_cycle=True, what=name).cycle
+            except CycleError:
                 cycle = analyses[name].cycle
             as_source[name, foot] = measure(repeat(cycle, COPIES), COPIES)
         return as_source[name, foot]
@@ -126,8 +127,8 @@ def run(methods: list[str], limit: int | None, json_path: str | None) -> None:
             t0 = time.perf_counter()
             for a, b in pairs:
                 try:
-                    output, report = transfer(clips[a], [(clips[b], 1.0)], cycles=COPIES, **METHODS[method])
-                except TransferError as error:
+                    output, report = transfer(analyses[a], [(analyses[b], 1.0)], cycles=COPIES, **METHODS[method])
+                except LocomotionError as error:
                     failures.append((a, b, str(error)))
                     continue
                 out_m = measure(output, COPIES)

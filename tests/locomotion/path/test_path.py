@@ -1,13 +1,19 @@
 """Path synthesis: path geometry, schedule validation, and walking real clips along an S-curve."""
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 
 from locomotion.io.bvh import read_bvh
 from locomotion.core.kinematics import global_pose
 from locomotion.errors import PathError, ScheduleError
-from locomotion.path.synthesize import make_path, parse_schedule, plain_cycles, retimed_cycles, synthesize
+from locomotion.path.geometry import make_path
+from locomotion.path.options import SynthesisOptions
+from locomotion.path.schedule import parse_schedule
+from locomotion.path.sources import plain_cycles, retimed_cycles
+from locomotion.path.synthesize import synthesize
 from locomotion.gait.rig import BodyMeasures, find_rig, measure_body
 
 SOURCES = ("walk_normal_001", "walk_happy_001", "walk_tired_001")
@@ -109,6 +115,29 @@ def test_schedule_blend_weights_are_normalised():
     assert segment.until == 1.0
 
 
+@pytest.mark.parametrize("values, words", [
+    ({"end": "stop"}, "end must be 'finish' or 'trim', got 'stop'"),
+    ({"handover": -1}, "handover must be a non-negative number of seconds"),
+    ({"handover": float("inf")}, "handover must be a non-negative number of seconds"),
+    ({"foot_lock": "yes"}, "foot_lock must be true or false"),
+    ({"speed": 2}, r"unknown synthesis parameter\(s\) \['speed'\]; known: \['end', 'foot_lock', 'handover', "
+                   r"'mirror_half'\]"),
+])
+def test_synthesis_options_are_checked_once(values, words):
+    with pytest.raises(PathError, match=words):
+        SynthesisOptions.from_mapping(values)
+
+
+def test_synthesis_options_defaults_and_changes():
+    options = SynthesisOptions.from_mapping({"handover": 1, "end": None})
+    assert options.to_dict() == {"foot_lock": True, "end": "finish", "handover": 1.0, "mirror_half": False}
+    assert isinstance(options.handover, float)
+    assert options.with_(end="trim").end == "trim"
+    with pytest.raises(PathError, match="end must be"):
+        options.with_(end="never")
+    assert all(f.metadata["help"] for f in fields(SynthesisOptions))
+
+
 # --------------------------------------------------------------------------------------- real clips
 
 @pytest.fixture(scope="module")
@@ -205,12 +234,11 @@ def test_retimed_path_reports_the_quality_of_its_cycles(walked):
 
 def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
     from locomotion.transfer.retime import retime
-    from locomotion.transfer.transfer import analyse
-    from locomotion.path.synthesize import parse_schedule
+    from locomotion.gait.analysis import analyse
 
     input_motion = clips[SOURCES[0]]
     segment = parse_schedule([{"timing": SOURCES[2], "cycles": 1}], list(clips))[0]
-    (cycle, weight), = retimed_cycles(input_motion, clips)(segment)
+    (cycle, weight), = retimed_cycles(input_motion, clips)(segment).cycles
     target = analyse(input_motion)
     source = analyse(clips[SOURCES[2]], foot=target.cycle.foot)
     plain = retime(target.cycle, target.rig, target.body, [(source.cycle, source.rig, source.body, 1.0)],

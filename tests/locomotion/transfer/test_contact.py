@@ -20,7 +20,9 @@ from locomotion.gait.joints import find_hinges, signed_bend
 from locomotion.gait.rig import SIDES
 from locomotion.samples.synth import synth_walk
 from locomotion.gait.cycle import _side_of
-from locomotion.transfer.transfer import analyse, transfer
+from locomotion.errors import CycleError
+from locomotion.gait.analysis import analyse
+from locomotion.transfer.transfer import transfer
 from locomotion.transfer.warp import smooth_warp
 
 
@@ -257,8 +259,8 @@ def test_real_outputs_carry_the_sources_contact_without_skate_or_backward_knees(
     given_motion, source_motion = (read_bvh(shared_data / "bandai" / f"walk_{name}_001.bvh") for name in pair)
     given = analyse(given_motion)
     try:
-        source = analyse(source_motion, foot=given.cycle.foot)
-    except Exception:
+        source = analyse(source_motion, foot=given.cycle.foot, require_cycle=True)
+    except CycleError:
         source = analyse(source_motion)
     output, report = transfer(given_motion, [(source_motion, 1.0)], cycles=3)
     got, wanted, before = _shares(output, given), _cycle_shares(source), _cycle_shares(given)

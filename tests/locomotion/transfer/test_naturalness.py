@@ -16,7 +16,8 @@ from locomotion.gait.keytimes import _toe_tip
 from locomotion.quality.report import ARM_LIMIT, HEAD_SLACK_DEG, POP_LIMIT, quality_warnings
 from locomotion.samples.synth import synth_walk
 from locomotion.errors import TransferError
-from locomotion.transfer.transfer import analyse, transfer
+from locomotion.gait.analysis import analyse
+from locomotion.transfer.transfer import transfer
 from locomotion.transfer.warp import PACE_RAMP, PACE_SHARE, PHASE_BOUND, bound_phases, check_phases, paced_warp, smooth_warp, speed_range
 
 MEASURE_KEYS = {"name", "max_frame_change_ratio", "arm_leg_correlation", "head_orientation_range_deg",

@@ -8,7 +8,8 @@ import pytest
 from locomotion.io.bvh import read_bvh
 from locomotion.transfer.rhythm import BLENDS, PACE_SHARES, blend, cycle_rhythm, preference, rhythm
 from locomotion.samples.synth import synth_walk
-from locomotion.transfer.transfer import analyse, transfer
+from locomotion.gait.analysis import analyse
+from locomotion.transfer.transfer import transfer
 from locomotion.transfer.phases import cumulative_arc
 from locomotion.transfer.retime import retime
 

@@ -12,7 +12,8 @@ from locomotion.gait.rig import _leg_joints, upper_pairs
 from locomotion.transfer.succession import pair_measures, transfer_upper_body
 from locomotion.core.quat import wrap_fraction
 from locomotion.samples.synth import synth_walk
-from locomotion.transfer.transfer import analyse, transfer
+from locomotion.gait.analysis import analyse
+from locomotion.transfer.transfer import transfer
 from locomotion.transfer.retime import retime
 
 

@@ -15,7 +15,8 @@ from locomotion.quality.skate import distance_to_track, foot_skate, root_relativ
 from locomotion.samples.synth import synth_walk
 from locomotion.transfer.warp import GUARD_STEPS
 from locomotion.errors import CycleError, TransferError
-from locomotion.transfer.transfer import analyse, transfer
+from locomotion.gait.analysis import analyse
+from locomotion.transfer.transfer import transfer
 from locomotion.transfer.match import match_keytimes
 from locomotion.transfer.phases import parse_stretch, ratio_phases
 from locomotion.transfer.retime import retime
