@@ -8,7 +8,6 @@ output file is kept unless --force is given; --quiet silences progress and statu
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
@@ -17,19 +16,11 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from locomotion import pipeline
+from locomotion.cli.common import (CLIP_HELP, OUTPUT_HELP, ROLES_HELP, STDIO, CliError, UsageError, absolute,
+                                   add_force, beside, check_output, print_json, progress_for, read_clip, read_json,
+                                   say, text_table, write_bytes, write_motion, write_text)
 from locomotion.errors import BvhError, LocomotionError
-from locomotion.io.bvh import LAYOUTS, BvhLayoutWarning, read_bvh, write_bvh
-
-
-class CliError(Exception):
-    """A message for the user; the command exits with 1."""
-
-
-class UsageError(CliError):
-    """Options that do not go together or a value out of range: exits with 2, like argparse's own errors."""
-
-
-STDIO = "-"
+from locomotion.io.bvh import LAYOUTS, BvhLayoutWarning
 
 
 def _version() -> str:
@@ -37,83 +28,6 @@ def _version() -> str:
         return version("locomotion")
     except PackageNotFoundError:  # a source tree that is not installed
         return "0.0.0"
-
-
-def _quiet(args) -> bool:
-    return bool(getattr(args, "quiet", False))
-
-
-def _say(args, message: str) -> None:
-    """A status line: on stdout, or on stderr when stdout carries the output; nothing with --quiet."""
-    if _quiet(args):
-        return
-    to_stdout = STDIO not in (getattr(args, "output", None), getattr(args, "report", None))
-    print(message, file=sys.stdout if to_stdout else sys.stderr)
-
-
-def _progress(args, label: str):
-    return (lambda fraction, message="": None) if _quiet(args) else ProgressBar(label)
-
-
-def check_output(path: str | None, force: bool, what: str = "output") -> None:
-    """Refuse, before any work, an output that cannot be written or would overwrite a file without --force."""
-    if path is None or path == STDIO:
-        return
-    target = Path(path)
-    if target.is_dir():
-        raise CliError(f"the {what} {path} is a folder; give a file name")
-    if not target.parent.is_dir():
-        raise CliError(f"the folder {target.parent} of the {what} {path} does not exist")
-    if target.is_file() and not force:
-        raise CliError(f"the {what} {path} exists; pass --force to overwrite it")
-
-
-def _write_text(path: str, text: str) -> None:
-    if path == STDIO:
-        sys.stdout.write(text)
-        sys.stdout.flush()
-    else:
-        Path(path).write_text(text)
-
-
-def _write_motion(motion, path: str, precision: int = 6, layout: str = "source") -> None:
-    _write_text(path, write_bvh(motion, precision=precision, layout=layout))
-
-
-class ProgressBar:
-    """A progress bar on stderr: redrawn in place on a terminal, one line per step otherwise."""
-
-    def __init__(self, label: str, stream=None, width: int = 30):
-        self.label = label
-        self.stream = stream or sys.stderr
-        self.width = width
-        self.last = -1
-
-    def __call__(self, fraction: float, message: str = "") -> None:
-        fraction = min(max(float(fraction), 0.0), 1.0)
-        filled = int(round(fraction * self.width))
-        percent = int(round(fraction * 100))
-        if percent == self.last:
-            return
-        self.last = percent
-        bar = "#" * filled + "-" * (self.width - filled)
-        line = f"{self.label} [{bar}] {percent:3d}% {message[:40]}"
-        if self.stream.isatty():
-            # Redraw in place; the last update ends the line so later output starts clean.
-            self.stream.write(f"\r{line:<80}" + ("\n" if fraction >= 1.0 else ""))
-        else:
-            self.stream.write(line + "\n")  # logs and pipes get one line per step
-        self.stream.flush()
-
-
-def _read(path: str):
-    try:
-        if path == STDIO:
-            motion = read_bvh(sys.stdin.buffer.read())
-            return dataclasses.replace(motion, name=motion.name or "stdin")
-        return read_bvh(Path(path))
-    except BvhError as error:
-        raise CliError(f"standard input: {error}" if path == STDIO else str(error)) from None
 
 
 def _roles(text: str | None) -> dict | None:
@@ -130,24 +44,11 @@ def _roles(text: str | None) -> dict | None:
     return roles
 
 
-def _print_json(data) -> None:
-    print(json.dumps(data, indent=2))
-
-
-def _table(rows: list[list], header: list[str]) -> str:
-    cells = [header] + [["" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v)) for v in row]
-                        for row in rows]
-    widths = [max(len(r[k]) for r in cells) for k in range(len(header))]
-    lines = ["  ".join(c.rjust(w) if k else c.ljust(w) for k, (c, w) in enumerate(zip(row, widths))) for row in cells]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
-
-
 def cmd_info(args) -> None:
-    motion = _read(args.clip)
+    motion = read_clip(args.clip)
     info = pipeline.clip_info(motion, _roles(args.roles))
     if args.json:
-        _print_json(info)
+        print_json(info)
         return
     for key in ("name", "frames", "fps", "duration", "joints", "channels", "up_axis", "leg_length", "units"):
         print(f"{key:<11} {info[key]}")
@@ -161,15 +62,15 @@ def cmd_convert(args) -> None:
     if args.fps is not None and not args.fps > 0:
         raise UsageError(f"--fps must be positive, got {args.fps}")
     check_output(args.output, args.force)
-    motion = _read(args.clip)
+    motion = read_clip(args.clip)
     if args.fps is not None:
         motion = resample(motion, args.fps)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BvhLayoutWarning)
-        _write_motion(motion, args.output, precision=args.precision, layout=args.layout)
+        write_motion(motion, args.output, precision=args.precision, layout=args.layout)
     for warning in caught:
         print(f"locomotion convert: warning: {warning.message}", file=sys.stderr)
-    _say(args, f"wrote {args.output}: {motion.frame_count} frames at {motion.fps:.3f} fps")
+    say(args, f"wrote {args.output}: {motion.frame_count} frames at {motion.fps:.3f} fps")
 
 
 def cmd_synth(args) -> None:
@@ -186,18 +87,18 @@ def cmd_synth(args) -> None:
                           arm_lag=args.arm_lag, in_place=args.in_place)
     except ValueError as error:
         raise CliError(str(error)) from None
-    _write_motion(walk.motion, args.output)
+    write_motion(walk.motion, args.output)
     if args.truth:
         truth = [{"foot": s.foot, "ss": s.ss, "ff": s.ff, "ms": s.ms, "ho": s.ho, "es": s.es} for s in walk.stances]
         Path(args.truth).write_text(json.dumps({"fps": walk.fps, "stances": truth}, indent=2))
-    _say(args, f"wrote {args.output}: {walk.motion.frame_count} frames, {len(walk.stances)} stances")
+    say(args, f"wrote {args.output}: {walk.motion.frame_count} frames, {len(walk.stances)} stances")
 
 
 def cmd_analyze(args) -> None:
-    motion = _read(args.clip)
+    motion = read_clip(args.clip)
     result = pipeline.analyze_clip(motion, _roles(args.roles))
     if args.json:
-        _print_json(result)
+        print_json(result)
         return
     print(f"{result['name']}: {result['frames']} frames at {result['fps']:.3f} fps, leg length "
           f"{result['leg_length']:.3f} ({result['units']}), up {result['up_axis']}")
@@ -206,7 +107,7 @@ def cmd_analyze(args) -> None:
     else:
         rows = [[s["foot"], s["ss"], s["ff"], s["ms"], s["ho"], s["es"], s["strike"], p["fs"], p["ff"], p["po"]]
                 for s, p in zip(result["stances"], result["phases"])]
-        print(_table(rows, ["foot", "SS", "FF", "MS", "HO", "ES", "strike", "FS", "FF", "PO"]))
+        print(text_table(rows, ["foot", "SS", "FF", "MS", "HO", "ES", "strike", "FS", "FF", "PO"]))
     cycle = result["cycle"]
     if cycle:
         print(f"cycle: {cycle['foot']} foot, frames {cycle['start']}-{cycle['end']} ({cycle['frames']} frames)")
@@ -220,15 +121,15 @@ MIRROR_HELP = ("where a clip holds only half a gait cycle, loop it with its left
 
 def cmd_cycle(args) -> None:
     check_output(args.output, args.force)
-    motion = _read(args.clip)
+    motion = read_clip(args.clip)
     try:
         out, report = pipeline.run_cycle(motion, {"repeat": args.repeat, "start_stance": args.start_stance,
                                                   "roles": _roles(args.roles), "mirror_half": args.mirror_half})
     except LocomotionError as error:
         raise CliError(str(error)) from None
-    _write_motion(out, args.output)
+    write_motion(out, args.output)
     cycle = report["cycle"]
-    _say(args, f"wrote {args.output}: cycle of the {cycle['foot']} foot from frame {cycle['start']} to {cycle['end']}, "
+    say(args, f"wrote {args.output}: cycle of the {cycle['foot']} foot from frame {cycle['start']} to {cycle['end']}, "
           f"repeated {args.repeat} times ({out.frame_count} frames)")
     for warning in report["warnings"]:
         print(f"warning: {warning}", file=sys.stderr)
@@ -237,7 +138,7 @@ def cmd_cycle(args) -> None:
 def cmd_table(args) -> None:
     rows, data = [], []
     for clip in args.clips:
-        motion = _read(clip)
+        motion = read_clip(clip)
         analysis = pipeline.analyze_clip(motion)
         table = analysis["phase_table"]
         data.append({"clip": clip, "fps": analysis["fps"], "table": table, "reason": analysis["stance_reason"]})
@@ -246,9 +147,9 @@ def cmd_table(args) -> None:
             row += [table[foot][k] for k in ("fs", "ff", "po")]
         rows.append(row)
     if args.json:
-        _print_json(data)
+        print_json(data)
         return
-    print(_table(rows, ["clip", "L FS", "L FF", "L PO", "R FS", "R FF", "R PO"]))
+    print(text_table(rows, ["clip", "L FS", "L FF", "L PO", "R FS", "R FF", "R PO"]))
     print("(mean frames per stance at each clip's own fps)")
 
 
@@ -291,7 +192,7 @@ def timing_items(items: list[str]) -> list[tuple[str, float]]:
 
 
 def _timing_sources(items: list[str]) -> list[tuple]:
-    return [(_read(path), weight) for path, weight in timing_items(items)]
+    return [(read_clip(path), weight) for path, weight in timing_items(items)]
 
 
 def _transfer_params(args) -> dict:
@@ -318,19 +219,19 @@ def _transfer_params(args) -> dict:
 
 def cmd_transfer(args) -> None:
     params = _transfer_params(args)
-    motion = _read(args.input)
+    motion = read_clip(args.input)
     sources = _timing_sources(args.timing or [])
     try:
-        out, report = pipeline.run_transfer(motion, sources, params, _progress(args, "transfer"))
+        out, report = pipeline.run_transfer(motion, sources, params, progress_for(args, "transfer"))
     except LocomotionError as error:
         raise CliError(str(error)) from None
-    _write_motion(out, args.output)
+    write_motion(out, args.output)
     if args.report:
-        report["clips"] = {"input": _absolute(args.input),
-                           "timing": [_absolute(_timing_path(item)[0]) for item in args.timing or []],
-                           "output": _absolute(args.output)}
-        _write_text(args.report, json.dumps(report, indent=2) + "\n")
-    _say(args, f"wrote {args.output}: {out.frame_count} frames")
+        report["clips"] = {"input": absolute(args.input),
+                           "timing": [absolute(_timing_path(item)[0]) for item in args.timing or []],
+                           "output": absolute(args.output)}
+        write_text(args.report, json.dumps(report, indent=2) + "\n")
+    say(args, f"wrote {args.output}: {out.frame_count} frames")
     for warning in report.get("warnings", []):
         print(f"warning: {warning}", file=sys.stderr)
 
@@ -341,65 +242,38 @@ def cmd_remote_transfer(args) -> None:
     try:
         data, report = remote_transfer(args.server, args.input, timing_items(args.timing or []), params,
                                        session_id=args.session, token=args.token, keep_session=args.keep_session,
-                                       progress=_progress(args, "transfer"), say=lambda line: _say(args, line))
+                                       progress=progress_for(args, "transfer"), say=lambda line: say(args, line))
     except RemoteError as error:
         raise CliError(str(error)) from None
-    _write_bytes(args.output, data)
+    write_bytes(args.output, data)
     if args.report:
-        _write_text(args.report, json.dumps(report, indent=2) + "\n")
-    _say(args, f"wrote {args.output}: {len(data)} bytes from {args.server}")
-
-
-def _write_bytes(path: str, data: bytes) -> None:
-    if path == STDIO:
-        sys.stdout.buffer.write(data)
-        sys.stdout.flush()
-    else:
-        Path(path).write_bytes(data)
-
-
-def _absolute(path: str) -> str:
-    return str(Path(path).resolve())
-
-
-def _beside(path: str, base: Path) -> str:
-    """`path` as given when it is absolute or exists, else relative to the folder `base`."""
-    candidate = Path(path)
-    return str(candidate if candidate.is_absolute() or candidate.exists() else base / candidate)
-
-
-def _json_file(path: str, what: str):
-    try:
-        return json.loads(Path(path).read_text())
-    except OSError as error:
-        raise CliError(f"cannot read the {what} file {path}: {error.strerror}") from None
-    except json.JSONDecodeError as error:
-        raise CliError(f"{what} file {path} is not valid JSON: line {error.lineno}: {error.msg}") from None
+        write_text(args.report, json.dumps(report, indent=2) + "\n")
+    say(args, f"wrote {args.output}: {len(data)} bytes from {args.server}")
 
 
 def cmd_synthesize(args) -> None:
     check_output(args.output, args.force)
     check_output(args.report, args.force, "--report file")
-    motion = _read(args.input)
-    path = _json_file(args.path, "path")
-    schedule = _json_file(args.schedule, "schedule")
+    motion = read_clip(args.input)
+    path = read_json(args.path, "path")
+    schedule = read_json(args.schedule, "schedule")
     base = Path(args.schedule).resolve().parent
     clips = {}
     files = {}
     for key in pipeline.schedule_clip_keys(schedule):
-        files[key] = _beside(key, base)
-        clips[key] = _read(files[key])
+        files[key] = beside(key, base)
+        clips[key] = read_clip(files[key])
     params = {"foot_lock": not args.no_foot_lock, "end": args.end, "mirror_half": args.mirror_half}
     try:
-        out, report = pipeline.run_synthesize(motion, path, schedule, clips, params, _progress(args, "synthesize"))
+        out, report = pipeline.run_synthesize(motion, path, schedule, clips, params, progress_for(args, "synthesize"))
     except LocomotionError as error:
         raise CliError(str(error)) from None
-    _write_motion(out, args.output)
+    write_motion(out, args.output)
     if args.report:
-        report["clips"] = {"input": _absolute(args.input), "output": _absolute(args.output),
-                           "timing": {key: _absolute(path) for key, path in files.items()}}
-        _write_text(args.report, json.dumps(report, indent=2) + "\n")
-    _say(args, f"wrote {args.output}: {out.frame_count} frames")
+        report["clips"] = {"input": absolute(args.input), "output": absolute(args.output),
+                           "timing": {key: absolute(path) for key, path in files.items()}}
+        write_text(args.report, json.dumps(report, indent=2) + "\n")
+    say(args, f"wrote {args.output}: {out.frame_count} frames")
     for warning in report.get("warnings", []):
         print(f"warning: {warning}", file=sys.stderr)
 
@@ -424,7 +298,7 @@ def _report_clips(report: dict, args) -> dict:
     clips = {}
     for role, path in paths.items():
         if path:
-            clips[role] = _read(_beside(path, base))
+            clips[role] = read_clip(beside(path, base))
     return clips
 
 
@@ -441,15 +315,15 @@ def cmd_plot(args) -> None:
     check_output(args.output, args.force)
     try:
         if args.report:
-            report = _json_file(args.report, "report")
+            report = read_json(args.report, "report")
             data = plots.render_report_plot(report, _report_clips(report, args), args.kind, fmt, size)
         else:
-            motion = _read(args.clip)
+            motion = read_clip(args.clip)
             data = plots.render_clip_plot(motion, None, args.kind, fmt, motion.name, size)
     except plots.PlotError as error:
         raise CliError(str(error)) from None
     Path(args.output).write_bytes(data)
-    _say(args, f"wrote {args.output}: {args.kind} plot, {size[0]}x{size[1]} px")
+    say(args, f"wrote {args.output}: {args.kind} plot, {size[0]}x{size[1]} px")
 
 
 def cmd_serve(args) -> None:
@@ -474,21 +348,11 @@ def cmd_worker(args) -> None:
     run_worker(args.concurrency, args.loglevel)
 
 
-CLIP_HELP = "BVH file (- reads standard input)"
-OUTPUT_HELP = "output BVH file (- writes standard output)"
-ROLES_HELP = "JSON object (or file) mapping roles to joint names; wins over detection"
-
-
 def _common() -> argparse.ArgumentParser:
     """Options every command takes."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no status lines")
     return common
-
-
-def _writes(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    parser.add_argument("-f", "--force", action="store_true", help="overwrite output files that exist")
-    return parser
 
 
 def _transfer_options(p: argparse.ArgumentParser, clip_help: str) -> None:
@@ -531,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--roles", help=ROLES_HELP)
     p.set_defaults(func=cmd_info)
 
-    p = _writes(sub.add_parser("convert", parents=common, help="rewrite a clip, optionally resampled to another fps"))
+    p = add_force(sub.add_parser("convert", parents=common, help="rewrite a clip, optionally resampled to another fps"))
     p.add_argument("clip", help=CLIP_HELP)
     p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
     p.add_argument("--fps", type=float, help="resample to this frame rate (default: keep the clip's)")
@@ -541,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "joints rotations only (what three.js, Blender and bvhio all read alike)")
     p.set_defaults(func=cmd_convert)
 
-    p = _writes(sub.add_parser("synth", parents=common, help="write a synthetic walk with known key times"))
+    p = add_force(sub.add_parser("synth", parents=common, help="write a synthetic walk with known key times"))
     p.add_argument("--style", default="basic", help="timing profile: basic, bouncy, confident, energetic, "
                                                    "female, jogging, sneaky or tired (default basic)")
     p.add_argument("--cycles", type=float, default=4, help="complete stances per foot (default 4)")
@@ -565,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--roles", help=ROLES_HELP)
     p.set_defaults(func=cmd_analyze)
 
-    p = _writes(sub.add_parser("cycle", parents=common, help="write the clip's seamless loop cycle"))
+    p = add_force(sub.add_parser("cycle", parents=common, help="write the clip's seamless loop cycle"))
     p.add_argument("clip", help=CLIP_HELP)
     p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
     p.add_argument("--repeat", type=int, default=1, help="copies of the cycle laid end to end (default 1)")
@@ -579,12 +443,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_table)
 
-    p = _writes(sub.add_parser("transfer", parents=common,
+    p = add_force(sub.add_parser("transfer", parents=common,
                                help="re-time a clip with the timing of one or more sources"))
     _transfer_options(p, CLIP_HELP)
     p.set_defaults(func=cmd_transfer)
 
-    p = _writes(sub.add_parser("synthesize", parents=common,
+    p = add_force(sub.add_parser("synthesize", parents=common,
                                help="walk along a path with a schedule of timing sources"))
     p.add_argument("--input", required=True, help=CLIP_HELP + ": the walk to place on the path")
     p.add_argument("--path", required=True, help="JSON file of the path (points on the ground plane)")
@@ -597,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
     p.set_defaults(func=cmd_synthesize)
 
-    p = _writes(sub.add_parser("plot", parents=common, help="PNG or SVG plot of a clip, or of a transfer / synthesize report"))
+    p = add_force(sub.add_parser("plot", parents=common, help="PNG or SVG plot of a clip, or of a transfer / synthesize report"))
     p.add_argument("clip", nargs="?", help="the clip to plot (kinds gait, curves, path)")
     p.add_argument("--report", help="a transfer or synthesize --report JSON (kinds: all)")
     p.add_argument("--kind", required=True, choices=["gait", "curves", "phases", "upper-body", "warp", "path",
@@ -630,7 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     remote = sub.add_parser("remote", help="run a command on a locomotion server (see `remote transfer -h`)")
     remote_sub = remote.add_subparsers(dest="remote_command", required=True)
-    p = _writes(remote_sub.add_parser("transfer", parents=common, help="`transfer` on a server: uploads the clips, "
+    p = add_force(remote_sub.add_parser("transfer", parents=common, help="`transfer` on a server: uploads the clips, "
                                       "runs the job, downloads the result"))
     p.add_argument("--server", required=True, help="the service's base URL, e.g. http://127.0.0.1:8000")
     p.add_argument("--session", help="id of the session to use (default: a new one, deleted at the end)")
