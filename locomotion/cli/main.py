@@ -8,14 +8,12 @@ output file is kept unless --force is given; --quiet silences progress and statu
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from importlib.metadata import PackageNotFoundError, version
 
-from locomotion.cli import commands
-from locomotion.cli.commands import add_transfer_options, timing_items, transfer_params
-from locomotion.cli.common import CliError, UsageError, add_force, progress_for, say, write_bytes, write_text
+from locomotion.cli import commands, remote
+from locomotion.cli.common import CliError, UsageError
 from locomotion.errors import BvhError, LocomotionError
 
 
@@ -24,21 +22,6 @@ def _version() -> str:
         return version("locomotion")
     except PackageNotFoundError:  # a source tree that is not installed
         return "0.0.0"
-
-
-def cmd_remote_transfer(args) -> None:
-    from locomotion.cli.remote import RemoteError, remote_transfer
-    params = transfer_params(args)
-    try:
-        data, report = remote_transfer(args.server, args.input, timing_items(args.timing or []), params,
-                                       session_id=args.session, token=args.token, keep_session=args.keep_session,
-                                       progress=progress_for(args, "transfer"), say=lambda line: say(args, line))
-    except RemoteError as error:
-        raise CliError(str(error)) from None
-    write_bytes(args.output, data)
-    if args.report:
-        write_text(args.report, json.dumps(report, indent=2) + "\n")
-    say(args, f"wrote {args.output}: {len(data)} bytes from {args.server}")
 
 
 def cmd_serve(args) -> None:
@@ -98,17 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                        "broker, else 1 (a container health check)")
     p.set_defaults(func=cmd_worker)
 
-    remote = sub.add_parser("remote", help="run a command on a locomotion server (see `remote transfer -h`)")
-    remote_sub = remote.add_subparsers(dest="remote_command", required=True)
-    p = add_force(remote_sub.add_parser("transfer", parents=common, help="`transfer` on a server: uploads the clips, "
-                                      "runs the job, downloads the result"))
-    p.add_argument("--server", required=True, help="the service's base URL, e.g. http://127.0.0.1:8000")
-    p.add_argument("--session", help="id of the session to use (default: a new one, deleted at the end)")
-    p.add_argument("--token", help="the session's bearer token (default: $LOCOMOTION_TOKEN)")
-    p.add_argument("--keep-session", action="store_true",
-                   help="keep a new session (its id and token are printed on stderr)")
-    add_transfer_options(p, "BVH file to upload (- reads standard input) or the id of a clip in the session")
-    p.set_defaults(func=cmd_remote_transfer)
+    remote.add_remote(sub, common)
     return parser
 
 
