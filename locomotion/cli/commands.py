@@ -16,7 +16,10 @@ from locomotion.cli.common import (CLIP_HELP, OUTPUT_HELP, ROLES_HELP, STDIO, Cl
 from locomotion.core.ops import resample
 from locomotion.errors import LocomotionError, PlotError
 from locomotion.io.bvh import LAYOUTS, BvhLayoutWarning
+from locomotion.transfer.options import FIELDS, METHODS, SUCCESSION_METHODS, WARPS, field_help
 
+
+# `cycle` and `synthesize` (whose options have no options type yet); `transfer` takes TransferOptions' help.
 MIRROR_HELP = ("where a clip holds only half a gait cycle, loop it with its left-right mirror "
                "(the gait then becomes symmetric; off by default)")
 
@@ -220,30 +223,44 @@ def cmd_table(args) -> None:
 
 # transfer (its options and checks are shared with `remote transfer`) ----------------------------------------------
 
+def _library_help(name: str, cli: str = "") -> str:
+    """A TransferOptions field's help as the library and the service's schema give it, then what the CLI
+    adds (its syntax, its default); escaped for argparse, which %-formats help strings."""
+    return (field_help(name) + cli).replace("%", "%%")
+
+
+def _switch_help(name: str) -> str:
+    """The help of a flag that turns the boolean field `name` from its default to the other value."""
+    on = FIELDS[name].default
+    return f"turn {'off' if on else 'on'} {name} ({'on' if on else 'off'} by default): " + _library_help(name)
+
+
+def _switch(p, flag: str, name: str) -> None:
+    """A flag that turns the boolean field `name` from its default to the other value (dest `name`)."""
+    on = FIELDS[name].default
+    p.add_argument(flag, dest=name, action="store_false" if on else "store_true", default=on,
+                   help=_switch_help(name))
+
+
 def add_transfer_options(p, clip_help: str) -> None:
-    """The options of `transfer`, shared with `remote transfer`."""
+    """The options of `transfer`, shared with `remote transfer`: choices, defaults and help of the
+    TransferOptions fields (the flags keep their names: --one-warp is leg_timing false)."""
     p.add_argument("--input", required=True, help=clip_help + ": the clip to re-time")
     p.add_argument("--timing", action="append", help="timing source BVH, optionally PATH:WEIGHT; repeat to blend")
-    p.add_argument("--method", default="rhythm", choices=["rhythm", "shares", "ratio", "arclength"],
-                   help="global timing transfer: the blend of the source's phase shares and phase ratios whose "
-                        "rhythm is most the source's (default), the source's phase shares, phase ratios (the "
-                        "paper's Eq. 1), or the arc-length baseline")
-    p.add_argument("--succession", default="natural", choices=["natural", "paper"],
-                   help="upper-body step: phases relative to the gait cycle, bounded (natural, default) or the "
-                        "paper's Eq. 3-4 read literally (paper)")
-    p.add_argument("--warp", default="paced", choices=["paced", "smooth", "linear"],
-                   help="time warp: monotone C1 with bounded phase changes, paced inside each phase by the source's "
-                        "pelvis speed (paced, default) or not (smooth), or piecewise linear")
-    p.add_argument("--one-warp", action="store_true",
-                   help="one time warp for the whole body: no leg on a warp of its own carrying the source's contact "
-                        "timing (methods rhythm and shares do that by default)")
-    p.add_argument("--no-shift", action="store_true", help="no upper-body peak shift")
-    p.add_argument("--no-scale", action="store_true", help="no upper-body amplitude scale")
-    p.add_argument("--cycles", type=int, default=1, help="output cycles (default 1)")
-    p.add_argument("--stretch", action="append", help="PHASE=FACTOR, e.g. MS-ES=1.5 (repeatable)")
-    p.add_argument("--fps", type=float, help="output frame rate (default: the input's)")
+    for name, choices in (("method", METHODS), ("succession", SUCCESSION_METHODS), ("warp", WARPS)):
+        default = FIELDS[name].default
+        p.add_argument(f"--{name}", default=default, choices=choices, help=_library_help(name, f"; default {default}"))
+    _switch(p, "--one-warp", "leg_timing")
+    _switch(p, "--no-shift", "shift")
+    _switch(p, "--no-scale", "scale")
+    cycles = FIELDS["cycles"]
+    p.add_argument("--cycles", type=int, default=cycles.default, help=_library_help(
+        "cycles", f" ({cycles.metadata['minimum']} to {cycles.metadata['maximum']}, default {cycles.default})"))
+    p.add_argument("--stretch", action="append", metavar="PHASE=FACTOR",
+                   help=_library_help("stretch", "; here e.g. --stretch MS-ES=1.5 (repeatable)"))
+    p.add_argument("--fps", type=float, default=FIELDS["fps"].default, help=_library_help("fps"))
     p.add_argument("--report", help="also write the JSON report here (- for standard output)")
-    p.add_argument("--mirror-half", action="store_true", help=MIRROR_HELP)
+    _switch(p, "--mirror-half", "mirror_half")
     p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
 
 
@@ -302,9 +319,9 @@ def transfer_params(args) -> dict:
         raise UsageError("-o - and --report - cannot both write standard output")
     check_output(args.output, args.force)
     check_output(args.report, args.force, "--report file")
-    return {"method": args.method, "shift": not args.no_shift, "scale": not args.no_scale, "cycles": args.cycles,
+    return {"method": args.method, "shift": args.shift, "scale": args.scale, "cycles": args.cycles,
             "stretch": stretch, "fps": args.fps, "mirror_half": args.mirror_half, "succession": args.succession,
-            "warp": args.warp, "leg_timing": not args.one_warp}
+            "warp": args.warp, "leg_timing": args.leg_timing}
 
 
 def add_transfer(subparsers, parents) -> None:

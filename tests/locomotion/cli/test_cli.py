@@ -1,13 +1,16 @@
 """The `locomotion` command: help, exit codes, clear errors without tracebacks."""
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
 
 import pytest
 
+from locomotion.cli.commands import transfer_params
 from locomotion.cli.main import build_parser, main
+from locomotion.transfer.options import FIELDS, METHODS, SUCCESSION_METHODS, WARPS, TransferOptions, field_help
 
 SUBCOMMANDS = ["info", "convert", "synth", "analyze", "cycle", "table", "transfer", "synthesize", "serve"]
 
@@ -96,3 +99,30 @@ def test_zero_fps_and_empty_clips_are_clear_errors(shared_data, tmp_path):
     result = run("info", str(empty))
     assert result.returncode == 1 and "the clip has no frames" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def _subparser(parser, *names):
+    for name in names:
+        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[name]
+    return parser
+
+
+@pytest.mark.parametrize("command", [["transfer"], ["remote", "transfer"]])
+def test_the_transfer_options_are_the_library_s(command, tmp_path):
+    """Choices, defaults and help of --method ... --mirror-half come from TransferOptions' fields."""
+    parser = build_parser()
+    actions = {a.dest: a for a in _subparser(parser, *command)._actions}
+    for name, choices in (("method", METHODS), ("succession", SUCCESSION_METHODS), ("warp", WARPS)):
+        assert tuple(actions[name].choices) == choices and actions[name].default == FIELDS[name].default
+    flags = {"leg_timing": "--one-warp", "shift": "--no-shift", "scale": "--no-scale", "mirror_half": "--mirror-half"}
+    for name in ("method", "succession", "warp", "leg_timing", "shift", "scale", "cycles", "stretch", "fps",
+                 "mirror_half"):
+        assert field_help(name) in actions[name].help and actions[name].default == FIELDS[name].default, name
+        if name in flags:
+            assert actions[name].option_strings == [flags[name]]
+    extra = ["--server", "http://127.0.0.1:1"] if command[0] == "remote" else []
+    base = [*command, *extra, "--input", "in.bvh", "--timing", "src.bvh", "-o", str(tmp_path / "out.bvh")]
+    assert TransferOptions.from_mapping(transfer_params(parser.parse_args(base))) == TransferOptions()
+    changed = transfer_params(parser.parse_args(base + ["--one-warp", "--no-shift", "--no-scale", "--mirror-half"]))
+    assert TransferOptions.from_mapping(changed) == TransferOptions(leg_timing=False, shift=False, scale=False,
+                                                                    mirror_half=True)
