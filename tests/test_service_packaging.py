@@ -78,7 +78,18 @@ def test_the_uid_of_the_image_is_documented_for_bind_mounts():
     assert f"uid {uid}" in text
 
 
-def test_a_foreign_service_package_is_refused_by_serve(tmp_path):
+def test_serve_and_worker_come_from_the_service_through_entry_points():
+    from importlib.metadata import entry_points
+
+    from locomotion.cli.main import build_parser
+    points = {point.name: point.value for point in entry_points(group="locomotion.commands")}
+    assert points == {"serve": "service.cli:add_serve", "worker": "service.cli:add_worker"}
+    subparsers = next(a for a in build_parser()._actions if a.dest == "command")
+    assert {a.dest for a in subparsers.choices["serve"]._actions} >= {"host", "port", "data_dir", "quiet"}
+    assert {a.dest for a in subparsers.choices["worker"]._actions} >= {"concurrency", "loglevel", "ping"}
+
+
+def test_a_foreign_service_package_is_named_by_serve(tmp_path):
     import subprocess
     import sys
     fake = tmp_path / "service"
@@ -88,7 +99,8 @@ def test_a_foreign_service_package_is_refused_by_serve(tmp_path):
                              "sys.exit(main(['serve', '--port', '1']))"], capture_output=True, text=True,
                             timeout=60, env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)}, cwd=tmp_path)
     assert result.returncode == 1
-    assert "is not locomotion's" in result.stderr and str(fake) in result.stderr
+    assert "cannot load service.cli:add_serve, registered by locomotion" in result.stderr
+    assert str(fake) in result.stderr and "another package using the name" in result.stderr
     assert "Traceback" not in result.stderr
 
 

@@ -5,6 +5,7 @@ import argparse
 import json
 import subprocess
 import sys
+from importlib.metadata import EntryPoint
 
 import pytest
 
@@ -126,3 +127,34 @@ def test_the_transfer_options_are_the_library_s(command, tmp_path):
     changed = transfer_params(parser.parse_args(base + ["--one-warp", "--no-shift", "--no-scale", "--mirror-half"]))
     assert TransferOptions.from_mapping(changed) == TransferOptions(leg_timing=False, shift=False, scale=False,
                                                                     mirror_half=True)
+
+
+def test_a_library_only_install_says_which_extra_serves(monkeypatch, capsys):
+    import locomotion.cli.main as cli
+    monkeypatch.setattr(cli, "entry_points", lambda group: [])
+    for argv in (["serve"], ["serve", "--port", "1"], ["serve", "--help"], ["worker", "--ping"]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err == f"locomotion {argv[0]} needs the service: pip install 'locomotion[service]'\n", argv
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--help"])
+    assert "serve               (not installed: pip install 'locomotion[service]')" in capsys.readouterr().out
+
+
+def test_a_hook_that_does_not_load_says_why_and_the_other_commands_run(monkeypatch, capsys, tmp_path):
+    import locomotion.cli.main as cli
+    broken = EntryPoint(name="serve", value="no_such_package.cli:add_serve", group="locomotion.commands")
+    monkeypatch.setattr(cli, "entry_points", lambda group: [broken])
+    assert main(["serve", "--port", "1"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("locomotion serve: cannot load no_such_package.cli:add_serve") and "No module" in err
+    assert main(["worker"]) == 2  # not provided by the broken hook: the placeholder
+    capsys.readouterr()
+    assert main(["synth", "--cycles", "2", "--fps", "30", "-q", "-o", str(tmp_path / "walk.bvh")]) == 0
+
+
+def test_importing_the_cli_pulls_neither_the_service_nor_httpx_nor_matplotlib():
+    code = ("import sys, locomotion.cli.main; "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'service', 'httpx', 'matplotlib'}))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0 and result.stdout.strip() == "[]", result.stderr
