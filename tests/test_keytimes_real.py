@@ -10,7 +10,8 @@ from locomotion.gait.cycle import build_cycle, repeat
 from locomotion.gait.contact import _runs
 from locomotion.gait.keytimes import detect_keytimes
 from locomotion.core.kinematics import global_pose
-from locomotion.quality.skate import foot_skate, frame_jumps, seam_ratio
+from locomotion.quality.measures import frame_moves
+from locomotion.quality.skate import foot_skate, seam_ratio
 from locomotion.gait.contact import planted_speeds
 from locomotion.gait.rig import SIDES, find_rig, foot_positions, measure_body
 
@@ -99,7 +100,7 @@ def test_loop_cycles_are_seamless_on_every_walk(walks):
         cycle = build_cycle(motion, keytimes, rig, body, pose=pose)
         looped = repeat(cycle, 3)
         looped_pose = global_pose(looped)
-        median = float(np.median(frame_jumps(pose, rig["pelvis"])))
+        median = float(np.median(frame_moves(pose, rig["pelvis"])))
         n = cycle.frames
         assert seam_ratio(looped_pose, rig["pelvis"], [n, 2 * n], median) <= 1.5, name
         # The root keeps walking: each copy starts where the last one ended.

@@ -7,7 +7,8 @@ import pytest
 from locomotion.gait.cycle import build_cycle, repeat
 from locomotion.gait.keytimes import KeyTimes, detect_keytimes, override_stances
 from locomotion.core.kinematics import global_pose
-from locomotion.quality.skate import frame_jumps, seam_ratio
+from locomotion.quality.measures import frame_moves
+from locomotion.quality.skate import seam_ratio
 from locomotion.pipeline import analyse
 from locomotion.gait.rig import find_rig, measure_body
 from locomotion.samples.synth import PROFILES, synth_walk
@@ -114,7 +115,7 @@ def test_synthetic_loop_cycle_is_seamless_and_keeps_its_key_times(profile):
     period = int(round(walk.profile.cycle * 60))
     assert abs(cycle.frames - period) <= 1
     looped = global_pose(repeat(cycle, 3))
-    median = float(np.median(frame_jumps(analysis.pose, analysis.rig["pelvis"])))
+    median = float(np.median(frame_moves(analysis.pose, analysis.rig["pelvis"])))
     assert seam_ratio(looped, analysis.rig["pelvis"], [cycle.frames, 2 * cycle.frames], median) <= 1.5
     # Its key times are the clip's detected ones relative to its start (or one period away, where they wrap),
     # and those lie near the ground truth (detector accuracy itself is tested above).

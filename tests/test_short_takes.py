@@ -10,7 +10,8 @@ from locomotion import pipeline, read_bvh
 from locomotion.gait.analysis import analyse
 from locomotion.gait.cycle import repeat
 from locomotion.core.kinematics import global_pose
-from locomotion.quality.skate import frame_jumps, seam_ratio
+from locomotion.quality.measures import frame_moves
+from locomotion.quality.skate import seam_ratio
 from locomotion.core.ops import resample
 from locomotion.samples.synth import synth_walk
 from service.models import CycleJob, SynthesizeJob, TransferJob
@@ -58,7 +59,7 @@ def test_cut_take_loops_without_a_seam(walks):
     result = analyse(take)
     looped = global_pose(repeat(result.cycle, 3))
     pelvis = result.rig["pelvis"]
-    median = float(np.median(frame_jumps(result.pose, pelvis)))
+    median = float(np.median(frame_moves(result.pose, pelvis)))
     n = result.cycle.frames
     assert seam_ratio(looped, pelvis, [n, 2 * n], median) <= 1.5
 
@@ -127,7 +128,7 @@ def test_mirror_half_loops_a_half_cycle_and_warns(shared_data):
     assert cycle["heading_change_degrees"] == 0.0
     looped = global_pose(out)
     pelvis = result.rig["pelvis"]
-    median = float(np.median(frame_jumps(result.pose, pelvis)))
+    median = float(np.median(frame_moves(result.pose, pelvis)))
     n = cycle["frames"]
     assert seam_ratio(looped, pelvis, [n // 2, n, 2 * n], median) <= 1.5
 

@@ -10,8 +10,8 @@ import pytest
 
 from locomotion.io.bvh import read_bvh, write_bvh
 from locomotion.gait.cycle import KeyTime, repeat
-from locomotion.core.kinematics import global_pose
-from locomotion.quality.skate import distance_to_track, foot_skate, root_relative
+from locomotion.core.kinematics import global_pose, root_relative
+from locomotion.quality.skate import distance_to_track, foot_skate
 from locomotion.samples.synth import synth_walk
 from locomotion.transfer.warp import GUARD_STEPS
 from locomotion.errors import TransferError

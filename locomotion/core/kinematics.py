@@ -80,6 +80,12 @@ def joints_below(skeleton: Skeleton, joint: int) -> np.ndarray:
     return np.flatnonzero(inside)
 
 
+def root_relative(pose: Pose, pelvis: int, joints=None) -> np.ndarray:
+    """(F, J, 3) joint positions relative to the pelvis (only those of `joints`, in their order, when given)."""
+    positions = pose.positions if joints is None else pose.positions[:, joints]
+    return positions - pose.positions[:, pelvis:pelvis + 1]
+
+
 def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
                        joints=None) -> Pose:
     """Global positions and rotations from local quaternions (F, J, 4) and translations (F, J, 3).

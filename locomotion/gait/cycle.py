@@ -26,6 +26,7 @@ from locomotion.core.kinematics import (
     forward_kinematics,
     global_pose,
     joints_below,
+    root_relative,
     rotation_of_matrices,
 )
 from locomotion.core.ops import sample_track, smoothstep
@@ -296,10 +297,6 @@ def _events(stances: list[Stance], start: int, end: int, partial: list[PartialSt
     return [KeyTime(kind, foot, frame) for (kind, foot), frame in ordered]
 
 
-def _root_relative(pose: Pose, pelvis: int) -> np.ndarray:
-    return (pose.positions - pose.positions[:, pelvis:pelvis + 1]).reshape(pose.positions.shape[0], -1)
-
-
 @dataclass(frozen=True)
 class Candidate:
     """A possible loop cycle: stance `index` of keytimes.stances (`first`) to the next stance of the same
@@ -525,7 +522,7 @@ def build_cycle(motion: Motion, keytimes: KeyTimes, rig: Rig, body: BodyMeasures
         if steadiness is None or steadiness.steady.size != len(keytimes.stances):
             steadiness = assess(keytimes, motion.skeleton, pose, rig, body)
         candidates, why = _steady_candidates(candidates, keytimes, steadiness)
-    relative = _root_relative(pose, rig["pelvis"])
+    relative = root_relative(pose, rig["pelvis"]).reshape(pose.positions.shape[0], -1)
     speeds, planted = planted_speeds(motion, rig, body, pose, params, keytimes.signals)
     clip_skate = max(float(speeds[planted].mean()) if planted.any() else 0.0, 1e-9)
     periods = np.array([c.period for c in candidates], dtype=float)

@@ -25,7 +25,8 @@ from locomotion.errors import PathError, ScheduleError
 from locomotion.gait.cycle import Cycle, build_cycle, parent_transform
 from locomotion.gait.keytimes import Stance, detect_keytimes
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, find_rig, measure_body, signed_angle
-from locomotion.quality.skate import distance_to_track, foot_skate, frame_jumps
+from locomotion.quality.measures import frame_moves as frame_jumps
+from locomotion.quality.skate import distance_to_track, foot_skate
 
 CORNER_RADIUS = 2.0       # leg lengths: polyline corners are rounded at this radius where segments allow
 HEEL_OFF = 0.015           # leg lengths the ankle rises above its landing height before the foot turns on the toe

@@ -13,10 +13,11 @@ bend is a joint bent backwards.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
-from locomotion.core.kinematics import Pose
+from locomotion.core.kinematics import Pose, joints_below, root_relative
 from locomotion.core.quat import continuous, mean_rotation, relative_rotvec
 from locomotion.gait.cycle import Cycle, repeated_pose
 from locomotion.gait.joints import (
@@ -68,13 +69,39 @@ def _looped_pose(cycle: Cycle) -> Pose:
                 np.concatenate([pose.rotations, wrap.rotations[1:]]))
 
 
+def frame_moves(pose: Pose, pelvis: int, joints: Sequence[int] | None = None, cyclic: bool = False) -> np.ndarray:
+    """(F - 1,) the largest move of a joint relative to the pelvis from each frame of a pose to the next (the
+    joints `joints`, default all). `cyclic`: (F,), the last frame to the first included (a loop cycle without
+    its wrap frame, whose root-relative pose is read as repeating: the ground transform's turn is left out)."""
+    relative = root_relative(pose, pelvis, joints)
+    if cyclic:
+        relative = np.concatenate([relative, relative[:1]])
+    return np.linalg.norm(np.diff(relative, axis=0), axis=-1).max(axis=1)
+
+
+def pop_ratio(moves: np.ndarray) -> float:
+    """Largest frame move over the median one (what a pop check reads)."""
+    return float(moves.max() / max(float(np.median(moves)), 1e-12))
+
+
 def frame_change_ratio(pose: Pose, pelvis: int) -> float:
-    """Largest frame-to-frame move over its median: joints relative to the pelvis, and the pelvis itself."""
-    relative = pose.positions - pose.positions[:, pelvis:pelvis + 1]
-    jumps = np.linalg.norm(np.diff(relative, axis=0), axis=-1).max(axis=1)
+    """Largest frame-to-frame move over its median (`pop_ratio`): joints relative to the pelvis (`frame_moves`),
+    and the pelvis itself."""
+    jumps = frame_moves(pose, pelvis)
     pelvis_steps = np.linalg.norm(np.diff(pose.positions[:, pelvis], axis=0), axis=1)
     ratios = [pop_ratio(v) for v in (jumps, pelvis_steps) if v.size]
     return max(ratios) if ratios else 0.0
+
+
+def cycle_moves(cycle: Cycle, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) per frame of a loop cycle (the last to the wrap included): `frame_moves` of the joints below the
+    pelvis (cyclic), and the pelvis's own step (to the wrap frame moved by the ground transform). The transfer's
+    pop guard reads these; `frame_change_ratio` reads the same on the looped pose (`_looped_pose`)."""
+    positions = cycle.pose.positions
+    pelvis = rig["pelvis"]
+    moves = frame_moves(cycle.pose, pelvis, joints_below(cycle.motion.skeleton, pelvis), cyclic=True)
+    track = np.vstack([positions[:, pelvis], cycle.transform.apply(positions[:1, pelvis])])
+    return moves, np.linalg.norm(np.diff(track, axis=0), axis=1)
 
 
 def range_violations(motion, reference: Reference) -> dict:
@@ -119,8 +146,3 @@ def measures(name: str, cycle: Cycle, rig: Rig, body: BodyMeasures, reference: R
             "joint_range_violations": (range_violations(cycle.motion, reference) if reference is not None
                                        else {"count": 0, "worst_deg": 0.0}),
             "hinge_violations": hinge_violations(cycle.motion, hinges)}
-
-
-def pop_ratio(moves: np.ndarray) -> float:
-    """Largest frame move over the median one (what a pop check reads)."""
-    return float(moves.max() / max(float(np.median(moves)), 1e-12))

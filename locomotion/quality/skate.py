@@ -7,22 +7,12 @@ from locomotion.core.kinematics import Pose
 from locomotion.core.skeleton import Motion
 from locomotion.gait.contact import KeyTimeParams, planted_speeds
 from locomotion.gait.rig import BodyMeasures, Rig
-
-
-def root_relative(pose: Pose, pelvis: int) -> np.ndarray:
-    """(F, J, 3) joint positions relative to the pelvis."""
-    return pose.positions - pose.positions[:, pelvis:pelvis + 1]
-
-
-def frame_jumps(pose: Pose, pelvis: int) -> np.ndarray:
-    """(F - 1,) largest root-relative joint displacement between consecutive frames."""
-    relative = root_relative(pose, pelvis)
-    return np.linalg.norm(np.diff(relative, axis=0), axis=-1).max(axis=1)
+from locomotion.quality.measures import frame_moves
 
 
 def seam_ratio(pose: Pose, pelvis: int, seams: list[int], reference_median: float) -> float:
     """Largest jump across the given seams (frame s-1 -> s) over a reference median frame change."""
-    jumps = frame_jumps(pose, pelvis)
+    jumps = frame_moves(pose, pelvis)
     worst = max(float(jumps[s - 1]) for s in seams) if seams else 0.0
     return worst / max(reference_median, 1e-12)
 

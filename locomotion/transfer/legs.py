@@ -12,11 +12,11 @@ from locomotion.gait.contact import Span, _held, planted_on_warp, span_mask
 from locomotion.gait.cycle import Cycle, KeyTime, _side_of, leg_joints, looped_at, looped_rotations_at, repeat
 from locomotion.gait.footlock import FootPlan, lock_feet
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions
-from locomotion.quality.measures import pop_ratio
+from locomotion.quality.measures import cycle_moves, frame_moves, pop_ratio
 from locomotion.transfer.match import match_keytimes
 from locomotion.transfer.phases import _extended_track
 from locomotion.transfer.types import TimingResult
-from locomotion.transfer.warp import POP_GUARD, _cycle_moves, activity, output_time, played_moves
+from locomotion.transfer.warp import POP_GUARD, output_time, played_moves
 
 SKATE_GUARD = 1.1   # legs on warps of their own keep the locked output's foot skate within this x the input cycle's
 
@@ -36,15 +36,14 @@ SHIFT_BOUND = 0.1        # leg lengths: the most a foot may be moved from where 
 def _legs_pop_guard(cycle: Cycle, rig: Rig, sources: Sequence[Analysis]) -> tuple[dict, float]:
     """contact.retime_legs's pop guard: the input cycle's per-frame moves (N,) of each leg's joints and of the rest
     of the body relative to the pelvis, and POP_GUARD x the largest frame-change ratio of input and sources."""
-    positions = cycle.pose.positions
     pelvis = rig["pelvis"]
     below = [j for j in joints_below(cycle.motion.skeleton, pelvis) if j != pelvis]
     legs = {side: leg_joints(cycle, rig, side) for side in SIDES}
     rest = [j for j in below if not any(j in joints for joints in legs.values())]
-    moves = {name: activity(positions[:, joints] - positions[:, pelvis:pelvis + 1])
+    moves = {name: frame_moves(cycle.pose, pelvis, joints, cyclic=True)
              for name, joints in [*legs.items(), ("body", rest or [pelvis])]}
-    allowed = POP_GUARD * max([pop_ratio(_cycle_moves(cycle, rig)[0])]
-                              + [pop_ratio(_cycle_moves(s.cycle, s.rig)[0]) for s in sources])
+    allowed = POP_GUARD * max([pop_ratio(cycle_moves(cycle, rig)[0])]
+                              + [pop_ratio(cycle_moves(s.cycle, s.rig)[0]) for s in sources])
     return moves, allowed
 
 

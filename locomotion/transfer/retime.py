@@ -21,7 +21,7 @@ from locomotion.core.skeleton import Motion
 from locomotion.errors import TransferError
 from locomotion.gait.cycle import Cycle, KeyTime
 from locomotion.gait.rig import BodyMeasures, Rig
-from locomotion.quality.measures import pop_ratio
+from locomotion.quality.measures import cycle_moves, pop_ratio
 from locomotion.transfer.match import _untied, match_keytimes
 from locomotion.transfer.phases import (
     _arclength_warp,
@@ -37,7 +37,6 @@ from locomotion.transfer.types import TimingResult
 from locomotion.transfer.warp import (
     PACE_SHARE,
     POP_GUARD,
-    _cycle_moves,
     _guarded_warp,
     _phase_warp,
     _WarpSetup,
@@ -133,9 +132,9 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
         guarded = warp_kind in ("smooth", "paced") and bool(sources)
         pop_check = None
         if guarded:
-            moves = _cycle_moves(input_cycle, input_rig)
+            moves = cycle_moves(input_cycle, input_rig)
             allowed = POP_GUARD * max([pop_ratio(m) for m in moves] +
-                                      [pop_ratio(m) for s in sources for m in _cycle_moves(s[0], s[1])])
+                                      [pop_ratio(m) for s in sources for m in cycle_moves(s[0], s[1])])
             pop_check = (moves, allowed)
         # A paced warp reads the arcs as interpolants: built once for the several warps the guard (and
         # "rhythm") may try.

@@ -25,9 +25,6 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.optimize import isotonic_regression
 
-from locomotion.core.kinematics import joints_below
-from locomotion.gait.cycle import Cycle
-from locomotion.gait.rig import Rig
 from locomotion.quality.measures import pop_ratio
 
 PHASE_BOUND = 2.0          # a phase's output share stays within [1/2, 2] x its input share
@@ -172,13 +169,6 @@ def paced_warp(target_knots: np.ndarray, input_knots: np.ndarray, input_arc: np.
     return warp
 
 
-def activity(relative: np.ndarray) -> np.ndarray:
-    """(N,) largest joint move of each frame to the next of a cyclic root-relative track (N, J, 3), the last
-    to the first included."""
-    steps = np.diff(np.concatenate([relative, relative[:1]]), axis=0)
-    return np.linalg.norm(steps, axis=-1).max(axis=1)
-
-
 def played_moves(input_moves: np.ndarray, warp: np.ndarray) -> np.ndarray:
     """(N_out,) per-frame moves the output of a warp (N_out + 1,) over a cyclic input with per-frame moves (N,)
     will show: each output step moves as the input does where it samples, times the playback speed."""
@@ -267,15 +257,3 @@ def _phase_warp(target: np.ndarray, factors: np.ndarray, input_knots: np.ndarray
     else:
         warp = np.interp(out_times, target_knots, input_knots)
     return target, target_knots, out_times, warp
-
-
-def _cycle_moves(cycle: Cycle, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) per frame of a loop cycle (the last to the wrap included): the largest move of a joint below the
-    pelvis relative to it, and the pelvis's own step (what quality.frame_change_ratio reads)."""
-    motion = cycle.motion
-    positions = cycle.pose.positions
-    pelvis = rig["pelvis"]
-    below = joints_below(motion.skeleton, pelvis)
-    relative = positions[:, below] - positions[:, pelvis:pelvis + 1]
-    track = np.vstack([positions[:, pelvis], cycle.transform.apply(positions[:1, pelvis])])
-    return activity(relative), np.linalg.norm(np.diff(track, axis=0), axis=1)
