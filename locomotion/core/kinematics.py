@@ -59,14 +59,22 @@ def _component_matrices(q: np.ndarray) -> np.ndarray:
 _BLOCK_FRAMES = 1024
 
 
+def ancestors(skeleton: Skeleton, joint: int) -> list[int]:
+    """The joint's parent, its parent's parent and so on up to the root: nearest first, the joint itself not
+    included (the one ancestor walk: rig roles, the root-motion joint and chain_joints read it)."""
+    out = []
+    parent = int(skeleton.parents[joint])
+    while parent >= 0:
+        out.append(parent)
+        parent = int(skeleton.parents[parent])
+    return out
+
+
 def chain_joints(skeleton: Skeleton, joints) -> list[int]:
     """The given joints and all their ancestors, in skeleton (parents-first) order."""
-    needed: set[int] = set()
-    for joint in joints:
-        joint = int(joint)
-        while joint >= 0 and joint not in needed:
-            needed.add(joint)
-            joint = int(skeleton.parents[joint])
+    needed = {int(joint) for joint in joints}
+    for joint in list(needed):
+        needed.update(ancestors(skeleton, joint))
     return sorted(needed)
 
 

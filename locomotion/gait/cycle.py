@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 from locomotion.core.ik import Leg, solve_legs
 from locomotion.core.kinematics import (
     Pose,
+    ancestors,
     end_site_positions,
     forward_kinematics,
     global_pose,
@@ -146,12 +147,7 @@ class Cycle:
 
 def root_motion_joint(motion: Motion, rig: Rig) -> int:
     """The highest joint above (or at) the pelvis whose transform changes over the clip."""
-    chain = []
-    joint = rig["pelvis"]
-    while joint >= 0:
-        chain.append(joint)
-        joint = int(motion.skeleton.parents[joint])
-    for joint in reversed(chain):
+    for joint in reversed([rig["pelvis"]] + ancestors(motion.skeleton, rig["pelvis"])):
         start = motion.skeleton.channel_starts[joint]
         stop = motion.skeleton.channel_starts[joint + 1]
         if stop > start and np.ptp(motion.channels[:, start:stop], axis=0).max() > 1e-9:
@@ -761,7 +757,8 @@ def repeated_pose(cycle: Cycle, pose: Pose, count: int) -> Pose:
     """The global pose of `repeat(cycle, count)` from the cycle's own pose (F, J, ...): each copy is the
     last moved by the cycle's ground transform (the root-motion joint and everything below it)."""
     skeleton = cycle.motion.skeleton
-    moving = np.array([cycle.root_joint in _chain(skeleton, j) for j in range(skeleton.joint_count)])
+    moving = np.zeros(skeleton.joint_count, dtype=bool)
+    moving[joints_below(skeleton, cycle.root_joint)] = True
     positions, rotations = [pose.positions], [pose.rotations]
     step = cycle.transform
     for _ in range(1, count):
@@ -773,15 +770,6 @@ def repeated_pose(cycle: Cycle, pose: Pose, count: int) -> Pose:
         rotations.append(moved_rot)
         step = step.then(cycle.transform)
     return Pose(np.concatenate(positions), np.concatenate(rotations))
-
-
-def _chain(skeleton, joint: int) -> list[int]:
-    """The joint and its ancestors."""
-    out = []
-    while joint >= 0:
-        out.append(joint)
-        joint = int(skeleton.parents[joint])
-    return out
 
 
 def looped_feet(cycle: Cycle, rig: Rig, side: str, copies: int = 3) -> tuple[np.ndarray, np.ndarray]:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from locomotion.core.kinematics import Pose, end_site_positions, global_pose
+from locomotion.core.kinematics import Pose, ancestors, end_site_positions, global_pose
 from locomotion.core.skeleton import Motion, Skeleton
 from locomotion.errors import RigError
 
@@ -111,17 +111,8 @@ class Rig:
         return pairs
 
 
-def _ancestors(skeleton: Skeleton, joint: int) -> list[int]:
-    out = []
-    parent = int(skeleton.parents[joint])
-    while parent >= 0:
-        out.append(parent)
-        parent = int(skeleton.parents[parent])
-    return out
-
-
 def _nearest_ancestor(skeleton: Skeleton, joint: int, role: str, side: str | None, parsed, limit: int = 3):
-    for steps, candidate in enumerate(_ancestors(skeleton, joint)):
+    for steps, candidate in enumerate(ancestors(skeleton, joint)):
         if steps >= limit:
             break
         candidate_side, word = parsed[candidate]
@@ -160,7 +151,7 @@ def find_rig(skeleton: Skeleton, overrides: dict[str, str] | None = None) -> Rig
             found = candidates("ankle", side)
             if not found:
                 raise missing(f"{side}_ankle", [j for j, (s, w) in enumerate(parsed) if _matches(w, "ankle")])
-            ankle = min(found, key=lambda j: len(_ancestors(skeleton, j)))
+            ankle = min(found, key=lambda j: len(ancestors(skeleton, j)))
         knee = given.get(f"{side}_knee")
         if knee is None:
             knee = _nearest_ancestor(skeleton, ankle, "knee", side, parsed)
@@ -180,33 +171,33 @@ def find_rig(skeleton: Skeleton, overrides: dict[str, str] | None = None) -> Rig
                 raise missing(f"{side}_toe", [])
         joints.update({f"{side}_hip": hip, f"{side}_knee": knee, f"{side}_ankle": ankle, f"{side}_toe": toe})
         for upper, lower in ((hip, knee), (knee, ankle)):
-            if upper not in _ancestors(skeleton, lower):
+            if upper not in ancestors(skeleton, lower):
                 raise RigError(f"{skeleton.names[upper]} is not above {skeleton.names[lower]} in the hierarchy: "
                                f"the {side} leg is not a chain")
 
     pelvis = given.get("pelvis")
     if pelvis is None:
-        left_up = set(_ancestors(skeleton, joints["left_hip"]))
-        pelvis = next((a for a in _ancestors(skeleton, joints["right_hip"]) if a in left_up), None)
+        left_up = set(ancestors(skeleton, joints["left_hip"]))
+        pelvis = next((a for a in ancestors(skeleton, joints["right_hip"]) if a in left_up), None)
         if pelvis is None:
             raise RigError("the left and right legs share no ancestor: no pelvis")
     joints["pelvis"] = pelvis
 
     head = given.get("head")
     if head is None:
-        found = [j for j in candidates("head", None) if pelvis in _ancestors(skeleton, j)]
+        found = [j for j in candidates("head", None) if pelvis in ancestors(skeleton, j)]
         if not found:
             raise missing("head", [j for j, (s, w) in enumerate(parsed) if "head" in w])
-        head = min(found, key=lambda j: len(_ancestors(skeleton, j)))
+        head = min(found, key=lambda j: len(ancestors(skeleton, j)))
     joints["head"] = head
 
     for side in SIDES:
         hand = given.get(f"{side}_hand")
         if hand is None:
-            found = [j for j in candidates("hand", side) if pelvis in _ancestors(skeleton, j)]
+            found = [j for j in candidates("hand", side) if pelvis in ancestors(skeleton, j)]
             if not found:
                 raise missing(f"{side}_hand", [j for j, (s, w) in enumerate(parsed) if _matches(w, "hand")])
-            hand = min(found, key=lambda j: len(_ancestors(skeleton, j)))
+            hand = min(found, key=lambda j: len(ancestors(skeleton, j)))
         forearm = given.get(f"{side}_forearm")
         if forearm is None:
             forearm = _nearest_ancestor(skeleton, hand, "forearm", side, parsed)
@@ -224,7 +215,7 @@ def find_rig(skeleton: Skeleton, overrides: dict[str, str] | None = None) -> Rig
         joints.update({f"{side}_shoulder": shoulder, f"{side}_upper_arm": upper_arm,
                        f"{side}_forearm": forearm, f"{side}_hand": hand})
 
-    spine_path = list(reversed(_ancestors(skeleton, head)))
+    spine_path = list(reversed(ancestors(skeleton, head)))
     if pelvis not in spine_path:
         raise RigError(f"the head {skeleton.names[head]} is not above the pelvis {skeleton.names[pelvis]}")
     spine_path = spine_path[spine_path.index(pelvis) + 1:]
@@ -240,8 +231,8 @@ def find_rig(skeleton: Skeleton, overrides: dict[str, str] | None = None) -> Rig
     chest = given.get("chest")
     if chest is None:
         arm_roots = [joints[f"{s}_shoulder"] or joints[f"{s}_upper_arm"] for s in SIDES]
-        left_up = _ancestors(skeleton, arm_roots[0])
-        chest = next((a for a in _ancestors(skeleton, arm_roots[1]) if a in left_up), spine[-1] if spine else neck)
+        left_up = ancestors(skeleton, arm_roots[0])
+        chest = next((a for a in ancestors(skeleton, arm_roots[1]) if a in left_up), spine[-1] if spine else neck)
     joints["chest"] = chest
     return Rig(joints, spine, skeleton.names)
 
