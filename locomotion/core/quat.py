@@ -78,9 +78,34 @@ def deviation(quaternions: np.ndarray) -> tuple[np.ndarray, Rotation]:
     return relative[:, :3] * factor[:, None], Rotation.from_quat(mean)
 
 
+def wrapped(values, period: float = 1.0):
+    """Values (scalars or arrays) on a circle of `period`, wrapped into [-period/2, period/2)."""
+    return (values + 0.5 * period) % period - 0.5 * period
+
+
 def wrap_fraction(value: float) -> float:
     """A cycle fraction wrapped into [-0.5, 0.5)."""
-    return float((value + 0.5) % 1.0 - 0.5)
+    return float(wrapped(value))
+
+
+def circular_mean(values, weights=None, period: float = 1.0, *, near_first: bool = False,
+                  centred: bool = False) -> float:
+    """The weighted mean of values on a circle of `period` (weights as given, not normalised; None: equal).
+
+    The direction of the weighted sum of their unit vectors, in [0, period) (`centred`: in [-period/2,
+    period/2), as `wrapped`). `near_first`: instead the values unwrapped to within half a period of the
+    first and averaged there, an arithmetic mean for values known to lie close together (the first's own
+    lap is kept: not reduced into [0, period)).
+    """
+    values = np.asarray(values, dtype=float)
+    if near_first:
+        offsets = wrapped(values - values[0], period)
+        return float(values[0] + (np.mean(offsets) if weights is None else np.dot(weights, offsets)))
+    turn = 2 * np.pi / period
+    angles = turn * values
+    w = np.ones(values.size) if weights is None else np.asarray(weights, dtype=float)
+    mean = float(np.arctan2(w @ np.sin(angles), w @ np.cos(angles)) / turn)
+    return float(wrapped(mean, period)) if centred else mean % period
 
 
 def relative_rotvec(quaternions: np.ndarray, mean: np.ndarray) -> np.ndarray:

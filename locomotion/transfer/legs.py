@@ -7,6 +7,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from locomotion.core.kinematics import joints_below
+from locomotion.core.quat import circular_mean, wrapped
 from locomotion.gait.analysis import Analysis
 from locomotion.gait.contact import Span, _held, planted_on_warp, span_mask
 from locomotion.gait.cycle import Cycle, KeyTime, _side_of, leg_joints, looped_at, looped_rotations_at, repeat
@@ -185,24 +186,16 @@ def planned_spans(source_spans: Sequence[dict[str, Span | None]], key_maps: Sequ
             return {side: None for side in SIDES}
         scale = n_output / n_source
         offsets = [float(mapping(spans[side].centre)) - spans[side].centre * scale for side in SIDES]
-        shift = _circular_mean(np.array(offsets), n_output)
+        shift = circular_mean(offsets, period=n_output, near_first=True)
         for side in SIDES:
             plans[side].append((spans[side].centre * scale + shift, spans[side].length * scale))
     out = {}
     for side in SIDES:
         centres = np.array([c for c, _ in plans[side]])
-        centre = centres[0] + float(np.dot(weights, _wrapped(centres - centres[0], n_output)))
+        centre = circular_mean(centres, weights, n_output, near_first=True)
         length = float(np.dot(weights, [length for _, length in plans[side]]))
         out[side] = Span((centre - 0.5 * length) % n_output, length)
     return out
-
-
-def _wrapped(values: np.ndarray, period: float) -> np.ndarray:
-    return (values + 0.5 * period) % period - 0.5 * period
-
-
-def _circular_mean(values: np.ndarray, period: float) -> float:
-    return float(values[0] + np.mean(_wrapped(values - values[0], period)))
 
 
 def leg_warp(body_warp: np.ndarray, n_input: float, input_span: Span, planned: Span,
@@ -218,7 +211,7 @@ def leg_warp(body_warp: np.ndarray, n_input: float, input_span: Span, planned: S
     start = float(to_output(input_span.start))
     length = float(to_output(input_span.start + input_span.length)) - start   # the span on the body's warp
     centre = start + 0.5 * length
-    centre += strength * float(_wrapped(np.array([planned.centre - centre]), n_output)[0])
+    centre += strength * float(wrapped(np.array([planned.centre - centre]), n_output)[0])
     wanted = np.clip(length + strength * (planned.length - length), length / LEG_BOUND, length * LEG_BOUND)
     swing = np.clip(n_output - wanted, (n_output - length) / LEG_BOUND, (n_output - length) * LEG_BOUND)
     wanted = n_output - swing

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from locomotion.core.ops import with_rotations
-from locomotion.core.quat import continuous, deviation, wrap_fraction
+from locomotion.core.quat import circular_mean, continuous, deviation, wrap_fraction
 from locomotion.gait.curves import FLAT_AMPLITUDE, JointCurve, joint_curve
 from locomotion.gait.rig import _role_names, upper_pairs
 from locomotion.transfer.types import UpperBodyResult
@@ -96,9 +96,8 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
         beta_src, delta = None, 1.0
         if rows:
             weights = np.array([w for w, _ in rows]) / sum(w for w, _ in rows)
-            angles = np.array([b for _, (b, _) in rows]) * 2 * np.pi
             # Offsets are on a circle: average them as angles so 0.45 and -0.45 give 0.5, not 0.
-            beta_src = wrap_fraction(float(np.arctan2(weights @ np.sin(angles), weights @ np.cos(angles)) / (2 * np.pi)))
+            beta_src = circular_mean([b for _, (b, _) in rows], weights, centred=True)
             ratios = [(wk, r) for wk, (_, (_, r)) in zip(weights, rows) if r is not None]
             if ratio_in is not None and ratios:
                 log_ratio = sum(wk * np.log(r) for wk, r in ratios) / sum(wk for wk, _ in ratios)

@@ -25,7 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from locomotion.core.kinematics import chain_joints, forward_kinematics, rotation_of_matrices
 from locomotion.core.ops import with_rotations
-from locomotion.core.quat import continuous, mean_rotation, relative_rotvec, slerp
+from locomotion.core.quat import circular_mean, continuous, mean_rotation, relative_rotvec, slerp, wrapped
 from locomotion.gait.curves import joint_curve
 from locomotion.gait.joints import Hinge, find_hinges, head_range_deg, signed_bend
 from locomotion.gait.rig import upper_pairs
@@ -68,12 +68,6 @@ def peak_phase(curve: np.ndarray, order: int, origin: float = 0.0) -> float:
     n = curve.size
     peak = -np.angle(harmonic(curve, order)) / (2 * np.pi * order)
     return float((peak - origin / n) % (1.0 / order))
-
-
-def _circular_mean(phases: Sequence[float], weights: Sequence[float], order: int) -> float:
-    angles = 2 * np.pi * order * np.asarray(phases)
-    w = np.asarray(weights, dtype=float)
-    return float(np.arctan2(w @ np.sin(angles), w @ np.cos(angles)) / (2 * np.pi * order)) % (1.0 / order)
 
 
 def cyclic_shift(track: np.ndarray, frames: float) -> np.ndarray:
@@ -186,7 +180,8 @@ def natural_upper_body(result: "TimingResult", target: "Analysis", sources: Sequ
             row["limited_by"] = "no clear swing in the source"   # its phase would be noise
             continue
         track = rotations[:, joint]
-        phase_src = _circular_mean([peak_phase(c.curve, order, o) for _, o, c in rows], [w for w, _, _ in rows], order)
+        phase_src = circular_mean([peak_phase(c.curve, order, o) for _, o, c in rows], [w for w, _, _ in rows],
+                                  1.0 / order)
         row["phase_source"] = round(phase_src, 4)
         if shift:
             phase_out = peak_phase(joint_curve(track, axes[joint]).curve, order)
@@ -302,7 +297,7 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
                 # input's stays, so a full swing never goes with the same-side leg.
                 values.append(own[side])
                 factors.append(1.0)
-        wanted[side] = _circular_mean(values, [w for w, _ in sources], 1)
+        wanted[side] = circular_mean(values, [w for w, _ in sources])
         factor = float(np.exp(np.average(np.log(factors), weights=[w for w, _ in sources])))
         if factor < 1.0 - 1e-6:
             for joint in _arm_joints(target.rig, side):
@@ -314,7 +309,7 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     for _ in range(2):   # the chest is shared by both arms; a second pass settles what the first moved
         have = _arm_phases(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)
         for side in SIDES:
-            delay = ((wanted[side] - have[side] + 0.5) % 1.0 - 0.5) * n
+            delay = wrapped(wanted[side] - have[side]) * n
             if abs(delay) < 0.05:
                 continue
             for joint in _arm_joints(target.rig, side):
