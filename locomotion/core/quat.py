@@ -65,19 +65,6 @@ def mean_rotation(quaternions: np.ndarray) -> np.ndarray:
     return mean if mean[3] >= 0 else -mean
 
 
-def deviation(quaternions: np.ndarray) -> tuple[np.ndarray, Rotation]:
-    """Rotation vectors (N, 3) of (N, 4) rotations relative to their mean rotation, and that mean."""
-    mean = mean_rotation(quaternions)
-    conjugate = mean * np.array([-1.0, -1.0, -1.0, 1.0])
-    relative = multiply(np.broadcast_to(conjugate, quaternions.shape), quaternions)
-    relative *= np.where(relative[:, 3:] < 0, -1.0, 1.0)
-    sine = np.linalg.norm(relative[:, :3], axis=1)
-    angle = 2.0 * np.arctan2(sine, relative[:, 3])
-    # angle / sin(angle / 2) -> 2 as the rotation vanishes
-    factor = np.where(sine > 1e-12, angle / np.maximum(sine, 1e-12), 2.0)
-    return relative[:, :3] * factor[:, None], Rotation.from_quat(mean)
-
-
 def wrapped(values, period: float = 1.0):
     """Values (scalars or arrays) on a circle of `period`, wrapped into [-period/2, period/2)."""
     return (values + 0.5 * period) % period - 0.5 * period
@@ -110,7 +97,8 @@ def circular_mean(values, weights=None, period: float = 1.0, *, near_first: bool
 
 def relative_rotvec(quaternions: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """(N, ..., 3) rotation vectors of (N, ..., 4) rotations relative to the rotation(s) `mean` ((4,), or (..., 4)
-    one per column: several joints at once)."""
+    one per column: several joints at once). About their own `mean_rotation`: a joint's deviation from its
+    mean rotation (the one definition; succession's `deviation` folded in)."""
     conjugate = np.asarray(mean) * np.array([-1.0, -1.0, -1.0, 1.0])
     relative = multiply(np.broadcast_to(conjugate, quaternions.shape), quaternions)
     relative = relative * np.where(relative[..., 3:] < 0, -1.0, 1.0)

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from locomotion.core.quat import deviation
+from locomotion.core.quat import mean_rotation, relative_rotvec
 
 FLAT_AMPLITUDE = np.radians(0.5)   # a joint swinging less than this has no meaningful peak or amplitude
 
@@ -33,7 +33,8 @@ def cyclic_peak(curve: np.ndarray) -> float:
 
 def joint_curve(quaternions: np.ndarray, axis: np.ndarray | None = None) -> JointCurve:
     """Scalar curve of one joint's (N, 4) local rotations; `axis` fixes the projection (else PCA, sign fixed)."""
-    vectors, mean = deviation(quaternions)
+    mean = mean_rotation(quaternions)
+    vectors = relative_rotvec(quaternions, mean)
     if axis is None:
         centred = vectors - vectors.mean(axis=0)
         _, _, vt = np.linalg.svd(centred, full_matrices=False)
@@ -41,4 +42,4 @@ def joint_curve(quaternions: np.ndarray, axis: np.ndarray | None = None) -> Join
         # PCA leaves the sign free; fix it so the same joint gets the same curve in every clip.
         axis = axis if axis[np.argmax(np.abs(axis))] > 0 else -axis
     curve = vectors @ axis
-    return JointCurve(curve, axis, mean, cyclic_peak(curve), float(np.ptp(curve)))
+    return JointCurve(curve, axis, Rotation.from_quat(mean), cyclic_peak(curve), float(np.ptp(curve)))

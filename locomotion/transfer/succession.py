@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from locomotion.core.ops import with_rotations
-from locomotion.core.quat import circular_mean, continuous, deviation, wrap_fraction
+from locomotion.core.quat import circular_mean, continuous, mean_rotation, relative_rotvec, wrap_fraction
 from locomotion.gait.curves import FLAT_AMPLITUDE, JointCurve, joint_curve
 from locomotion.gait.rig import _role_names, upper_pairs
 from locomotion.transfer.types import UpperBodyResult
@@ -113,8 +113,9 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
                 track = np.roll(track, shift_frames, axis=0)
         applied_scale = delta if scale else 1.0
         if applied_scale != 1.0:
-            vectors, mean = deviation(track)
-            track = (mean * Rotation.from_rotvec(vectors * applied_scale)).as_quat()
+            mean = mean_rotation(track)
+            scaled = Rotation.from_rotvec(relative_rotvec(track, mean) * applied_scale)
+            track = (Rotation.from_quat(mean) * scaled).as_quat()
         if shift_frames or applied_scale != 1.0:
             rotations[:, c] = track
             changed.add(c)
