@@ -615,7 +615,7 @@ def _loop_skate(motion: Motion, rotations: np.ndarray, translations: np.ndarray,
         toe = rig[f"{side}_toe"]
         ankle_track = pose.positions[:, ankle]
         toe_track = pose.positions[:, toe] if toe is not None else end_site_positions(motion, pose, ankle)
-        tracks[side] = tuple(np.concatenate([track, transform.apply(track)]) for track in (ankle_track, toe_track))
+        tracks[side] = tuple(looped_track(track, transform, 2) for track in (ankle_track, toe_track))
     speeds, planted = track_planted_speeds(tracks, body, motion.fps, params)
     return float(speeds[planted].mean()) if planted.any() else 0.0
 
@@ -744,13 +744,28 @@ def _with_joint_pose(motion: Motion, channels: np.ndarray, joint: int, rotations
     return Motion(skeleton, motion.frame_time, channels, name=motion.name)
 
 
-def looped_track(track: np.ndarray, transform: GroundTransform, count: int) -> np.ndarray:
+def looped_track(track: np.ndarray, transform: GroundTransform, count: int = 1, wrap: bool = False) -> np.ndarray:
     """(count x N, 3) a loop cycle's positions (N, 3) laid `count` times end to end: each copy is the last
-    moved by the cycle's ground transform."""
+    moved by the cycle's ground transform. `wrap`: the wrap frame after them too (the next copy's first
+    frame; count x N + 1 frames)."""
     copies = [np.asarray(track, dtype=float)]
     for _ in range(count - 1):
         copies.append(transform.apply(copies[-1]))
+    if wrap:
+        copies.append(transform.apply(copies[-1][:1]))
     return np.concatenate(copies)
+
+
+def with_wrap(cycle: Cycle) -> tuple[np.ndarray, np.ndarray]:
+    """Local rotations (N + 1, J, 4) and translations (N + 1, J, 3): the cycle plus its wrap frame (frame 0
+    moved by the ground transform through the root-motion joint), the rotations continuous."""
+    motion = cycle.motion
+    rotations = np.array(motion.rotations)
+    translations = np.array(motion.translations)
+    wrap_rot, wrap_trans = move_root(rotations[:1], translations[:1], cycle.root_joint,
+                                     parent_transform(motion, cycle.root_joint), cycle.transform)
+    rotations = continuous(np.concatenate([rotations, wrap_rot]), axis=0)
+    return rotations, np.concatenate([translations, wrap_trans])
 
 
 def repeated_pose(cycle: Cycle, pose: Pose, count: int) -> Pose:
@@ -794,7 +809,7 @@ def looped_at(track: np.ndarray, cycle: Cycle, times: np.ndarray) -> np.ndarray:
     frame t moved by the cycle's ground transform, frame t - N by its inverse; linear between frames."""
     n = track.shape[0]
     times = np.asarray(times, dtype=float)
-    wrapped = np.vstack([track, cycle.transform.apply(track[:1])])
+    wrapped = looped_track(track, cycle.transform, wrap=True)
     laps = np.floor(times / n).astype(np.int64)
     local = times - laps * n
     low = np.minimum(np.floor(local).astype(np.int64), n - 1)

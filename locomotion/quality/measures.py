@@ -19,7 +19,7 @@ import numpy as np
 
 from locomotion.core.kinematics import Pose, joints_below, root_relative
 from locomotion.core.quat import continuous, mean_rotation, relative_rotvec
-from locomotion.gait.cycle import Cycle, repeated_pose
+from locomotion.gait.cycle import Cycle, looped_track, repeated_pose
 from locomotion.gait.joints import (
     HINGE_SLACK_DEG,
     Hinge,
@@ -100,7 +100,7 @@ def cycle_moves(cycle: Cycle, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
     positions = cycle.pose.positions
     pelvis = rig["pelvis"]
     moves = frame_moves(cycle.pose, pelvis, joints_below(cycle.motion.skeleton, pelvis), cyclic=True)
-    track = np.vstack([positions[:, pelvis], cycle.transform.apply(positions[:1, pelvis])])
+    track = looped_track(positions[:, pelvis], cycle.transform, wrap=True)
     return moves, np.linalg.norm(np.diff(track, axis=0), axis=1)
 
 

@@ -10,12 +10,21 @@ from locomotion.core.kinematics import joints_below
 from locomotion.core.quat import circular_mean, wrapped
 from locomotion.gait.analysis import Analysis
 from locomotion.gait.contact import Span, _held, planted_on_warp, span_mask
-from locomotion.gait.cycle import Cycle, KeyTime, _side_of, leg_joints, looped_at, looped_rotations_at, repeat
+from locomotion.gait.cycle import (
+    Cycle,
+    KeyTime,
+    _side_of,
+    leg_joints,
+    looped_at,
+    looped_rotations_at,
+    repeat,
+    with_wrap,
+)
 from locomotion.gait.footlock import FootPlan, lock_feet
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions
 from locomotion.quality.measures import cycle_moves, frame_moves, pop_ratio
 from locomotion.transfer.match import match_keytimes
-from locomotion.transfer.phases import _extended_track
+
 from locomotion.transfer.types import TimingResult
 from locomotion.transfer.warp import POP_GUARD, output_time, played_moves
 
@@ -84,7 +93,7 @@ def _leg_setup(result: TimingResult, target: Analysis, analysed: Sequence[Analys
     body_times = dict(zip(result.labels, result.target_times))
     # MS is the other foot's swing peak: each leg's swing peak stays where the body's warp puts it.
     anchors = {side: body_times.get(f"MS_{'R' if side == 'left' else 'L'}") for side in SIDES}
-    return _LegSetup(input_spans, planned, flags, anchors, _extended_track(cycle)[0],
+    return _LegSetup(input_spans, planned, flags, anchors, with_wrap(cycle)[0],
                      _legs_pop_guard(cycle, rig, analysed))
 
 

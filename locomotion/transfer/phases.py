@@ -5,9 +5,8 @@ from typing import Sequence
 import numpy as np
 
 from locomotion.core.kinematics import Pose
-from locomotion.core.quat import continuous
 from locomotion.errors import TransferError
-from locomotion.gait.cycle import Cycle, move_root, parent_transform
+from locomotion.gait.cycle import Cycle, looped_track
 from locomotion.gait.rig import BodyMeasures, Rig
 
 IN_PLACE_SPEED = 0.15   # leg lengths per second: below this a phase counts as walking on the spot
@@ -18,22 +17,11 @@ def phase_lengths(key_frames: np.ndarray, cycle_frames: int) -> np.ndarray:
     return np.diff(np.append(np.asarray(key_frames, dtype=float), float(cycle_frames)))
 
 
-def _extended_track(cycle: Cycle) -> tuple[np.ndarray, np.ndarray]:
-    """Local rotations (N + 1, J, 4) and translations (N + 1, J, 3): the cycle plus its wrap frame."""
-    motion = cycle.motion
-    rotations = np.array(motion.rotations)
-    translations = np.array(motion.translations)
-    wrap_rot, wrap_trans = move_root(rotations[:1], translations[:1], cycle.root_joint,
-                                     parent_transform(motion, cycle.root_joint), cycle.transform)
-    rotations = continuous(np.concatenate([rotations, wrap_rot]), axis=0)
-    return rotations, np.concatenate([translations, wrap_trans])
-
-
 def cumulative_arc(cycle: Cycle, rig: Rig, body: BodyMeasures, pose: Pose | None = None) -> np.ndarray:
     """(N + 1,) pelvis ground-plane arc length from the cycle start, in leg lengths (last entry: the wrap)."""
     pose = cycle.pose if pose is None else pose
     pelvis = pose.positions[:, rig["pelvis"]]
-    pelvis = np.vstack([pelvis, cycle.transform.apply(pelvis[:1])])
+    pelvis = looped_track(pelvis, cycle.transform, wrap=True)
     steps = np.linalg.norm(np.diff(body.horizontal(pelvis), axis=0), axis=1) / body.leg_length
     return np.concatenate([[0.0], np.cumsum(steps)])
 

@@ -19,13 +19,12 @@ import numpy as np
 from locomotion.core.ops import sample_track
 from locomotion.core.skeleton import Motion
 from locomotion.errors import TransferError
-from locomotion.gait.cycle import Cycle, KeyTime
+from locomotion.gait.cycle import Cycle, KeyTime, with_wrap
 from locomotion.gait.rig import BodyMeasures, Rig
 from locomotion.quality.measures import cycle_moves, pop_ratio
 from locomotion.transfer.match import _untied, match_keytimes
 from locomotion.transfer.phases import (
     _arclength_warp,
-    _extended_track,
     cumulative_arc,
     parse_stretch,
     phase_lengths,
@@ -169,7 +168,7 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
         target_knots = np.interp(input_knots, warp, np.arange(warp.size, dtype=float))
         target = np.diff(target_knots)
 
-    rotations, translations = _extended_track(input_cycle)
+    rotations, translations = with_wrap(input_cycle)
     rot, trans = sample_track(rotations, translations, warp[:-1])
     name = f"{input_cycle.motion.name}_retimed" if input_cycle.motion.name else "retimed"
     motion = Motion.from_pose(input_cycle.motion.skeleton, 1.0 / output_fps, rot, trans, name=name)
