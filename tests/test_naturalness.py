@@ -13,7 +13,7 @@ from locomotion.io.bvh import read_bvh
 from locomotion.transfer.upper_body import cyclic_shift, dominant_order, harmonic, peak_phase
 from locomotion.gait.contact import KeyTimeParams
 from locomotion.gait.keytimes import _toe_tip
-from locomotion.quality.report import ARM_LIMIT, HEAD_SLACK_DEG, POP_LIMIT, quality_warnings
+from locomotion.quality.report import ARM_LIMIT, HEAD_WARN_SLACK_DEG, POP_LIMIT, quality_warnings
 from locomotion.samples.synth import synth_walk
 from locomotion.errors import TransferError
 from locomotion.transfer.transfer import analyse, transfer
@@ -226,7 +226,7 @@ def test_real_pairs_stay_natural(real_reports):
             if inp["arm_leg_correlation"][side] >= ARM_LIMIT and src["arm_leg_correlation"][side] >= ARM_LIMIT:
                 assert out["arm_leg_correlation"][side] >= ARM_LIMIT, (where, side, out["arm_leg_correlation"])
         assert out["head_orientation_range_deg"] <= max(inp["head_orientation_range_deg"],
-                                                        src["head_orientation_range_deg"]) + HEAD_SLACK_DEG, where
+                                                        src["head_orientation_range_deg"]) + HEAD_WARN_SLACK_DEG, where
         assert out["hinge_violations"]["count"] == 0, where
         assert out["joint_range_violations"]["count"] == 0, where
         # Only timing notes may remain: near-zero source phases (spread, not snapped) and legs that could not take

@@ -10,7 +10,7 @@ POP_LIMIT = 1.5          # output frame change ratio at most this times the larg
 ARM_LIMIT = 0.7          # arm-leg correlation a real walk keeps
 
 
-HEAD_SLACK_DEG = 3.0     # head range at most the larger of input's and sources' plus this
+HEAD_WARN_SLACK_DEG = 3.0   # warned past: head range more than the larger of input's and sources' plus this
 
 
 def quality_warnings(input_m: dict, source_ms: list[dict], output_m: dict) -> list[str]:
@@ -28,7 +28,7 @@ def quality_warnings(input_m: dict, source_ms: list[dict], output_m: dict) -> li
             warnings.append(f"arms: the {side} arm's swing correlates {value:.2f} with the opposite leg "
                             f"(input and sources >= {ARM_LIMIT})")
     head = max([input_m["head_orientation_range_deg"]] + [m["head_orientation_range_deg"] for m in source_ms])
-    if output_m["head_orientation_range_deg"] > head + HEAD_SLACK_DEG:
+    if output_m["head_orientation_range_deg"] > head + HEAD_WARN_SLACK_DEG:
         warnings.append(f"head: its world orientation ranges {output_m['head_orientation_range_deg']:.1f} degrees "
                         f"(input and sources at most {head:.1f})")
     hinges = output_m["hinge_violations"]

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from locomotion.gait.analysis import Analysis
     from locomotion.transfer.types import TimingResult
 
-SCALE_BOUNDS = (0.25, 4.0)
+PAPER_DELTA_BOUNDS = (0.25, 4.0)   # the paper's δ read literally: bounded only against a degenerate amplitude ratio
 
 
 def pair_measures(rotations: np.ndarray, pairs: Sequence[tuple[int, int]],
@@ -48,7 +48,7 @@ def _ratio(curves: dict[int, JointCurve], parent: int, child: int) -> float | No
 
 def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Sequence[tuple["Analysis", float]],
                         shift: bool = True, scale: bool = True,
-                        bounds: tuple[float, float] = SCALE_BOUNDS) -> UpperBodyResult:
+                        bounds: tuple[float, float] = PAPER_DELTA_BOUNDS) -> UpperBodyResult:
     """Shift and scale the upper-body joints of the globally re-timed cycle to the sources' succession."""
     motion = result.motion
     skeleton = motion.skeleton

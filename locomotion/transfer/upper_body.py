@@ -9,10 +9,10 @@ and arm swing keeps the relation to the legs a real walk has (the legs already f
 source's key times after the global step). Joints that swing a few degrees or less in
 either clip keep their input timing and amplitude: their phase is noise.
 
-Amplitudes change by the paper's δ = (α_SC/α_SP)/(α_IC/α_IP), bounded to SCALE_BOUNDS and
+Amplitudes change by the paper's δ = (α_SC/α_SP)/(α_IC/α_IP), bounded to NATURAL_DELTA_BOUNDS and
 further so that no rotation axis leaves the range seen in input and source by more than
 quality.RANGE_MARGIN_DEG, and no elbow passes straight. Last, the head is stabilised: its
-world orientation may vary no more than in the input or the source (plus HEAD_SLACK_DEG).
+world orientation may vary no more than in the input or the source (plus HEAD_STEADY_SLACK_DEG).
 Leg joints and the pelvis are never touched.
 """
 from __future__ import annotations
@@ -39,8 +39,8 @@ if TYPE_CHECKING:
 
 COHERENT = 0.5               # a harmonic must explain this share of a curve's variance for its phase to mean anything
 STILL_DEG = 3.0               # a joint swinging less than this (peak to peak) in either clip keeps its input track
-SCALE_BOUNDS = (0.67, 1.5)    # the paper's δ, bounded
-HEAD_SLACK_DEG = 1.0          # stabilised head range: the larger of input's and sources' plus this
+NATURAL_DELTA_BOUNDS = (0.67, 1.5)   # the natural step's δ (a joint's amplitude scale), bounded
+HEAD_STEADY_SLACK_DEG = 1.0          # stabilised head range: the larger of input's and sources' plus this
 HANGING = 0.67                # a source wrist swinging less than this share of the input's, without a clear swing, hangs
 ARM_MARGIN = 0.03            # an arm kept opposed to the legs keeps this much above quality.ARM_LIMIT
 HANGING_FLOOR = 0.15          # a hanging arm's swing is scaled down at most to this share of the input's
@@ -201,7 +201,7 @@ def natural_upper_body(result: "TimingResult", target: "Analysis", sources: Sequ
                 else:
                     log_ratios.append(np.log(c.amplitude / curve_in.amplitude))
                 weights.append(w)
-            wanted = float(np.clip(np.exp(np.average(log_ratios, weights=weights)), *SCALE_BOUNDS))
+            wanted = float(np.clip(np.exp(np.average(log_ratios, weights=weights)), *NATURAL_DELTA_BOUNDS))
             mean = mean_rotation(track)
             vectors = [relative_rotvec(input_rot[:, joint], mean)]
             vectors += [relative_rotvec(r[:, joint], mean) for r, (*_, same, _) in zip(source_rotations, per_source)
@@ -382,7 +382,7 @@ def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: "An
     row = {"joint": skeleton.names[head], "stabilised": False}
     if not changed & set(chain_joints(skeleton, [head])):
         return row
-    allowed = max([_cycle_head_range(target)] + [_cycle_head_range(a) for a in sources]) + HEAD_SLACK_DEG
+    allowed = max([_cycle_head_range(target)] + [_cycle_head_range(a) for a in sources]) + HEAD_STEADY_SLACK_DEG
     pose = forward_kinematics(skeleton, rotations, translations, joints=[head])
     current = head_range_deg(pose, head)
     row.update({"range_before_deg": round(current, 3), "allowed_deg": round(allowed, 3)})
@@ -403,7 +403,7 @@ def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: "An
 def upper_body(result: "TimingResult", target: "Analysis", sources: Sequence[tuple["Analysis", float]],
                method: str = "natural", shift: bool = True, scale: bool = True) -> UpperBodyResult:
     """The upper-body step by name: "natural" (phase relative to the gait cycle, bounded) or "paper" (Eq. 3-4 read
-    literally: argmax peaks chained pelvis outward, unbounded δ up to succession.SCALE_BOUNDS)."""
+    literally: argmax peaks chained pelvis outward, unbounded δ up to succession.PAPER_DELTA_BOUNDS)."""
     from locomotion.transfer.succession import transfer_upper_body
     if method == "natural":
         return natural_upper_body(result, target, sources, shift=shift, scale=scale)
