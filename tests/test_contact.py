@@ -19,7 +19,7 @@ from locomotion.quality.skate import foot_skate
 from locomotion.gait.joints import find_hinges, signed_bend
 from locomotion.gait.rig import SIDES
 from locomotion.samples.synth import synth_walk
-from locomotion.gait.cycle import _side_of
+from locomotion.gait.cycle import side_of
 from locomotion.transfer.transfer import analyse, transfer
 from locomotion.transfer.warp import smooth_warp
 
@@ -130,7 +130,7 @@ def test_leg_warp_is_bounded_and_strength_zero_is_the_body_warp():
 
 
 def test_ms_is_placed_by_the_other_legs_swing():
-    assert [_side_of(x) for x in ("SS_L", "ES_L", "MS_L", "SS_R", "MS_R")] == ["left", "left", "right", "right",
+    assert [side_of(x) for x in ("SS_L", "ES_L", "MS_L", "SS_R", "MS_R")] == ["left", "left", "right", "right",
                                                                                   "left"]
 
 

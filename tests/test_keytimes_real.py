@@ -7,7 +7,7 @@ import pytest
 from locomotion import read_bvh
 from locomotion.errors import CycleError
 from locomotion.gait.cycle import build_cycle, repeat
-from locomotion.gait.contact import _runs
+from locomotion.gait.contact import runs_of
 from locomotion.gait.keytimes import detect_keytimes
 from locomotion.core.kinematics import global_pose
 from locomotion.quality.measures import frame_moves
@@ -54,7 +54,7 @@ def test_stances_agree_with_an_independent_contact_reference(walks):
     starts, ends = [], []
     for name, (motion, rig, pose, body, keytimes) in walks.items():
         for side in SIDES:
-            runs = _runs(_reference_contacts(motion, pose, rig, body, side))
+            runs = runs_of(_reference_contacts(motion, pose, rig, body, side))
             for stance in keytimes.of_foot(side):
                 overlapping = runs[(runs[:, 0] <= stance.es) & (runs[:, 1] > stance.ss)]
                 assert overlapping.size, f"{name} {stance}: the reference sees no contact at all"

@@ -161,13 +161,13 @@ def test_fast_filters_and_statistics_give_scipys_and_numpys_numbers():
     from scipy.signal import savgol_filter
 
     from locomotion.gait.cycle import dtw_path, dtw_paths
-    from locomotion.gait.contact import _savgol, percentile
+    from locomotion.gait.contact import percentile, savgol
     from locomotion.gait.contact import median_rows
     rng = np.random.default_rng(5)
     for frames, window, degree, deriv in ((12, 11, 3, 0), (40, 11, 2, 1), (390, 9, 3, 0), (1200, 5, 2, 1)):
         track = rng.normal(size=(frames, 3)) * 40.0
         expected = savgol_filter(track, window, degree, deriv=deriv, axis=0, mode="interp")
-        assert np.allclose(_savgol(track, window, degree, deriv), expected, rtol=0, atol=1e-9)
+        assert np.allclose(savgol(track, window, degree, deriv), expected, rtol=0, atol=1e-9)
     for size in (1, 2, 7, 130, 391):
         values = np.round(rng.normal(size=size), 2)
         for q in (0, 5, 37.5, 95, 98, 100):

@@ -12,7 +12,7 @@ import pytest
 from locomotion.io.bvh import read_bvh
 from locomotion.transfer.upper_body import cyclic_shift, dominant_order, harmonic, peak_phase
 from locomotion.gait.contact import KeyTimeParams
-from locomotion.gait.keytimes import _toe_tip
+from locomotion.gait.keytimes import toe_tip
 from locomotion.quality.report import ARM_LIMIT, HEAD_WARN_SLACK_DEG, POP_LIMIT, quality_warnings
 from locomotion.samples.synth import synth_walk
 from locomotion.errors import TransferError
@@ -279,7 +279,7 @@ def test_toe_off_waits_for_the_toe_tip_on_ball_of_foot_skeletons(shared_data):
     body, rig, pose = analysis.body, analysis.rig, analysis.pose
     checked = 0
     for side in ("left", "right"):
-        tip = _toe_tip(motion, pose, rig, side)
+        tip = toe_tip(motion, pose, rig, side)
         assert tip is not None
         ball = body.height(pose.positions[:, rig[f"{side}_toe"]]) / body.leg_length
         tip_height = body.height(tip) / body.leg_length
@@ -297,7 +297,7 @@ def test_toe_off_waits_for_the_toe_tip_on_ball_of_foot_skeletons(shared_data):
 def test_modelled_toe_tips_are_left_alone():
     walk = synth_walk("basic", cycles=3, fps=60)
     analysis = analyse(walk.motion)
-    assert all(_toe_tip(walk.motion, analysis.pose, analysis.rig, side) is None for side in ("left", "right"))
+    assert all(toe_tip(walk.motion, analysis.pose, analysis.rig, side) is None for side in ("left", "right"))
 
 
 def test_cli_transfer_takes_the_succession_by_name_and_reports_quality(shared_data, tmp_path, capsys):

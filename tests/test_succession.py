@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 from locomotion.io.bvh import read_bvh
 from locomotion.core.quat import continuous
 from locomotion.gait.curves import FLAT_AMPLITUDE, cyclic_peak, joint_curve
-from locomotion.gait.rig import _leg_joints, upper_pairs
+from locomotion.gait.rig import leg_joints, upper_pairs
 from locomotion.transfer.succession import pair_measures, transfer_upper_body
 from locomotion.core.quat import wrap_fraction
 from locomotion.samples.synth import synth_walk
@@ -22,11 +22,11 @@ def _rotations(motion):
 
 def _leg_columns(motion, rig):
     starts = motion.skeleton.channel_starts
-    return np.concatenate([np.arange(starts[j], starts[j + 1]) for j in sorted(_leg_joints(rig, motion.skeleton.parents))])
+    return np.concatenate([np.arange(starts[j], starts[j + 1]) for j in leg_joints(rig, motion.skeleton)])
 
 
 def _check_offsets_and_amplitudes(target, source, global_result, upper):
-    pairs = upper_pairs(target.rig, target.motion.skeleton.parents)
+    pairs = upper_pairs(target.rig, target.motion.skeleton)
     axes = {j: c.axis for j, c in pair_measures(_rotations(target.cycle.motion), pairs).items()}
     out, before = _rotations(upper.motion), _rotations(global_result.motion)
     frames = upper.motion.frame_count
@@ -81,7 +81,7 @@ def test_offsets_follow_the_source_and_amplitudes_follow_delta(synthetic):
 def test_delta_is_the_ratio_of_amplitude_ratios(synthetic):
     target, source, global_result = synthetic
     upper = transfer_upper_body(global_result, target, [(source, 1.0)], shift=False)
-    pairs = upper_pairs(target.rig, target.motion.skeleton.parents)
+    pairs = upper_pairs(target.rig, target.motion.skeleton)
     mine = pair_measures(_rotations(target.cycle.motion), pairs)
     theirs = pair_measures(_rotations(source.cycle.motion), pairs)
     for (p, c), row in zip(pairs, upper.report):

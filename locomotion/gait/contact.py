@@ -88,7 +88,7 @@ def planted_on_warp(flags: np.ndarray, warp: np.ndarray) -> np.ndarray:
     return flags[np.rint(np.asarray(warp[:-1], dtype=float)).astype(np.int64) % n]
 
 
-def _held(span: Span, ankle_planted: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray]:
+def held_flags(span: Span, ankle_planted: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray]:
     """The foot lock's ankle and toe flags (frames,) over a span: the ankle held from the span's first frame to
     the last one the input's ankle is planted on (heel strike included: the leg is on its own time, so a foot
     left free before its heel is planted would slide), the toe over the whole span. A frame next to the span
@@ -101,9 +101,8 @@ def _held(span: Span, ankle_planted: np.ndarray, frames: int) -> tuple[np.ndarra
 
 def held_through(contact: np.ndarray, ankle_planted: np.ndarray) -> np.ndarray:
     """(F,) in each run of `contact`, True from its first frame through its last frame in `ankle_planted`."""
-    padded = np.concatenate([[False], contact, [False]]).astype(np.int8)
     out = np.zeros_like(contact)
-    for start, stop in np.flatnonzero(np.diff(padded)).reshape(-1, 2):
+    for start, stop in runs_of(contact):
         planted = np.flatnonzero(ankle_planted[start:stop])
         if planted.size:
             out[start:start + planted[-1] + 1] = True
@@ -169,7 +168,7 @@ def smoothing(fps: float, params: KeyTimeParams) -> tuple[int, int]:
     return window, max(degree, 1)
 
 
-def _runs(flags: np.ndarray) -> np.ndarray:
+def runs_of(flags: np.ndarray) -> np.ndarray:
     """(R, 2) start/stop (exclusive) of each run of True."""
     padded = np.concatenate([[False], flags, [False]]).astype(np.int8)
     edges = np.flatnonzero(np.diff(padded))
@@ -193,7 +192,7 @@ def _velocity_and_smooth(track: np.ndarray, fps: float, params: KeyTimeParams) -
         velocity = np.gradient(track, axis=0) * fps if track.shape[0] > 1 else np.zeros_like(track)
         return velocity, track
     velocity_degree = min(params.velocity_degree, window - 2)
-    return _savgol(track, window, velocity_degree, 1) * fps, _savgol(track, window, degree, 0)
+    return savgol(track, window, velocity_degree, 1) * fps, savgol(track, window, degree, 0)
 
 
 @lru_cache(maxsize=64)
@@ -205,7 +204,7 @@ def _savgol_operator(window: int, degree: int, deriv: int) -> tuple[np.ndarray, 
     return savgol_coeffs(window, degree, deriv=deriv), impulses[:half], impulses[window - half:]
 
 
-def _savgol(track: np.ndarray, window: int, degree: int, deriv: int) -> np.ndarray:
+def savgol(track: np.ndarray, window: int, degree: int, deriv: int) -> np.ndarray:
     """savgol_filter(track, window, degree, deriv, axis=0, mode="interp") for track (F, D), F >= window.
 
     The same numbers (to rounding): scipy fits a polynomial to each edge on every call, which costs
@@ -260,7 +259,7 @@ def _planted_signals(positions: tuple[np.ndarray, np.ndarray], body: BodyMeasure
     contact = _clean(coarse[0] | coarse[1], min_run)
     fine_speed = [max(params.planted_speed, params.relative_planted_speed * f) for f in fast]
     planted = [np.zeros_like(contact), np.zeros_like(contact)]
-    for start, stop in _runs(contact):
+    for start, stop in runs_of(contact):
         if min(heights[0][start:stop].min(), heights[1][start:stop].min()) > params.ground_height:
             contact[start:stop] = False  # slow but in the air (the top of a step on the spot)
             continue
@@ -307,7 +306,7 @@ def _at_planted_spot(track: np.ndarray, planted: np.ndarray, reach: int, fps: fl
     # distance is computed on that stretch plus the filter's radius, which gives the same values there
     # as filtering the whole clip.
     margin = 2 * reach + 2 + radius
-    for run_start, run_stop in _runs(planted):
+    for run_start, run_stop in runs_of(planted):
         offset = max(run_start - margin, 0)
         stretch = track[offset:min(run_stop + margin, track.shape[0])]
         start, stop = run_start - offset, run_stop - offset

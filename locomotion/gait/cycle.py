@@ -841,12 +841,7 @@ def looped_rotations_at(rotations: np.ndarray, cycle: Cycle, times: np.ndarray) 
     return (laps_turn * out).as_matrix()
 
 
-def leg_joints(cycle: Cycle, rig: Rig, side: str) -> list[int]:
-    """The hip of one side and every joint below it."""
-    return joints_below(cycle.motion.skeleton, rig[f"{side}_hip"]).tolist()
-
-
-def _side_of(label: str) -> str:
+def side_of(label: str) -> str:
     """The leg whose motion places a key time: its own foot's, but MS is the other foot's swing peak."""
     left = label.endswith("_L") != label.startswith("MS")
     return "left" if left else "right"

@@ -15,7 +15,7 @@ import numpy as np
 from locomotion.core.ik import Leg, pelvis_drop, solve_legs, toe_pivot
 from locomotion.core.ops import with_rotations, with_translations
 from locomotion.core.skeleton import Motion
-from locomotion.gait.contact import KeyTimeParams, held_through, planted_flags
+from locomotion.gait.contact import KeyTimeParams, held_through, planted_flags, runs_of
 from locomotion.gait.cycle import Cycle, looped_track, parent_transform
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions
 
@@ -31,11 +31,9 @@ def _contact_corrections(ankle: np.ndarray, toe: np.ndarray, ankle_planted: np.n
     """
     frames = ankle.shape[0]
     contact = ankle_planted | toe_planted
-    padded = np.concatenate([[False], contact, [False]]).astype(np.int8)
-    runs = np.flatnonzero(np.diff(padded)).reshape(-1, 2)
     corrections = np.zeros((frames, 3))
     fade = np.zeros(frames)
-    for start, stop in runs:
+    for start, stop in runs_of(contact):
         span = np.arange(start, stop)
         planted = np.flatnonzero(ankle_planted[start:stop])
         if planted.size:

@@ -18,7 +18,7 @@ from scipy.ndimage import gaussian_filter1d
 from locomotion.core.kinematics import Pose, global_pose
 from locomotion.core.skeleton import Motion
 from locomotion.errors import KeyTimeError
-from locomotion.gait.contact import FootSignals, KeyTimeParams, _runs, foot_signals, median_rows, percentile, smoothing
+from locomotion.gait.contact import FootSignals, KeyTimeParams, foot_signals, median_rows, percentile, runs_of, smoothing
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, find_rig, foot_positions, measure_body
 
 
@@ -133,10 +133,10 @@ def _stances_of_foot(foot: str, signals: FootSignals, swing_ankle_height: np.nda
     frames = either.size
     # Contacts this close to the clip ends may be cut short by the clip or distorted by the filter edges.
     edge = max(smoothing(fps, params)[0] // 2, int(round(params.clip_margin * fps)))
-    spot_runs = _runs(either)
+    spot_runs = runs_of(either)
     stances = []
     partial = []
-    for start, stop in _runs(signals.contact):
+    for start, stop in runs_of(signals.contact):
         # The at-spot runs reach a little outside the (smoothed) contact: take those that overlap it.
         overlapping = spot_runs[(spot_runs[:, 0] < stop) & (spot_runs[:, 1] > start)]
         if overlapping.size == 0:
@@ -183,7 +183,7 @@ def _landed_before(partial: PartialStance, tracks: tuple[np.ndarray, np.ndarray]
     reach = smoothing(fps, params)[0]
     earliest = partial.ss
     for track, planted in zip(tracks, (signals.ankle_planted, signals.toe_planted)):
-        runs = _runs(planted)
+        runs = runs_of(planted)
         inside = runs[(runs[:, 0] >= partial.first) & (runs[:, 0] <= partial.last)]
         before = runs[runs[:, 1] <= partial.first]
         if inside.size == 0 or before.size == 0:
@@ -226,7 +226,7 @@ TOE_LENGTH = 0.45       # toe tip beyond a ball-of-foot toe joint, as a share of
 TOE_RELEASE = 0.2       # the tip may hold the foot down at most this long after the ball rolls, seconds
 
 
-def _toe_tip(motion: Motion, pose: Pose, rig: Rig, side: str) -> np.ndarray | None:
+def toe_tip(motion: Motion, pose: Pose, rig: Rig, side: str) -> np.ndarray | None:
     """(F, 3) estimated toe tip where the toe joint is the ball of the foot (its End Site at offset 0), else None.
 
     The toes beyond the ball are not modelled there; they continue the ankle-to-ball bone, turned by the
@@ -295,7 +295,7 @@ def detect_keytimes(motion: Motion, rig: Rig | None = None, body: BodyMeasures |
     partial: list[PartialStance] = []
     for side, other in (("left", "right"), ("right", "left")):
         found, cut = _stances_of_foot(side, signals[side], signals[other].ankle_height, fps, params)
-        tip = _toe_tip(motion, pose, rig, side)
+        tip = toe_tip(motion, pose, rig, side)
         if tip is not None:
             found = _released_by_toe_tip(found, body.height(tip) / body.leg_length, fps, params)
         horizontal = body.horizontal(tracks[side][0])

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from locomotion.core.kinematics import Pose, ancestors, end_site_positions, global_pose
+from locomotion.core.kinematics import Pose, ancestors, end_site_positions, global_pose, joints_below
 from locomotion.core.skeleton import Motion, Skeleton
 from locomotion.errors import RigError
 
@@ -344,7 +344,7 @@ def signed_angle(a: np.ndarray, b: np.ndarray, up: np.ndarray) -> np.ndarray:
     return np.arctan2(np.cross(a, b) @ up, np.sum(a * b, axis=-1))
 
 
-def _role_names(rig: Rig) -> dict[int, str]:
+def role_names(rig: Rig) -> dict[int, str]:
     """Joint index -> role name, spine joints numbered from the pelvis up and from the neck down."""
     roles = {}
     for role, joint in rig.joints.items():
@@ -356,18 +356,15 @@ def _role_names(rig: Rig) -> dict[int, str]:
     return roles
 
 
-def _leg_joints(rig: Rig, parents: np.ndarray) -> set[int]:
-    """Every joint of both legs, hip downward."""
-    legs = {rig[f"{side}_hip"] for side in SIDES}
-    for joint in range(len(parents)):
-        if parents[joint] in legs:
-            legs.add(joint)
-    return legs
+def leg_joints(rig: Rig, skeleton: Skeleton, side: str | None = None) -> list[int]:
+    """The hip of one side (None: of both) and every joint below it, ascending."""
+    hips = [rig[f"{s}_hip"] for s in (SIDES if side is None else (side,))]
+    return sorted({int(j) for hip in hips for j in joints_below(skeleton, hip)})
 
 
-def upper_pairs(rig: Rig, parents: np.ndarray) -> list[tuple[int, int]]:
+def upper_pairs(rig: Rig, skeleton: Skeleton) -> list[tuple[int, int]]:
     """rig.upper_body_pairs() without any pair whose child is a leg joint (parents first)."""
-    legs = _leg_joints(rig, parents)
+    legs = set(leg_joints(rig, skeleton))
     return [(p, c) for p, c in rig.upper_body_pairs() if c not in legs and p not in legs and p != c]
 
 

@@ -47,7 +47,7 @@ class Reference:
 def make_reference(input_cycle: Cycle, input_rig: Rig, source_cycles: list[Cycle]) -> Reference:
     """Hinge axes from the input, and each upper-body joint's range over the input and same-layout sources."""
     skeleton = input_cycle.motion.skeleton
-    joints = sorted({c for _, c in upper_pairs(input_rig, skeleton.parents)})
+    joints = sorted({c for _, c in upper_pairs(input_rig, skeleton)})
     rotations = continuous(np.array(input_cycle.motion.rotations), axis=0)
     others = [continuous(np.array(c.motion.rotations), axis=0) for c in source_cycles
               if c.motion.skeleton.same_layout(skeleton)]

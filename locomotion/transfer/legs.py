@@ -9,19 +9,18 @@ from scipy.interpolate import PchipInterpolator
 from locomotion.core.kinematics import joints_below
 from locomotion.core.quat import circular_mean, wrapped
 from locomotion.gait.analysis import Analysis
-from locomotion.gait.contact import Span, _held, planted_on_warp, span_mask
+from locomotion.gait.contact import Span, held_flags, planted_on_warp, span_mask
 from locomotion.gait.cycle import (
     Cycle,
     KeyTime,
-    _side_of,
-    leg_joints,
     looped_at,
     looped_rotations_at,
     repeat,
+    side_of,
     with_wrap,
 )
 from locomotion.gait.footlock import FootPlan, lock_feet
-from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions
+from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions, leg_joints
 from locomotion.quality.measures import cycle_moves, frame_moves, pop_ratio
 from locomotion.transfer.match import match_keytimes
 
@@ -48,7 +47,7 @@ def _legs_pop_guard(cycle: Cycle, rig: Rig, sources: Sequence[Analysis]) -> tupl
     of the body relative to the pelvis, and POP_GUARD x the largest frame-change ratio of input and sources."""
     pelvis = rig["pelvis"]
     below = [j for j in joints_below(cycle.motion.skeleton, pelvis) if j != pelvis]
-    legs = {side: leg_joints(cycle, rig, side) for side in SIDES}
+    legs = {side: leg_joints(rig, cycle.motion.skeleton, side) for side in SIDES}
     rest = [j for j in below if not any(j in joints for joints in legs.values())]
     moves = {name: frame_moves(cycle.pose, pelvis, joints, cyclic=True)
              for name, joints in [*legs.items(), ("body", rest or [pelvis])]}
@@ -111,10 +110,10 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, setup: _LegSe
                        setup.ankle_planted, setup.pop_guard, setup.anchors, strengths)
     if legs is None:
         return result, None
-    joints = sorted({j for side in SIDES for j in leg_joints(cycle, rig, side)})
+    joints = leg_joints(rig, cycle.motion.skeleton)
     motion = with_rotations(result.motion, joints, legs.rotations)
     keys = {k.label: k for k in cycle.keytimes}
-    times = np.array([output_time(legs.warps[_side_of(x)], n_in, keys[x].frame) for x in result.labels])
+    times = np.array([output_time(legs.warps[side_of(x)], n_in, keys[x].frame) for x in result.labels])
     out_keys = [KeyTime(keys[x].kind, keys[x].foot, int(round(t)) % n_out) for x, t in zip(result.labels, times)]
     out_cycle = replace(result.cycle, motion=motion, keytimes=out_keys)
 
@@ -137,7 +136,7 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, setup: _LegSe
                    leg_warps=legs.warps, contact=contact, warnings=result.warnings + tuple(warnings)), legs.plans
 
 
-def _legs_locked(result: TimingResult, target: Analysis, analysed: Sequence[tuple[Analysis, float]]
+def legs_locked(result: TimingResult, target: Analysis, analysed: Sequence[tuple[Analysis, float]]
                  ) -> tuple[TimingResult, TimingResult, dict, dict | None]:
     """retime_legs_to_sources, then the foot lock; where the locked cycle's foot skate passes SKATE_GUARD x the
     input cycle's (and SKATE_FLOOR), the legs go less far toward the sources (the next STRENGTHS). The locked
@@ -284,7 +283,7 @@ def foot_plan(cycle: Cycle, rig: Rig, body: BodyMeasures, side: str, leg: np.nda
     ankle, toe = foot_positions(cycle.motion, cycle.pose, rig, side)
     times = leg[:-1]
     frames = body_warp.size - 1
-    held_ankle, held_toe = _held(reached, planted_on_warp(ankle_planted, leg), frames)
+    held_ankle, held_toe = held_flags(reached, planted_on_warp(ankle_planted, leg), frames)
     _, shift = _contact_offset(cycle, rig, body, leg, reached, body_warp)
     rotations = looped_rotations_at(cycle.pose.rotations[:, rig[f"{side}_ankle"]], cycle, times)
     return FootPlan(held_ankle, held_toe, looped_at(ankle, cycle, times) + shift, looped_at(toe, cycle, times) + shift,
@@ -320,7 +319,7 @@ def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.n
             break
     for side in SIDES:
         warp = warps[side]
-        joints = leg_joints(cycle, rig, side)
+        joints = leg_joints(rig, cycle.motion.skeleton, side)
         sampled, _ = sample_track(track[:, joints], np.zeros((track.shape[0], len(joints), 3)),
                                   np.mod(warp[:-1], n_input))
         rotations[:, joints] = sampled

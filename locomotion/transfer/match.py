@@ -16,7 +16,7 @@ def _ties_ordered(keys: list, other_order: list[str], label_of) -> list:
     return sorted(keys, key=lambda key: (key.frame, rank.get(label_of(key), len(rank))))
 
 
-def _untied(frames: np.ndarray, cycle_frames: float) -> np.ndarray:
+def untied(frames: np.ndarray, cycle_frames: float) -> np.ndarray:
     """Frames (K,) starting at 0 with equal neighbours spread TIE_SPREAD apart, all kept before the cycle end."""
     out = np.asarray(frames, dtype=float).copy()
     for k in range(1, out.size):
@@ -88,5 +88,5 @@ def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:
     reordered = tuple(label for label, flag in zip(labels, moved) if flag)
     dropped_a = tuple(x for x in a if x not in labels)
     dropped_b = tuple(raw_label for raw_label, label in zip(b_raw, b) if label not in labels)
-    return Correspondence(tuple(labels), _untied(input_frames, input_cycle.frames),
-                          _untied(ordered, source_cycle.frames), mirrored, dropped_a, dropped_b, reordered)
+    return Correspondence(tuple(labels), untied(input_frames, input_cycle.frames),
+                          untied(ordered, source_cycle.frames), mirrored, dropped_a, dropped_b, reordered)

@@ -4,7 +4,7 @@ from typing import Sequence
 
 import numpy as np
 
-from locomotion.gait.cycle import Cycle, _side_of, repeated_pose
+from locomotion.gait.cycle import Cycle, repeated_pose, side_of
 from locomotion.gait.keytimes import detect_keytimes
 from locomotion.gait.rig import BodyMeasures, Rig
 from locomotion.transfer.phases import phase_lengths
@@ -12,7 +12,7 @@ from locomotion.transfer.types import TimingResult
 from locomotion.transfer.warp import output_time
 
 
-def _detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
+def detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
     """Key times detected on three copies of a loop cycle, label -> frames relative to the middle copy."""
     # The copies' pose follows from the cycle's own by the ground transform: one cycle of kinematics, not three
     # (and the cycle's own, which the foot lock or the arc lengths have computed already).
@@ -49,16 +49,16 @@ def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: Bod
     """Key times detected on the looped output, against Eq. (1)'s targets and against the key times
     detected the same way on the looped input cycle carried through the time warp (`expected`):
     the latter cancels what the detector itself moves when a cycle is looped. `input_events`
-    (`_detected_events` of the input cycle) saves detecting them again."""
+    (`detected_events` of the input cycle) saves detecting them again."""
     n = result.motion.frame_count
-    found = _nearest(_detected_events(result.cycle, rig, body), result.labels, result.target_times, n)
+    found = _nearest(detected_events(result.cycle, rig, body), result.labels, result.target_times, n)
     input_keys = {k.label: k.frame for k in input_cycle.keytimes}
     if input_events is None:
-        input_events = _detected_events(input_cycle, rig, body)
+        input_events = detected_events(input_cycle, rig, body)
     input_found = _nearest(input_events, result.labels, [input_keys[x] for x in result.labels], input_cycle.frames)
     out_frames = np.arange(result.warp.size, dtype=float)
     expected = [None if f is None else
-                (output_time(result.leg_warps[_side_of(x)], input_cycle.frames, f) if result.leg_warps else
+                (output_time(result.leg_warps[side_of(x)], input_cycle.frames, f) if result.leg_warps else
                  float(np.interp(f % input_cycle.frames, result.warp, out_frames)))
                 for x, f in zip(result.labels, input_found)]
     phases = None

@@ -95,7 +95,7 @@ def parse_stretch(stretch: dict[str, float] | None, labels: Sequence[str]) -> np
     return factors
 
 
-def _arclength_warp(input_arc: np.ndarray, sources, weights: np.ndarray, n_out: int) -> np.ndarray:
+def arclength_warp(input_arc: np.ndarray, sources, weights: np.ndarray, n_out: int) -> np.ndarray:
     """Fig. 3/7 baseline: output frame with normalised source arc s samples the input where its arc is s."""
     out = np.arange(n_out + 1, dtype=float) / n_out
     s = np.zeros(n_out + 1)

@@ -22,24 +22,24 @@ from locomotion.errors import TransferError
 from locomotion.gait.cycle import Cycle, KeyTime, with_wrap
 from locomotion.gait.rig import BodyMeasures, Rig
 from locomotion.quality.measures import cycle_moves, pop_ratio
-from locomotion.transfer.match import _untied, match_keytimes
+from locomotion.transfer.match import match_keytimes, untied
 from locomotion.transfer.phases import (
-    _arclength_warp,
+    arclength_warp,
     cumulative_arc,
     parse_stretch,
     phase_lengths,
     ratio_phases,
 )
-from locomotion.transfer.rhythm import _rhythm_choice
+from locomotion.transfer.rhythm import rhythm_choice
 from locomotion.transfer.options import METHODS, WARPS
 from locomotion.transfer.types import TimingResult
 from locomotion.transfer.warp import (
     PACE_SHARE,
     POP_GUARD,
-    _guarded_warp,
-    _phase_warp,
-    _WarpSetup,
+    WarpSetup,
     cyclic_arc,
+    guarded_warp,
+    phase_warp,
 )
 
 
@@ -79,7 +79,7 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
         input_frames = first.input_frames[keep]
     else:
         labels = [k.label for k in input_cycle.keytimes]
-        input_frames = _untied(np.array([k.frame for k in input_cycle.keytimes], dtype=float), n_in)
+        input_frames = untied(np.array([k.frame for k in input_cycle.keytimes], dtype=float), n_in)
     dropped = tuple(k.label for k in input_cycle.keytimes if k.label not in labels)
     input_phases = phase_lengths(input_frames, n_in)
 
@@ -138,25 +138,25 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
         # A paced warp reads the arcs as interpolants: built once for the several warps the guard (and
         # "rhythm") may try.
         arc_of = cyclic_arc if warp_kind == "paced" else (lambda arc: arc)
-        setup = _WarpSetup(labels, input_phases, source_phase_list if sources else [], reordered, input_knots,
+        setup = WarpSetup(labels, input_phases, source_phase_list if sources else [], reordered, input_knots,
                            arc_of(input_arc), [(knots, arc_of(arc), weight) for knots, arc, weight in paces],
                            warp_kind, pop_check)
         if method == "rhythm" and sources:
-            chosen, best = _rhythm_choice(targets, ratio_targets, w, sources, correspondences, input_cycle, input_arc,
+            chosen, best = rhythm_choice(targets, ratio_targets, w, sources, correspondences, input_cycle, input_arc,
                                           [arc for _, arc, _ in paces], setup)
         else:
-            best = _guarded_warp(np.sum([wk * t for wk, t in zip(w, targets)], axis=0), PACE_SHARE, setup,
+            best = guarded_warp(np.sum([wk * t for wk, t in zip(w, targets)], axis=0), PACE_SHARE, setup,
                                  None if guarded else factors)
         warnings, guard, target, warp = best.warnings, best.guard, best.target, best.warp
         target_knots, out_times = best.knots, best.out_times
         if guarded and not np.allclose(factors, 1.0):
             # The pop guard judges the sources' timing alone; phase edits, the caller's own wish, come after it.
-            target, target_knots, out_times, warp = _phase_warp(best.phases, factors, input_knots, setup.input_arc,
+            target, target_knots, out_times, warp = phase_warp(best.phases, factors, input_knots, setup.input_arc,
                                                                 setup.paces, warp_kind, guard[1])
         n_out = out_times.size - 1
     else:
         warp_kind = "linear"   # the arc-length baseline is its own warp
-        warp = _arclength_warp(input_arc, sources, w, n_out)
+        warp = arclength_warp(input_arc, sources, w, n_out)
         if not np.allclose(factors, 1.0):
             # Phase edits on top of the baseline: stretch the phases it produced.
             produced = np.diff(np.interp(input_knots, warp, out_times))

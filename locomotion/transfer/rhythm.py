@@ -26,7 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from locomotion.gait.cycle import Cycle, mirrored_label
-from locomotion.transfer.warp import PACE_SHARE, _guarded_warp, _Warp, _WarpSetup
+from locomotion.transfer.warp import PACE_SHARE, Warp, WarpSetup, guarded_warp
 
 STANCE_SCALE = 0.05
 CV_SCALE = 0.035
@@ -72,9 +72,9 @@ def preference(candidate: np.ndarray, source: np.ndarray, given: np.ndarray) -> 
     return distance(source) - distance(given)
 
 
-def _rhythm_choice(targets: list, ratio_targets: list, w: np.ndarray, sources: Sequence, correspondences: Sequence,
+def rhythm_choice(targets: list, ratio_targets: list, w: np.ndarray, sources: Sequence, correspondences: Sequence,
                    input_cycle: Cycle, input_arc: np.ndarray, source_arcs: list,
-                   setup: _WarpSetup) -> tuple[dict, _Warp]:
+                   setup: WarpSetup) -> tuple[dict, Warp]:
     """Method "rhythm": of the blends of the source's shares and Eq. (1) (with the default pacing), then of the
     pacing strengths for the best blend, the guarded warp whose predicted rhythm is most clearly the source's
     (see rhythm.py); its report entry and the warp."""
@@ -88,7 +88,7 @@ def _rhythm_choice(targets: list, ratio_targets: list, w: np.ndarray, sources: S
 
     def consider(name: str, weight: float, pace: float) -> None:
         nonlocal best
-        candidate = _guarded_warp(blend(shares, ratio, weight), pace, setup, None)
+        candidate = guarded_warp(blend(shares, ratio, weight), pace, setup, None)
         predicted = rhythm(setup.labels, candidate.knots, np.interp(candidate.warp, frames, input_arc))
         score = preference(predicted, source, given)
         if best is None or score < best[0]:

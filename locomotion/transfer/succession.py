@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from locomotion.core.ops import with_rotations
 from locomotion.core.quat import circular_mean, continuous, mean_rotation, relative_rotvec, wrap_fraction
 from locomotion.gait.curves import FLAT_AMPLITUDE, JointCurve, joint_curve
-from locomotion.gait.rig import _role_names, upper_pairs
+from locomotion.gait.rig import role_names, upper_pairs
 from locomotion.transfer.types import UpperBodyResult
 
 if TYPE_CHECKING:
@@ -53,17 +53,17 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
     motion = result.motion
     skeleton = motion.skeleton
     frames = motion.frame_count
-    pairs = upper_pairs(target.rig, skeleton.parents)
+    pairs = upper_pairs(target.rig, skeleton)
     input_rot = continuous(np.array(target.cycle.motion.rotations), axis=0)
     input_curves = pair_measures(input_rot, pairs)
     axes = {j: c.axis for j, c in input_curves.items()}
-    target_roles = _role_names(target.rig)
+    target_roles = role_names(target.rig)
 
     source_rows = []   # per source: (weight, {child role pair: (beta, amplitude ratio)})
     source_names = []  # per source: {pair: [its parent, child joint names]} (for plots)
     for analysis, weight in sources:
-        source_pairs = upper_pairs(analysis.rig, analysis.motion.skeleton.parents)
-        roles = _role_names(analysis.rig)
+        source_pairs = upper_pairs(analysis.rig, analysis.motion.skeleton)
+        roles = role_names(analysis.rig)
         by_role = {(roles.get(p), roles.get(c)): (p, c) for p, c in source_pairs}
         rotations = continuous(np.array(analysis.cycle.motion.rotations), axis=0)
         same_layout = analysis.motion.skeleton.same_layout(skeleton)

@@ -17,8 +17,9 @@ from locomotion.gait.analysis import Analysis, with_cycle
 from locomotion.gait.cycle import repeat
 from locomotion.gait.footlock import lock_feet
 from locomotion.quality.report import quality_of_transfer
-from locomotion.transfer.legs import _legs_locked
-from locomotion.transfer.measure import _detected_events, measure_output
+from locomotion.transfer.legs import legs_locked as _legs_locked
+from locomotion.transfer.measure import detected_events as _detected_events
+from locomotion.transfer.measure import measure_output
 from locomotion.transfer.options import TransferOptions
 from locomotion.transfer.retime import retime
 from locomotion.transfer.types import TimingResult, UpperBodyResult

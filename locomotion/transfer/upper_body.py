@@ -128,8 +128,8 @@ def _source_curves(source: "Analysis", start_label: str, joints: Sequence[int], 
 
 
 def _role_index(rig) -> tuple[dict[int, str], dict[str, int]]:
-    from locomotion.gait.rig import _role_names
-    roles = _role_names(rig)
+    from locomotion.gait.rig import role_names
+    roles = role_names(rig)
     return roles, {name: joint for joint, name in roles.items()}
 
 
@@ -139,7 +139,7 @@ def natural_upper_body(result: "TimingResult", target: "Analysis", sources: Sequ
     motion = result.motion
     skeleton = motion.skeleton
     n_out = motion.frame_count
-    pairs = upper_pairs(target.rig, skeleton.parents)
+    pairs = upper_pairs(target.rig, skeleton)
     joints = [c for _, c in pairs]
     parent_of = {c: p for p, c in pairs}
     input_rot = continuous(np.array(target.cycle.motion.rotations), axis=0)

@@ -190,7 +190,7 @@ def output_time(warp: np.ndarray, n_input: float, input_frame: float) -> float:
 
 
 @dataclass(frozen=True)
-class _WarpSetup:
+class WarpSetup:
     """What every warp one retime tries shares: the key-time labels, the input's and the sources' phases and
     the reordered key times (for the phase bound), the input's knots (K + 1,), the input's arc and the
     sources' (knots, arc, weight) the paced warp follows (as `cyclic_arc` interpolants when paced), the
@@ -207,9 +207,9 @@ class _WarpSetup:
     pop_check: tuple | None
 
 
-class _Warp(NamedTuple):
+class Warp(NamedTuple):
     """One guarded warp: the bounded target phases (K,) before phase edits, their warnings, the (bound, pace
-    share) used, and `_phase_warp`'s target phases, knots (K + 1,), output times and warp (N_out + 1,)."""
+    share) used, and `phase_warp`'s target phases, knots (K + 1,), output times and warp (N_out + 1,)."""
 
     phases: np.ndarray
     warnings: tuple[str, ...]
@@ -220,7 +220,7 @@ class _Warp(NamedTuple):
     warp: np.ndarray
 
 
-def _guarded_warp(unbounded: np.ndarray, pace: float, setup: _WarpSetup, factors: np.ndarray | None) -> _Warp:
+def guarded_warp(unbounded: np.ndarray, pace: float, setup: WarpSetup, factors: np.ndarray | None) -> Warp:
     """The warp through bounded target phases (K,), the bound and pacing (at most `pace`) tightened along
     warp.GUARD_STEPS until the predicted pop holds (unguarded, `setup.pop_check` None: one warp with the
     phase edit `factors`)."""
@@ -234,14 +234,14 @@ def _guarded_warp(unbounded: np.ndarray, pace: float, setup: _WarpSetup, factors
             base, warnings = bounded.phases, bounded.warnings
             share = min(1.0, share * pace / PACE_SHARE)
         edit = np.ones(len(setup.labels)) if factors is None else factors
-        target, knots, out_times, warp = _phase_warp(base, edit, setup.input_knots, setup.input_arc, setup.paces,
+        target, knots, out_times, warp = phase_warp(base, edit, setup.input_knots, setup.input_arc, setup.paces,
                                                      setup.warp_kind, share)
         if check is None or max(predicted_pop(m, warp) for m in check[0]) <= check[1]:
             break
-    return _Warp(base, warnings, (bound, share), target, knots, out_times, warp)
+    return Warp(base, warnings, (bound, share), target, knots, out_times, warp)
 
 
-def _phase_warp(target: np.ndarray, factors: np.ndarray, input_knots: np.ndarray, input_arc: np.ndarray,
+def phase_warp(target: np.ndarray, factors: np.ndarray, input_knots: np.ndarray, input_arc: np.ndarray,
                 paces: list, warp_kind: str, share: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Output phases (K,) after the edit factors, rounded to whole output frames, their knots (K + 1,), the
     output times (N_out + 1,) and the warp of `warp_kind` through the knots."""
