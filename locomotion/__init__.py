@@ -36,7 +36,7 @@ _PUBLIC = {
     "Analysis": "locomotion.gait.analysis",
     "analyse": "locomotion.gait.analysis",
     "Cycle": "locomotion.gait.cycle",
-    "build_cycle": "locomotion.gait.cycle",
+    "build_cycle": "locomotion.gait.loop",
     "repeat": "locomotion.gait.cycle",
     "KeyTimes": "locomotion.gait.keytimes",
     "Stance": "locomotion.gait.keytimes",
@@ -81,8 +81,9 @@ if TYPE_CHECKING:  # for type checkers and IDEs, which do not run __getattr__
     from locomotion.errors import (BvhError, CycleError, KeyTimeError, LocomotionError, PathError, PlotError, RigError,
                                    ScheduleError, TransferError)
     from locomotion.gait.analysis import Analysis, analyse
-    from locomotion.gait.cycle import Cycle, build_cycle, repeat
+    from locomotion.gait.cycle import Cycle, repeat
     from locomotion.gait.keytimes import KeyTimes, Stance
+    from locomotion.gait.loop import build_cycle
     from locomotion.gait.rig import Rig
     from locomotion.io.bvh import BvhLimits, read_bvh, write_bvh
     from locomotion.path.options import SynthesisOptions

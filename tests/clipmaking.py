@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from locomotion.gait.cycle import GroundTransform, move_root, parent_transform, root_motion_joint
+from locomotion.gait.cycle import GroundTransform, move_root, parent_transform
+from locomotion.gait.loop import root_motion_joint
 from locomotion.gait.rig import facing, signed_angle
 from locomotion.core.kinematics import global_pose
 from locomotion.core.ops import slice_motion, smoothstep

@@ -6,7 +6,8 @@ import pytest
 
 from locomotion import read_bvh
 from locomotion.errors import CycleError
-from locomotion.gait.cycle import build_cycle, repeat
+from locomotion.gait.cycle import repeat
+from locomotion.gait.loop import build_cycle
 from locomotion.gait.contact import runs_of
 from locomotion.gait.keytimes import detect_keytimes
 from locomotion.core.kinematics import global_pose

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locomotion.gait.cycle import build_cycle, repeat
+from locomotion.gait.cycle import repeat
+from locomotion.gait.loop import build_cycle
 from locomotion.gait.keytimes import KeyTimes, detect_keytimes, override_stances
 from locomotion.core.kinematics import global_pose
 from locomotion.quality.measures import frame_moves
@@ -160,7 +161,7 @@ def test_fast_filters_and_statistics_give_scipys_and_numpys_numbers():
     against the library calls they stand in for."""
     from scipy.signal import savgol_filter
 
-    from locomotion.gait.cycle import dtw_path, dtw_paths
+    from locomotion.gait.loop import dtw_path, dtw_paths
     from locomotion.gait.contact import percentile, savgol
     from locomotion.gait.contact import median_rows
     rng = np.random.default_rng(5)

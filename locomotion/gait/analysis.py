@@ -13,8 +13,9 @@ from locomotion.core.kinematics import Pose, global_pose
 from locomotion.core.skeleton import Motion
 from locomotion.errors import CycleError
 from locomotion.gait.contact import KeyTimeParams
-from locomotion.gait.cycle import Cycle, build_cycle, infer_start_stances
+from locomotion.gait.cycle import Cycle
 from locomotion.gait.keytimes import KeyTimes, detect_keytimes, override_stances
+from locomotion.gait.loop import build_cycle, infer_start_stances
 from locomotion.gait.mirror import mirrored_half_cycle
 from locomotion.gait.rig import BodyMeasures, Rig, find_rig, measure_body
 from locomotion.gait.steadiness import Steadiness, assess

@@ -4,15 +4,18 @@ On one warp for the whole body a foot is held where it first lies flat, over the
 detector finds on the re-timed cycle. For legs on warps of their own (contact.py) each foot's
 plan says where it goes (the input's foot at its leg's time) and over which frames it is held;
 where a held foot is out of the leg's reach the pelvis sinks (at most PELVIS_DROP) and, on the
-toe, the heel lifts (ik.toe_pivot).
+toe, the heel lifts (ik.toe_pivot). While a loop cycle is built (loop.py), its seam blend keeps
+planted feet on the clip's own (`lock_blended_feet`, right after `lock_feet`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from locomotion.core.ik import Leg, pelvis_drop, solve_legs, toe_pivot
+from locomotion.core.kinematics import Pose
 from locomotion.core.ops import with_rotations, with_translations
 from locomotion.core.skeleton import Motion
 from locomotion.gait.contact import KeyTimeParams, held_through, planted_flags, runs_of
@@ -94,6 +97,8 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures,
     Re-timing keeps each stance's slide but changes its duration, and slowing a landing makes
     the detector count frames as planted that still move: both raise foot skate per second.
     Contacts are found on three copies of the loop so that a stance over the seam is one contact.
+    Unlike `lock_blended_feet` (the seam blend of a cycle being built), it holds each planted foot still at
+    the spot where it first lies flat on a finished loop, or where a leg's plan puts it.
     """
     motion = cycle.motion
     n = motion.frame_count
@@ -160,6 +165,26 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures,
     if plans is not None and locked_frames:
         locked = with_translations(locked, [cycle.root_joint], translations)
     return locked, {"largest_correction": round(largest, 6), "frames": locked_frames}
+
+
+def lock_blended_feet(motion: Motion, pose: Pose, rig: Rig, signals: dict, rotations: np.ndarray,
+                      translations: np.ndarray, start: int, window: int, params: KeyTimeParams) -> np.ndarray:
+    """Keep planted feet where stance i has them during the blend, so blending two poses does not slide them.
+
+    Unlike `lock_feet`, it works on a cycle being built (loop.py), over its seam blend alone: each ankle is
+    pulled onto the clip's own ankle at the same frame, weighted by the detector's planted flags and a ramp,
+    with no held landing spot, no pelvis drop and no heel lift."""
+    frames = np.arange(start, start + rotations.shape[0])
+    ramp_in = max(2, int(round(params.min_run * motion.fps)) + 1)
+    ramp = np.clip(np.arange(frames.size) / ramp_in, 0.0, 1.0) * (np.arange(frames.size) < window)
+    legs = []
+    for side in SIDES:
+        contact = (signals[side].ankle_planted | signals[side].toe_planted)[frames].astype(float)
+        weight = np.minimum(gaussian_filter1d(contact, max(1.0, 0.02 * motion.fps)), contact) * ramp
+        ankle = rig[f"{side}_ankle"]
+        legs.append(Leg(rig[f"{side}_hip"], rig[f"{side}_knee"], ankle, pose.positions[frames, ankle], weight,
+                        pose.rotations[frames, ankle]))
+    return solve_legs(motion.skeleton, rotations, translations, legs)
 
 
 @dataclass(frozen=True)

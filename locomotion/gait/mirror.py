@@ -23,17 +23,9 @@ from locomotion.core.quat import continuous, slerp
 from locomotion.core.skeleton import Motion, Skeleton
 from locomotion.errors import CycleError
 from locomotion.gait.contact import KeyTimeParams
-from locomotion.gait.cycle import (
-    MIN_BLEND,
-    Cycle,
-    GroundTransform,
-    build_cycle,
-    holdings,
-    move_root,
-    parent_transform,
-    root_motion_joint,
-)
+from locomotion.gait.cycle import Cycle, GroundTransform, move_root, parent_transform
 from locomotion.gait.keytimes import KeyTimes, detect_keytimes
+from locomotion.gait.loop import MIN_BLEND, build_cycle, holdings, root_motion_joint
 from locomotion.gait.rig import BodyMeasures, Rig, foot_positions, signed_angle, split_name
 
 

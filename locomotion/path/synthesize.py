@@ -22,8 +22,9 @@ from locomotion.core.ops import smoothstep
 from locomotion.core.quat import continuous, slerp
 from locomotion.core.skeleton import Motion
 from locomotion.errors import PathError, ScheduleError
-from locomotion.gait.cycle import Cycle, build_cycle, parent_transform
+from locomotion.gait.cycle import Cycle, parent_transform
 from locomotion.gait.keytimes import Stance, detect_keytimes
+from locomotion.gait.loop import build_cycle
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, find_rig, measure_body, signed_angle
 from locomotion.quality.measures import frame_moves as frame_jumps
 from locomotion.quality.skate import distance_to_track, foot_skate
