@@ -5,6 +5,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 from scipy.spatial.transform import Rotation
 
 from locomotion.core.kinematics import chain_joints, forward_kinematics, rotation_of_matrices
@@ -182,8 +183,6 @@ def pelvis_drop(hips: np.ndarray, goals: np.ndarray, reach: np.ndarray, up: np.n
     """(F,) how far to lower the pelvis (cyclic frames) so each leg reaches its ankle goal: hips and goals
     (L, F, 3) per leg, reach (L, F); at most `largest`, grown over `width` frames either side and eased so the
     body sinks and rises smoothly."""
-    from scipy.ndimage import gaussian_filter1d, maximum_filter1d
-
     relative = hips - goals
     vertical = relative @ up
     across = np.linalg.norm(relative - vertical[..., None] * up, axis=-1)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from locomotion.core.kinematics import Pose
 from locomotion.core.skeleton import Motion
@@ -29,6 +30,5 @@ def distance_to_track(points: np.ndarray, track: np.ndarray, samples_per_frame: 
     steps = np.linspace(0.0, 1.0, samples_per_frame, endpoint=False)
     dense = (track[:-1, None, :] + (track[1:] - track[:-1])[:, None, :] * steps[None, :, None]).reshape(-1, track.shape[1])
     dense = np.vstack([dense, track[-1:]])
-    from scipy.spatial import cKDTree
     distance, _ = cKDTree(dense).query(points)
     return distance

@@ -7,13 +7,16 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from locomotion.core.kinematics import joints_below
+from locomotion.core.ops import sample_track, with_rotations
 from locomotion.core.quat import circular_mean, wrapped
 from locomotion.gait.analysis import Analysis
-from locomotion.gait.contact import Span, held_flags, planted_on_warp, span_mask
+from locomotion.gait.contact import KeyTimeParams, Span, held_flags, planted_flags, planted_on_warp, span_mask
 from locomotion.gait.cycle import (
     Cycle,
     KeyTime,
+    cycle_spans,
     looped_at,
+    looped_feet,
     looped_rotations_at,
     repeat,
     side_of,
@@ -22,8 +25,8 @@ from locomotion.gait.cycle import (
 from locomotion.gait.footlock import FootPlan, lock_feet
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions, leg_joints
 from locomotion.quality.measures import cycle_moves, frame_moves, pop_ratio
+from locomotion.quality.skate import foot_skate
 from locomotion.transfer.match import match_keytimes
-
 from locomotion.transfer.types import TimingResult
 from locomotion.transfer.warp import POP_GUARD, output_time, played_moves
 
@@ -71,9 +74,6 @@ class _LegSetup(NamedTuple):
 
 def _leg_setup(result: TimingResult, target: Analysis, analysed: Sequence[Analysis], weights: np.ndarray) -> _LegSetup:
     """The sources' contact spans planned on the output cycle (contact.planned_spans) and the rest of _LegSetup."""
-    from locomotion.gait.contact import KeyTimeParams, planted_flags
-    from locomotion.gait.cycle import cycle_spans, looped_feet
-
     cycle, rig, body = target.cycle, target.rig, target.body
     n_in, n_out = cycle.frames, result.motion.frame_count
     spans, maps = [], []
@@ -101,8 +101,6 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, setup: _LegSe
     """Each leg on its own warp so each foot's contact span takes the sources' share and place (contact.py), and
     each foot's FootPlan for the foot lock (the result unchanged and None when a foot has no clear contact span
     in the input or a source). `strengths`: how far toward the sources' timing the legs may go, tried in turn."""
-    from locomotion.core.ops import with_rotations
-
     cycle, rig, body = target.cycle, target.rig, target.body
     n_in, n_out = cycle.frames, result.motion.frame_count
     input_spans, planned = setup.input_spans, setup.planned
@@ -141,8 +139,6 @@ def legs_locked(result: TimingResult, target: Analysis, analysed: Sequence[tuple
     """retime_legs_to_sources, then the foot lock; where the locked cycle's foot skate passes SKATE_GUARD x the
     input cycle's (and SKATE_FLOOR), the legs go less far toward the sources (the next STRENGTHS). The locked
     and unlocked results, the lock's report and the feet's plans (None: one warp)."""
-    from locomotion.quality.skate import foot_skate
-
     setup = _leg_setup(result, target, [a for a, _ in analysed], np.array([w for _, w in analysed], dtype=float))
     rig, body = target.rig, target.body
     allowed = max(SKATE_GUARD * foot_skate(repeat(target.cycle, 3), rig, body), SKATE_FLOOR)
@@ -303,8 +299,6 @@ def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.n
     per side, the output time of its swing peak on the body's warp (see leg_warp); `strengths`: those tried,
     in order (the last is taken if none keeps the guards). None when
     a foot has no span in the input or the plan."""
-    from locomotion.core.ops import sample_track
-
     if any(input_spans[s] is None or planned[s] is None for s in SIDES):
         return None
     n_input = float(cycle.frames)

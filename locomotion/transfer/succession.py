@@ -10,20 +10,17 @@ Leg joints are never touched: their channels stay bit-for-bit those of the input
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from locomotion.core.ops import with_rotations
 from locomotion.core.quat import circular_mean, continuous, mean_rotation, relative_rotvec, wrap_fraction
+from locomotion.gait.analysis import Analysis
 from locomotion.gait.curves import FLAT_AMPLITUDE, JointCurve, joint_curve
 from locomotion.gait.rig import role_names, upper_pairs
-from locomotion.transfer.types import UpperBodyResult
-
-if TYPE_CHECKING:
-    from locomotion.gait.analysis import Analysis
-    from locomotion.transfer.types import TimingResult
+from locomotion.transfer.types import TimingResult, UpperBodyResult
 
 PAPER_DELTA_BOUNDS = (0.25, 4.0)   # the paper's δ read literally: bounded only against a degenerate amplitude ratio
 
@@ -46,7 +43,7 @@ def _ratio(curves: dict[int, JointCurve], parent: int, child: int) -> float | No
     return a_child / a_parent
 
 
-def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Sequence[tuple["Analysis", float]],
+def transfer_upper_body(result: TimingResult, target: Analysis, sources: Sequence[tuple[Analysis, float]],
                         shift: bool = True, scale: bool = True,
                         bounds: tuple[float, float] = PAPER_DELTA_BOUNDS) -> UpperBodyResult:
     """Shift and scale the upper-body joints of the globally re-timed cycle to the sources' succession."""

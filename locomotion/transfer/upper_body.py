@@ -18,7 +18,7 @@ Leg joints and the pelvis are never touched.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -26,16 +26,22 @@ from scipy.spatial.transform import Rotation
 from locomotion.core.kinematics import chain_joints, forward_kinematics, rotation_of_matrices
 from locomotion.core.ops import with_rotations
 from locomotion.core.quat import circular_mean, continuous, mean_rotation, relative_rotvec, slerp, wrapped
+from locomotion.gait.analysis import Analysis
 from locomotion.gait.curves import joint_curve
-from locomotion.gait.joints import Hinge, find_hinges, head_range_deg, signed_bend
-from locomotion.gait.rig import upper_pairs
+from locomotion.gait.joints import (
+    Hinge,
+    arm_leg_correlation,
+    find_hinges,
+    head_range_deg,
+    signed_bend,
+    walking_direction,
+)
+from locomotion.gait.rig import ARM_ROLES, SIDES, role_names, upper_pairs
 from locomotion.quality.measures import RANGE_MARGIN_DEG
+from locomotion.quality.report import ARM_LIMIT
 from locomotion.transfer.options import SUCCESSION_METHODS
-from locomotion.transfer.types import UpperBodyResult
-
-if TYPE_CHECKING:
-    from locomotion.gait.analysis import Analysis
-    from locomotion.transfer.types import TimingResult
+from locomotion.transfer.succession import transfer_upper_body
+from locomotion.transfer.types import TimingResult, UpperBodyResult
 
 COHERENT = 0.5               # a harmonic must explain this share of a curve's variance for its phase to mean anything
 STILL_DEG = 3.0               # a joint swinging less than this (peak to peak) in either clip keeps its input track
@@ -110,7 +116,7 @@ def _allowed_scale(track: np.ndarray, mean: np.ndarray, wanted: float, ranges: t
     return 1.0, reason
 
 
-def _source_curves(source: "Analysis", start_label: str, joints: Sequence[int], axes: dict[int, np.ndarray],
+def _source_curves(source: Analysis, start_label: str, joints: Sequence[int], axes: dict[int, np.ndarray],
                    same_layout: bool, roles: dict[int, str], source_roles: dict[str, int]):
     """Per input joint: the source's curve (on the input's axis where the layouts match) and the phase origin."""
     rotations = continuous(np.array(source.cycle.motion.rotations), axis=0)
@@ -128,12 +134,11 @@ def _source_curves(source: "Analysis", start_label: str, joints: Sequence[int], 
 
 
 def _role_index(rig) -> tuple[dict[int, str], dict[str, int]]:
-    from locomotion.gait.rig import role_names
     roles = role_names(rig)
     return roles, {name: joint for joint, name in roles.items()}
 
 
-def natural_upper_body(result: "TimingResult", target: "Analysis", sources: Sequence[tuple["Analysis", float]],
+def natural_upper_body(result: TimingResult, target: Analysis, sources: Sequence[tuple[Analysis, float]],
                        shift: bool = True, scale: bool = True) -> UpperBodyResult:
     """Give each moving upper-body joint the sources' phase relative to the gait cycle and a bounded amplitude."""
     motion = result.motion
@@ -241,8 +246,6 @@ def _arm_phases(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle
                 origin: float = 0.0, pose=None) -> dict[str, float]:
     """Per side: where the wrist's swing peaks minus where the opposite ankle's does (cycle fractions), and
     how clearly the wrist swings once per cycle (coherence). `pose`: the global pose when at hand."""
-    from locomotion.gait.joints import walking_direction
-    from locomotion.gait.rig import SIDES
     forward = walking_direction(cycle, body)
     joints = [rig[f"{s}_hand"] for s in SIDES] + [rig[f"{s}_ankle"] for s in SIDES]
     pose = forward_kinematics(skeleton, rotations, translations, joints=joints) if pose is None else pose
@@ -257,7 +260,7 @@ def _arm_phases(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle
     return out
 
 
-def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, target: "Analysis",
+def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, target: Analysis,
                      sources: list, changed: set[int]) -> list[dict]:
     """Shift each whole arm so that its wrist's swing trails the opposite ankle's as in the sources (in place).
 
@@ -265,7 +268,6 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     stayed still and on how the poses add up; this last shift makes the arm-leg relation a real
     walk's (the source's) whatever the joints did.
     """
-    from locomotion.gait.rig import SIDES
     if not sources:
         return []
     wanted = {}
@@ -323,19 +325,16 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
 
 def _opposition(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle, rig, body, pose=None) -> dict:
     """Per arm, its arm-leg correlation (quality.arm_leg_correlation); `pose`: the global pose when at hand."""
-    from locomotion.gait.joints import arm_leg_correlation, walking_direction
-    from locomotion.gait.rig import SIDES
     if pose is None:
         joints = [rig["pelvis"]] + [rig[f"{s}_{r}"] for s in SIDES for r in ("hand", "ankle")]
         pose = forward_kinematics(skeleton, rotations, translations, joints=joints)
     return arm_leg_correlation(pose, rig, walking_direction(cycle, body))
 
 
-def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, target: "Analysis",
+def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, target: Analysis,
                        sources: list, applied: dict[str, float]) -> list[dict]:
     """Where input and sources swing an arm against the opposite leg (correlation >= quality.ARM_LIMIT) but the
     shifted output does not, take back as little of the arm's shift as brings it there (in place)."""
-    from locomotion.quality.report import ARM_LIMIT
     have = _opposition(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)
     rows = []
     given = None
@@ -367,15 +366,14 @@ def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, 
 
 def _arm_joints(rig, side: str) -> list[int]:
     """The arm's joints below the shoulder (upper arm, forearm, hand) that the rig has."""
-    from locomotion.gait.rig import ARM_ROLES
     return [j for j in (rig.joints.get(f"{side}_{r}") for r in ARM_ROLES[1:]) if j is not None]
 
 
-def _cycle_head_range(analysis: "Analysis") -> float:
+def _cycle_head_range(analysis: Analysis) -> float:
     return head_range_deg(analysis.cycle.pose, analysis.rig["head"])
 
 
-def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: "Analysis", sources: list,
+def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: Analysis, sources: list,
                     changed: set[int], skeleton) -> dict:
     """Scale the head's world-orientation deviation down to what the input or the sources show (in place)."""
     head = target.rig["head"]
@@ -400,11 +398,10 @@ def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: "An
 
 
 
-def upper_body(result: "TimingResult", target: "Analysis", sources: Sequence[tuple["Analysis", float]],
+def upper_body(result: TimingResult, target: Analysis, sources: Sequence[tuple[Analysis, float]],
                method: str = "natural", shift: bool = True, scale: bool = True) -> UpperBodyResult:
     """The upper-body step by name: "natural" (phase relative to the gait cycle, bounded) or "paper" (Eq. 3-4 read
     literally: argmax peaks chained pelvis outward, unbounded δ up to succession.PAPER_DELTA_BOUNDS)."""
-    from locomotion.transfer.succession import transfer_upper_body
     if method == "natural":
         return natural_upper_body(result, target, sources, shift=shift, scale=scale)
     if method == "paper":
