@@ -59,26 +59,23 @@ def _component_matrices(q: np.ndarray) -> np.ndarray:
 _BLOCK_FRAMES = 1024
 
 
-def chain_joints(skeleton: Skeleton, joints) -> list[int]:
-    """The given joints and all their ancestors, in skeleton (parents-first) order."""
-    needed: set[int] = set()
-    for joint in joints:
-        joint = int(joint)
-        while joint >= 0 and joint not in needed:
-            needed.add(joint)
-            joint = int(skeleton.parents[joint])
-    return sorted(needed)
-
-
 def ancestors(skeleton: Skeleton, joint: int) -> list[int]:
-    """The joints above `joint`, nearest first: its parent, the parent's parent, ... the root (chain_joints
-    gives the same set with `joint`, parents first)."""
+    """The joint's parent, its parent's parent and so on up to the root: nearest first, the joint itself not
+    included (the one ancestor walk: rig roles, the root-motion joint and chain_joints read it)."""
     out = []
     parent = int(skeleton.parents[joint])
     while parent >= 0:
         out.append(parent)
         parent = int(skeleton.parents[parent])
     return out
+
+
+def chain_joints(skeleton: Skeleton, joints) -> list[int]:
+    """The given joints and all their ancestors, in skeleton (parents-first) order."""
+    needed = {int(joint) for joint in joints}
+    for joint in list(needed):
+        needed.update(ancestors(skeleton, joint))
+    return sorted(needed)
 
 
 def joints_below(skeleton: Skeleton, joint: int) -> np.ndarray:
@@ -89,6 +86,12 @@ def joints_below(skeleton: Skeleton, joint: int) -> np.ndarray:
     for k in range(joint + 1, parents.size):
         inside[k] = parents[k] >= 0 and inside[parents[k]]
     return np.flatnonzero(inside)
+
+
+def root_relative(pose: Pose, pelvis: int, joints=None) -> np.ndarray:
+    """(F, J, 3) joint positions relative to the pelvis (only those of `joints`, in their order, when given)."""
+    positions = pose.positions if joints is None else pose.positions[:, joints]
+    return positions - pose.positions[:, pelvis:pelvis + 1]
 
 
 def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,

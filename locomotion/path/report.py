@@ -18,7 +18,8 @@ from locomotion.gait.rig import BodyMeasures, Rig, find_rig, measure_body
 from locomotion.path.geometry import GroundPath
 from locomotion.path.schedule import Segment
 from locomotion.quality.report import merge_quality
-from locomotion.quality.skate import distance_to_track, foot_skate, frame_jumps
+from locomotion.quality.measures import frame_moves
+from locomotion.quality.skate import distance_to_track, foot_skate
 
 
 def synthesis_report(input_motion: Motion, motion: Motion, unlocked: Motion, foot_lock: bool, rig: Rig,
@@ -40,7 +41,7 @@ def synthesis_report(input_motion: Motion, motion: Motion, unlocked: Motion, foo
     error = _path_error(track, path, window, leg)
     stride = float(np.median([c.displacement @ c.displacement for c in cycles]) ** 0.5)
     end_distance = float(np.linalg.norm(track[-1] - path.samples[-1]))
-    jumps = frame_jumps(pose, rig["pelvis"])
+    jumps = frame_moves(pose, rig["pelvis"])
     median = max(float(np.median(jumps)), 1e-12)
     handover_jumps = []
     for b in t_bounds[1:-1]:

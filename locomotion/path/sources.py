@@ -16,7 +16,8 @@ from locomotion.core.kinematics import global_pose
 from locomotion.core.skeleton import Motion
 from locomotion.errors import CycleError, PathError
 from locomotion.gait.analysis import analyse
-from locomotion.gait.cycle import Cycle, build_cycle
+from locomotion.gait.cycle import Cycle
+from locomotion.gait.loop import build_cycle
 from locomotion.gait.keytimes import Stance, detect_keytimes
 from locomotion.gait.rig import find_rig, measure_body
 from locomotion.path.schedule import Segment

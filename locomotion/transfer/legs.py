@@ -7,16 +7,28 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from locomotion.core.kinematics import joints_below
+from locomotion.core.ops import sample_track, with_rotations
+from locomotion.core.quat import circular_mean, wrapped
 from locomotion.gait.analysis import Analysis
-from locomotion.gait.contact import Span, _held, planted_on_warp, span_mask
-from locomotion.gait.cycle import Cycle, KeyTime, _side_of, leg_joints, looped_at, looped_rotations_at, repeat
+from locomotion.gait.contact import KeyTimeParams, Span, held_flags, planted_flags, planted_on_warp, span_mask
+from locomotion.gait.cycle import (
+    Cycle,
+    KeyTime,
+    cycle_spans,
+    looped_at,
+    looped_feet,
+    looped_rotations_at,
+    repeat,
+    side_of,
+    with_wrap,
+)
 from locomotion.gait.footlock import FootPlan, lock_feet
-from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions
-from locomotion.quality.measures import pop_ratio
+from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions, leg_joints
+from locomotion.quality.measures import cycle_moves, frame_moves, pop_ratio
+from locomotion.quality.skate import foot_skate
 from locomotion.transfer.match import match_keytimes
-from locomotion.transfer.phases import _extended_track
 from locomotion.transfer.types import TimingResult
-from locomotion.transfer.warp import POP_GUARD, _cycle_moves, activity, output_time, played_moves
+from locomotion.transfer.warp import POP_GUARD, output_time, played_moves
 
 SKATE_GUARD = 1.1   # legs on warps of their own keep the locked output's foot skate within this x the input cycle's
 
@@ -36,15 +48,14 @@ SHIFT_BOUND = 0.1        # leg lengths: the most a foot may be moved from where 
 def _legs_pop_guard(cycle: Cycle, rig: Rig, sources: Sequence[Analysis]) -> tuple[dict, float]:
     """contact.retime_legs's pop guard: the input cycle's per-frame moves (N,) of each leg's joints and of the rest
     of the body relative to the pelvis, and POP_GUARD x the largest frame-change ratio of input and sources."""
-    positions = cycle.pose.positions
     pelvis = rig["pelvis"]
     below = [j for j in joints_below(cycle.motion.skeleton, pelvis) if j != pelvis]
-    legs = {side: leg_joints(cycle, rig, side) for side in SIDES}
+    legs = {side: leg_joints(rig, cycle.motion.skeleton, side) for side in SIDES}
     rest = [j for j in below if not any(j in joints for joints in legs.values())]
-    moves = {name: activity(positions[:, joints] - positions[:, pelvis:pelvis + 1])
+    moves = {name: frame_moves(cycle.pose, pelvis, joints, cyclic=True)
              for name, joints in [*legs.items(), ("body", rest or [pelvis])]}
-    allowed = POP_GUARD * max([pop_ratio(_cycle_moves(cycle, rig)[0])]
-                              + [pop_ratio(_cycle_moves(s.cycle, s.rig)[0]) for s in sources])
+    allowed = POP_GUARD * max([pop_ratio(cycle_moves(cycle, rig)[0])]
+                              + [pop_ratio(cycle_moves(s.cycle, s.rig)[0]) for s in sources])
     return moves, allowed
 
 
@@ -63,9 +74,6 @@ class _LegSetup(NamedTuple):
 
 def _leg_setup(result: TimingResult, target: Analysis, analysed: Sequence[Analysis], weights: np.ndarray) -> _LegSetup:
     """The sources' contact spans planned on the output cycle (contact.planned_spans) and the rest of _LegSetup."""
-    from locomotion.gait.contact import KeyTimeParams, planted_flags
-    from locomotion.gait.cycle import cycle_spans, looped_feet
-
     cycle, rig, body = target.cycle, target.rig, target.body
     n_in, n_out = cycle.frames, result.motion.frame_count
     spans, maps = [], []
@@ -84,7 +92,7 @@ def _leg_setup(result: TimingResult, target: Analysis, analysed: Sequence[Analys
     body_times = dict(zip(result.labels, result.target_times))
     # MS is the other foot's swing peak: each leg's swing peak stays where the body's warp puts it.
     anchors = {side: body_times.get(f"MS_{'R' if side == 'left' else 'L'}") for side in SIDES}
-    return _LegSetup(input_spans, planned, flags, anchors, _extended_track(cycle)[0],
+    return _LegSetup(input_spans, planned, flags, anchors, with_wrap(cycle)[0],
                      _legs_pop_guard(cycle, rig, analysed))
 
 
@@ -93,8 +101,6 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, setup: _LegSe
     """Each leg on its own warp so each foot's contact span takes the sources' share and place (contact.py), and
     each foot's FootPlan for the foot lock (the result unchanged and None when a foot has no clear contact span
     in the input or a source). `strengths`: how far toward the sources' timing the legs may go, tried in turn."""
-    from locomotion.core.ops import with_rotations
-
     cycle, rig, body = target.cycle, target.rig, target.body
     n_in, n_out = cycle.frames, result.motion.frame_count
     input_spans, planned = setup.input_spans, setup.planned
@@ -102,10 +108,10 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, setup: _LegSe
                        setup.ankle_planted, setup.pop_guard, setup.anchors, strengths)
     if legs is None:
         return result, None
-    joints = sorted({j for side in SIDES for j in leg_joints(cycle, rig, side)})
+    joints = leg_joints(rig, cycle.motion.skeleton)
     motion = with_rotations(result.motion, joints, legs.rotations)
     keys = {k.label: k for k in cycle.keytimes}
-    times = np.array([output_time(legs.warps[_side_of(x)], n_in, keys[x].frame) for x in result.labels])
+    times = np.array([output_time(legs.warps[side_of(x)], n_in, keys[x].frame) for x in result.labels])
     out_keys = [KeyTime(keys[x].kind, keys[x].foot, int(round(t)) % n_out) for x, t in zip(result.labels, times)]
     out_cycle = replace(result.cycle, motion=motion, keytimes=out_keys)
 
@@ -128,13 +134,11 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, setup: _LegSe
                    leg_warps=legs.warps, contact=contact, warnings=result.warnings + tuple(warnings)), legs.plans
 
 
-def _legs_locked(result: TimingResult, target: Analysis, analysed: Sequence[tuple[Analysis, float]]
+def legs_locked(result: TimingResult, target: Analysis, analysed: Sequence[tuple[Analysis, float]]
                  ) -> tuple[TimingResult, TimingResult, dict, dict | None]:
     """retime_legs_to_sources, then the foot lock; where the locked cycle's foot skate passes SKATE_GUARD x the
     input cycle's (and SKATE_FLOOR), the legs go less far toward the sources (the next STRENGTHS). The locked
     and unlocked results, the lock's report and the feet's plans (None: one warp)."""
-    from locomotion.quality.skate import foot_skate
-
     setup = _leg_setup(result, target, [a for a, _ in analysed], np.array([w for _, w in analysed], dtype=float))
     rig, body = target.rig, target.body
     allowed = max(SKATE_GUARD * foot_skate(repeat(target.cycle, 3), rig, body), SKATE_FLOOR)
@@ -186,24 +190,16 @@ def planned_spans(source_spans: Sequence[dict[str, Span | None]], key_maps: Sequ
             return {side: None for side in SIDES}
         scale = n_output / n_source
         offsets = [float(mapping(spans[side].centre)) - spans[side].centre * scale for side in SIDES]
-        shift = _circular_mean(np.array(offsets), n_output)
+        shift = circular_mean(offsets, period=n_output, near_first=True)
         for side in SIDES:
             plans[side].append((spans[side].centre * scale + shift, spans[side].length * scale))
     out = {}
     for side in SIDES:
         centres = np.array([c for c, _ in plans[side]])
-        centre = centres[0] + float(np.dot(weights, _wrapped(centres - centres[0], n_output)))
+        centre = circular_mean(centres, weights, n_output, near_first=True)
         length = float(np.dot(weights, [length for _, length in plans[side]]))
         out[side] = Span((centre - 0.5 * length) % n_output, length)
     return out
-
-
-def _wrapped(values: np.ndarray, period: float) -> np.ndarray:
-    return (values + 0.5 * period) % period - 0.5 * period
-
-
-def _circular_mean(values: np.ndarray, period: float) -> float:
-    return float(values[0] + np.mean(_wrapped(values - values[0], period)))
 
 
 def leg_warp(body_warp: np.ndarray, n_input: float, input_span: Span, planned: Span,
@@ -219,7 +215,7 @@ def leg_warp(body_warp: np.ndarray, n_input: float, input_span: Span, planned: S
     start = float(to_output(input_span.start))
     length = float(to_output(input_span.start + input_span.length)) - start   # the span on the body's warp
     centre = start + 0.5 * length
-    centre += strength * float(_wrapped(np.array([planned.centre - centre]), n_output)[0])
+    centre += strength * float(wrapped(np.array([planned.centre - centre]), n_output)[0])
     wanted = np.clip(length + strength * (planned.length - length), length / LEG_BOUND, length * LEG_BOUND)
     swing = np.clip(n_output - wanted, (n_output - length) / LEG_BOUND, (n_output - length) * LEG_BOUND)
     wanted = n_output - swing
@@ -283,7 +279,7 @@ def foot_plan(cycle: Cycle, rig: Rig, body: BodyMeasures, side: str, leg: np.nda
     ankle, toe = foot_positions(cycle.motion, cycle.pose, rig, side)
     times = leg[:-1]
     frames = body_warp.size - 1
-    held_ankle, held_toe = _held(reached, planted_on_warp(ankle_planted, leg), frames)
+    held_ankle, held_toe = held_flags(reached, planted_on_warp(ankle_planted, leg), frames)
     _, shift = _contact_offset(cycle, rig, body, leg, reached, body_warp)
     rotations = looped_rotations_at(cycle.pose.rotations[:, rig[f"{side}_ankle"]], cycle, times)
     return FootPlan(held_ankle, held_toe, looped_at(ankle, cycle, times) + shift, looped_at(toe, cycle, times) + shift,
@@ -303,8 +299,6 @@ def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.n
     per side, the output time of its swing peak on the body's warp (see leg_warp); `strengths`: those tried,
     in order (the last is taken if none keeps the guards). None when
     a foot has no span in the input or the plan."""
-    from locomotion.core.ops import sample_track
-
     if any(input_spans[s] is None or planned[s] is None for s in SIDES):
         return None
     n_input = float(cycle.frames)
@@ -319,7 +313,7 @@ def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.n
             break
     for side in SIDES:
         warp = warps[side]
-        joints = leg_joints(cycle, rig, side)
+        joints = leg_joints(rig, cycle.motion.skeleton, side)
         sampled, _ = sample_track(track[:, joints], np.zeros((track.shape[0], len(joints), 3)),
                                   np.mod(warp[:-1], n_input))
         rotations[:, joints] = sampled

@@ -10,22 +10,19 @@ Leg joints are never touched: their channels stay bit-for-bit those of the input
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from locomotion.core.ops import with_rotations
-from locomotion.core.quat import continuous, deviation, wrap_fraction
+from locomotion.core.quat import circular_mean, continuous, mean_rotation, relative_rotvec, wrap_fraction
+from locomotion.gait.analysis import Analysis
 from locomotion.gait.curves import FLAT_AMPLITUDE, JointCurve, joint_curve
-from locomotion.gait.rig import _role_names, upper_pairs
-from locomotion.transfer.types import UpperBodyResult
+from locomotion.gait.rig import role_names, upper_pairs
+from locomotion.transfer.types import TimingResult, UpperBodyResult
 
-if TYPE_CHECKING:
-    from locomotion.gait.analysis import Analysis
-    from locomotion.transfer.types import TimingResult
-
-SCALE_BOUNDS = (0.25, 4.0)
+PAPER_DELTA_BOUNDS = (0.25, 4.0)   # the paper's δ read literally: bounded only against a degenerate amplitude ratio
 
 
 def pair_measures(rotations: np.ndarray, pairs: Sequence[tuple[int, int]],
@@ -46,24 +43,24 @@ def _ratio(curves: dict[int, JointCurve], parent: int, child: int) -> float | No
     return a_child / a_parent
 
 
-def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Sequence[tuple["Analysis", float]],
+def transfer_upper_body(result: TimingResult, target: Analysis, sources: Sequence[tuple[Analysis, float]],
                         shift: bool = True, scale: bool = True,
-                        bounds: tuple[float, float] = SCALE_BOUNDS) -> UpperBodyResult:
+                        bounds: tuple[float, float] = PAPER_DELTA_BOUNDS) -> UpperBodyResult:
     """Shift and scale the upper-body joints of the globally re-timed cycle to the sources' succession."""
     motion = result.motion
     skeleton = motion.skeleton
     frames = motion.frame_count
-    pairs = upper_pairs(target.rig, skeleton.parents)
+    pairs = upper_pairs(target.rig, skeleton)
     input_rot = continuous(np.array(target.cycle.motion.rotations), axis=0)
     input_curves = pair_measures(input_rot, pairs)
     axes = {j: c.axis for j, c in input_curves.items()}
-    target_roles = _role_names(target.rig)
+    target_roles = role_names(target.rig)
 
     source_rows = []   # per source: (weight, {child role pair: (beta, amplitude ratio)})
     source_names = []  # per source: {pair: [its parent, child joint names]} (for plots)
     for analysis, weight in sources:
-        source_pairs = upper_pairs(analysis.rig, analysis.motion.skeleton.parents)
-        roles = _role_names(analysis.rig)
+        source_pairs = upper_pairs(analysis.rig, analysis.motion.skeleton)
+        roles = role_names(analysis.rig)
         by_role = {(roles.get(p), roles.get(c)): (p, c) for p, c in source_pairs}
         rotations = continuous(np.array(analysis.cycle.motion.rotations), axis=0)
         same_layout = analysis.motion.skeleton.same_layout(skeleton)
@@ -96,9 +93,8 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
         beta_src, delta = None, 1.0
         if rows:
             weights = np.array([w for w, _ in rows]) / sum(w for w, _ in rows)
-            angles = np.array([b for _, (b, _) in rows]) * 2 * np.pi
             # Offsets are on a circle: average them as angles so 0.45 and -0.45 give 0.5, not 0.
-            beta_src = wrap_fraction(float(np.arctan2(weights @ np.sin(angles), weights @ np.cos(angles)) / (2 * np.pi)))
+            beta_src = circular_mean([b for _, (b, _) in rows], weights, centred=True)
             ratios = [(wk, r) for wk, (_, (_, r)) in zip(weights, rows) if r is not None]
             if ratio_in is not None and ratios:
                 log_ratio = sum(wk * np.log(r) for wk, r in ratios) / sum(wk for wk, _ in ratios)
@@ -114,8 +110,9 @@ def transfer_upper_body(result: "TimingResult", target: "Analysis", sources: Seq
                 track = np.roll(track, shift_frames, axis=0)
         applied_scale = delta if scale else 1.0
         if applied_scale != 1.0:
-            vectors, mean = deviation(track)
-            track = (mean * Rotation.from_rotvec(vectors * applied_scale)).as_quat()
+            mean = mean_rotation(track)
+            scaled = Rotation.from_rotvec(relative_rotvec(track, mean) * applied_scale)
+            track = (Rotation.from_quat(mean) * scaled).as_quat()
         if shift_frames or applied_scale != 1.0:
             rotations[:, c] = track
             changed.add(c)

@@ -9,38 +9,44 @@ and arm swing keeps the relation to the legs a real walk has (the legs already f
 source's key times after the global step). Joints that swing a few degrees or less in
 either clip keep their input timing and amplitude: their phase is noise.
 
-Amplitudes change by the paper's δ = (α_SC/α_SP)/(α_IC/α_IP), bounded to SCALE_BOUNDS and
+Amplitudes change by the paper's δ = (α_SC/α_SP)/(α_IC/α_IP), bounded to NATURAL_DELTA_BOUNDS and
 further so that no rotation axis leaves the range seen in input and source by more than
 quality.RANGE_MARGIN_DEG, and no elbow passes straight. Last, the head is stabilised: its
-world orientation may vary no more than in the input or the source (plus HEAD_SLACK_DEG).
+world orientation may vary no more than in the input or the source (plus HEAD_STEADY_SLACK_DEG).
 Leg joints and the pelvis are never touched.
 """
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from locomotion.core.kinematics import chain_joints, forward_kinematics, rotation_of_matrices
 from locomotion.core.ops import with_rotations
-from locomotion.core.quat import continuous, mean_rotation, relative_rotvec, slerp
+from locomotion.core.quat import circular_mean, continuous, mean_rotation, relative_rotvec, slerp, wrapped
+from locomotion.gait.analysis import Analysis
 from locomotion.gait.curves import joint_curve
-from locomotion.gait.joints import Hinge, find_hinges, head_range_deg, signed_bend
-from locomotion.gait.rig import upper_pairs
+from locomotion.gait.joints import (
+    Hinge,
+    arm_leg_correlation,
+    find_hinges,
+    head_range_deg,
+    signed_bend,
+    walking_direction,
+)
+from locomotion.gait.rig import ARM_ROLES, SIDES, role_names, upper_pairs
 from locomotion.quality.measures import RANGE_MARGIN_DEG
+from locomotion.quality.report import ARM_LIMIT
 from locomotion.transfer.options import SUCCESSION_METHODS
-from locomotion.transfer.types import UpperBodyResult
-
-if TYPE_CHECKING:
-    from locomotion.gait.analysis import Analysis
-    from locomotion.transfer.types import TimingResult
+from locomotion.transfer.succession import transfer_upper_body
+from locomotion.transfer.types import TimingResult, UpperBodyResult
 
 COHERENT = 0.5               # a harmonic must explain this share of a curve's variance for its phase to mean anything
 STILL_DEG = 3.0               # a joint swinging less than this (peak to peak) in either clip keeps its input track
-SCALE_BOUNDS = (0.67, 1.5)    # the paper's δ, bounded
-HEAD_SLACK_DEG = 1.0          # stabilised head range: the larger of input's and sources' plus this
+NATURAL_DELTA_BOUNDS = (0.67, 1.5)   # the natural step's δ (a joint's amplitude scale), bounded
+HEAD_STEADY_SLACK_DEG = 1.0          # stabilised head range: the larger of input's and sources' plus this
 HANGING = 0.67                # a source wrist swinging less than this share of the input's, without a clear swing, hangs
 ARM_MARGIN = 0.03            # an arm kept opposed to the legs keeps this much above quality.ARM_LIMIT
 HANGING_FLOOR = 0.15          # a hanging arm's swing is scaled down at most to this share of the input's
@@ -68,12 +74,6 @@ def peak_phase(curve: np.ndarray, order: int, origin: float = 0.0) -> float:
     n = curve.size
     peak = -np.angle(harmonic(curve, order)) / (2 * np.pi * order)
     return float((peak - origin / n) % (1.0 / order))
-
-
-def _circular_mean(phases: Sequence[float], weights: Sequence[float], order: int) -> float:
-    angles = 2 * np.pi * order * np.asarray(phases)
-    w = np.asarray(weights, dtype=float)
-    return float(np.arctan2(w @ np.sin(angles), w @ np.cos(angles)) / (2 * np.pi * order)) % (1.0 / order)
 
 
 def cyclic_shift(track: np.ndarray, frames: float) -> np.ndarray:
@@ -116,7 +116,7 @@ def _allowed_scale(track: np.ndarray, mean: np.ndarray, wanted: float, ranges: t
     return 1.0, reason
 
 
-def _source_curves(source: "Analysis", start_label: str, joints: Sequence[int], axes: dict[int, np.ndarray],
+def _source_curves(source: Analysis, start_label: str, joints: Sequence[int], axes: dict[int, np.ndarray],
                    same_layout: bool, roles: dict[int, str], source_roles: dict[str, int]):
     """Per input joint: the source's curve (on the input's axis where the layouts match) and the phase origin."""
     rotations = continuous(np.array(source.cycle.motion.rotations), axis=0)
@@ -134,18 +134,17 @@ def _source_curves(source: "Analysis", start_label: str, joints: Sequence[int], 
 
 
 def _role_index(rig) -> tuple[dict[int, str], dict[str, int]]:
-    from locomotion.gait.rig import _role_names
-    roles = _role_names(rig)
+    roles = role_names(rig)
     return roles, {name: joint for joint, name in roles.items()}
 
 
-def natural_upper_body(result: "TimingResult", target: "Analysis", sources: Sequence[tuple["Analysis", float]],
+def natural_upper_body(result: TimingResult, target: Analysis, sources: Sequence[tuple[Analysis, float]],
                        shift: bool = True, scale: bool = True) -> UpperBodyResult:
     """Give each moving upper-body joint the sources' phase relative to the gait cycle and a bounded amplitude."""
     motion = result.motion
     skeleton = motion.skeleton
     n_out = motion.frame_count
-    pairs = upper_pairs(target.rig, skeleton.parents)
+    pairs = upper_pairs(target.rig, skeleton)
     joints = [c for _, c in pairs]
     parent_of = {c: p for p, c in pairs}
     input_rot = continuous(np.array(target.cycle.motion.rotations), axis=0)
@@ -186,7 +185,8 @@ def natural_upper_body(result: "TimingResult", target: "Analysis", sources: Sequ
             row["limited_by"] = "no clear swing in the source"   # its phase would be noise
             continue
         track = rotations[:, joint]
-        phase_src = _circular_mean([peak_phase(c.curve, order, o) for _, o, c in rows], [w for w, _, _ in rows], order)
+        phase_src = circular_mean([peak_phase(c.curve, order, o) for _, o, c in rows], [w for w, _, _ in rows],
+                                  1.0 / order)
         row["phase_source"] = round(phase_src, 4)
         if shift:
             phase_out = peak_phase(joint_curve(track, axes[joint]).curve, order)
@@ -206,7 +206,7 @@ def natural_upper_body(result: "TimingResult", target: "Analysis", sources: Sequ
                 else:
                     log_ratios.append(np.log(c.amplitude / curve_in.amplitude))
                 weights.append(w)
-            wanted = float(np.clip(np.exp(np.average(log_ratios, weights=weights)), *SCALE_BOUNDS))
+            wanted = float(np.clip(np.exp(np.average(log_ratios, weights=weights)), *NATURAL_DELTA_BOUNDS))
             mean = mean_rotation(track)
             vectors = [relative_rotvec(input_rot[:, joint], mean)]
             vectors += [relative_rotvec(r[:, joint], mean) for r, (*_, same, _) in zip(source_rotations, per_source)
@@ -246,8 +246,6 @@ def _arm_phases(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle
                 origin: float = 0.0, pose=None) -> dict[str, float]:
     """Per side: where the wrist's swing peaks minus where the opposite ankle's does (cycle fractions), and
     how clearly the wrist swings once per cycle (coherence). `pose`: the global pose when at hand."""
-    from locomotion.gait.joints import walking_direction
-    from locomotion.gait.rig import SIDES
     forward = walking_direction(cycle, body)
     joints = [rig[f"{s}_hand"] for s in SIDES] + [rig[f"{s}_ankle"] for s in SIDES]
     pose = forward_kinematics(skeleton, rotations, translations, joints=joints) if pose is None else pose
@@ -262,7 +260,7 @@ def _arm_phases(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle
     return out
 
 
-def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, target: "Analysis",
+def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, target: Analysis,
                      sources: list, changed: set[int]) -> list[dict]:
     """Shift each whole arm so that its wrist's swing trails the opposite ankle's as in the sources (in place).
 
@@ -270,7 +268,6 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     stayed still and on how the poses add up; this last shift makes the arm-leg relation a real
     walk's (the source's) whatever the joints did.
     """
-    from locomotion.gait.rig import SIDES
     if not sources:
         return []
     wanted = {}
@@ -302,7 +299,7 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
                 # input's stays, so a full swing never goes with the same-side leg.
                 values.append(own[side])
                 factors.append(1.0)
-        wanted[side] = _circular_mean(values, [w for w, _ in sources], 1)
+        wanted[side] = circular_mean(values, [w for w, _ in sources])
         factor = float(np.exp(np.average(np.log(factors), weights=[w for w, _ in sources])))
         if factor < 1.0 - 1e-6:
             for joint in _arm_joints(target.rig, side):
@@ -314,7 +311,7 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
     for _ in range(2):   # the chest is shared by both arms; a second pass settles what the first moved
         have = _arm_phases(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)
         for side in SIDES:
-            delay = ((wanted[side] - have[side] + 0.5) % 1.0 - 0.5) * n
+            delay = wrapped(wanted[side] - have[side]) * n
             if abs(delay) < 0.05:
                 continue
             for joint in _arm_joints(target.rig, side):
@@ -328,19 +325,16 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
 
 def _opposition(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle, rig, body, pose=None) -> dict:
     """Per arm, its arm-leg correlation (quality.arm_leg_correlation); `pose`: the global pose when at hand."""
-    from locomotion.gait.joints import arm_leg_correlation, walking_direction
-    from locomotion.gait.rig import SIDES
     if pose is None:
         joints = [rig["pelvis"]] + [rig[f"{s}_{r}"] for s in SIDES for r in ("hand", "ankle")]
         pose = forward_kinematics(skeleton, rotations, translations, joints=joints)
     return arm_leg_correlation(pose, rig, walking_direction(cycle, body))
 
 
-def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, target: "Analysis",
+def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, target: Analysis,
                        sources: list, applied: dict[str, float]) -> list[dict]:
     """Where input and sources swing an arm against the opposite leg (correlation >= quality.ARM_LIMIT) but the
     shifted output does not, take back as little of the arm's shift as brings it there (in place)."""
-    from locomotion.quality.report import ARM_LIMIT
     have = _opposition(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)
     rows = []
     given = None
@@ -372,22 +366,21 @@ def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, 
 
 def _arm_joints(rig, side: str) -> list[int]:
     """The arm's joints below the shoulder (upper arm, forearm, hand) that the rig has."""
-    from locomotion.gait.rig import ARM_ROLES
     return [j for j in (rig.joints.get(f"{side}_{r}") for r in ARM_ROLES[1:]) if j is not None]
 
 
-def _cycle_head_range(analysis: "Analysis") -> float:
+def _cycle_head_range(analysis: Analysis) -> float:
     return head_range_deg(analysis.cycle.pose, analysis.rig["head"])
 
 
-def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: "Analysis", sources: list,
+def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: Analysis, sources: list,
                     changed: set[int], skeleton) -> dict:
     """Scale the head's world-orientation deviation down to what the input or the sources show (in place)."""
     head = target.rig["head"]
     row = {"joint": skeleton.names[head], "stabilised": False}
     if not changed & set(chain_joints(skeleton, [head])):
         return row
-    allowed = max([_cycle_head_range(target)] + [_cycle_head_range(a) for a in sources]) + HEAD_SLACK_DEG
+    allowed = max([_cycle_head_range(target)] + [_cycle_head_range(a) for a in sources]) + HEAD_STEADY_SLACK_DEG
     pose = forward_kinematics(skeleton, rotations, translations, joints=[head])
     current = head_range_deg(pose, head)
     row.update({"range_before_deg": round(current, 3), "allowed_deg": round(allowed, 3)})
@@ -405,11 +398,10 @@ def _stabilise_head(rotations: np.ndarray, translations: np.ndarray, target: "An
 
 
 
-def upper_body(result: "TimingResult", target: "Analysis", sources: Sequence[tuple["Analysis", float]],
+def upper_body(result: TimingResult, target: Analysis, sources: Sequence[tuple[Analysis, float]],
                method: str = "natural", shift: bool = True, scale: bool = True) -> UpperBodyResult:
     """The upper-body step by name: "natural" (phase relative to the gait cycle, bounded) or "paper" (Eq. 3-4 read
-    literally: argmax peaks chained pelvis outward, unbounded δ up to succession.SCALE_BOUNDS)."""
-    from locomotion.transfer.succession import transfer_upper_body
+    literally: argmax peaks chained pelvis outward, unbounded δ up to succession.PAPER_DELTA_BOUNDS)."""
     if method == "natural":
         return natural_upper_body(result, target, sources, shift=shift, scale=scale)
     if method == "paper":

@@ -25,9 +25,6 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.optimize import isotonic_regression
 
-from locomotion.core.kinematics import joints_below
-from locomotion.gait.cycle import Cycle
-from locomotion.gait.rig import Rig
 from locomotion.quality.measures import pop_ratio
 
 PHASE_BOUND = 2.0          # a phase's output share stays within [1/2, 2] x its input share
@@ -172,13 +169,6 @@ def paced_warp(target_knots: np.ndarray, input_knots: np.ndarray, input_arc: np.
     return warp
 
 
-def activity(relative: np.ndarray) -> np.ndarray:
-    """(N,) largest joint move of each frame to the next of a cyclic root-relative track (N, J, 3), the last
-    to the first included."""
-    steps = np.diff(np.concatenate([relative, relative[:1]]), axis=0)
-    return np.linalg.norm(steps, axis=-1).max(axis=1)
-
-
 def played_moves(input_moves: np.ndarray, warp: np.ndarray) -> np.ndarray:
     """(N_out,) per-frame moves the output of a warp (N_out + 1,) over a cyclic input with per-frame moves (N,)
     will show: each output step moves as the input does where it samples, times the playback speed."""
@@ -200,7 +190,7 @@ def output_time(warp: np.ndarray, n_input: float, input_frame: float) -> float:
 
 
 @dataclass(frozen=True)
-class _WarpSetup:
+class WarpSetup:
     """What every warp one retime tries shares: the key-time labels, the input's and the sources' phases and
     the reordered key times (for the phase bound), the input's knots (K + 1,), the input's arc and the
     sources' (knots, arc, weight) the paced warp follows (as `cyclic_arc` interpolants when paced), the
@@ -217,9 +207,9 @@ class _WarpSetup:
     pop_check: tuple | None
 
 
-class _Warp(NamedTuple):
+class Warp(NamedTuple):
     """One guarded warp: the bounded target phases (K,) before phase edits, their warnings, the (bound, pace
-    share) used, and `_phase_warp`'s target phases, knots (K + 1,), output times and warp (N_out + 1,)."""
+    share) used, and `phase_warp`'s target phases, knots (K + 1,), output times and warp (N_out + 1,)."""
 
     phases: np.ndarray
     warnings: tuple[str, ...]
@@ -230,7 +220,7 @@ class _Warp(NamedTuple):
     warp: np.ndarray
 
 
-def _guarded_warp(unbounded: np.ndarray, pace: float, setup: _WarpSetup, factors: np.ndarray | None) -> _Warp:
+def guarded_warp(unbounded: np.ndarray, pace: float, setup: WarpSetup, factors: np.ndarray | None) -> Warp:
     """The warp through bounded target phases (K,), the bound and pacing (at most `pace`) tightened along
     warp.GUARD_STEPS until the predicted pop holds (unguarded, `setup.pop_check` None: one warp with the
     phase edit `factors`)."""
@@ -244,14 +234,14 @@ def _guarded_warp(unbounded: np.ndarray, pace: float, setup: _WarpSetup, factors
             base, warnings = bounded.phases, bounded.warnings
             share = min(1.0, share * pace / PACE_SHARE)
         edit = np.ones(len(setup.labels)) if factors is None else factors
-        target, knots, out_times, warp = _phase_warp(base, edit, setup.input_knots, setup.input_arc, setup.paces,
+        target, knots, out_times, warp = phase_warp(base, edit, setup.input_knots, setup.input_arc, setup.paces,
                                                      setup.warp_kind, share)
         if check is None or max(predicted_pop(m, warp) for m in check[0]) <= check[1]:
             break
-    return _Warp(base, warnings, (bound, share), target, knots, out_times, warp)
+    return Warp(base, warnings, (bound, share), target, knots, out_times, warp)
 
 
-def _phase_warp(target: np.ndarray, factors: np.ndarray, input_knots: np.ndarray, input_arc: np.ndarray,
+def phase_warp(target: np.ndarray, factors: np.ndarray, input_knots: np.ndarray, input_arc: np.ndarray,
                 paces: list, warp_kind: str, share: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Output phases (K,) after the edit factors, rounded to whole output frames, their knots (K + 1,), the
     output times (N_out + 1,) and the warp of `warp_kind` through the knots."""
@@ -267,15 +257,3 @@ def _phase_warp(target: np.ndarray, factors: np.ndarray, input_knots: np.ndarray
     else:
         warp = np.interp(out_times, target_knots, input_knots)
     return target, target_knots, out_times, warp
-
-
-def _cycle_moves(cycle: Cycle, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) per frame of a loop cycle (the last to the wrap included): the largest move of a joint below the
-    pelvis relative to it, and the pelvis's own step (what quality.frame_change_ratio reads)."""
-    motion = cycle.motion
-    positions = cycle.pose.positions
-    pelvis = rig["pelvis"]
-    below = joints_below(motion.skeleton, pelvis)
-    relative = positions[:, below] - positions[:, pelvis:pelvis + 1]
-    track = np.vstack([positions[:, pelvis], cycle.transform.apply(positions[:1, pelvis])])
-    return activity(relative), np.linalg.norm(np.diff(track, axis=0), axis=1)

@@ -6,11 +6,13 @@ import pytest
 
 from locomotion import read_bvh
 from locomotion.errors import CycleError
-from locomotion.gait.cycle import build_cycle, repeat
-from locomotion.gait.contact import _runs
+from locomotion.gait.cycle import repeat
+from locomotion.gait.loop import build_cycle
+from locomotion.gait.contact import runs_of
 from locomotion.gait.keytimes import detect_keytimes
 from locomotion.core.kinematics import global_pose
-from locomotion.quality.skate import foot_skate, frame_jumps, seam_ratio
+from locomotion.quality.measures import frame_moves
+from locomotion.quality.skate import foot_skate, seam_ratio
 from locomotion.gait.contact import planted_speeds
 from locomotion.gait.rig import SIDES, find_rig, foot_positions, measure_body
 
@@ -53,7 +55,7 @@ def test_stances_agree_with_an_independent_contact_reference(walks):
     starts, ends = [], []
     for name, (motion, rig, pose, body, keytimes) in walks.items():
         for side in SIDES:
-            runs = _runs(_reference_contacts(motion, pose, rig, body, side))
+            runs = runs_of(_reference_contacts(motion, pose, rig, body, side))
             for stance in keytimes.of_foot(side):
                 overlapping = runs[(runs[:, 0] <= stance.es) & (runs[:, 1] > stance.ss)]
                 assert overlapping.size, f"{name} {stance}: the reference sees no contact at all"
@@ -99,7 +101,7 @@ def test_loop_cycles_are_seamless_on_every_walk(walks):
         cycle = build_cycle(motion, keytimes, rig, body, pose=pose)
         looped = repeat(cycle, 3)
         looped_pose = global_pose(looped)
-        median = float(np.median(frame_jumps(pose, rig["pelvis"])))
+        median = float(np.median(frame_moves(pose, rig["pelvis"])))
         n = cycle.frames
         assert seam_ratio(looped_pose, rig["pelvis"], [n, 2 * n], median) <= 1.5, name
         # The root keeps walking: each copy starts where the last one ended.

@@ -4,10 +4,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locomotion.gait.cycle import build_cycle, repeat
+from locomotion.gait.cycle import repeat
+from locomotion.gait.loop import build_cycle
 from locomotion.gait.keytimes import KeyTimes, detect_keytimes, override_stances
 from locomotion.core.kinematics import global_pose
-from locomotion.quality.skate import frame_jumps, seam_ratio
+from locomotion.quality.measures import frame_moves
+from locomotion.quality.skate import seam_ratio
 from locomotion.pipeline import analyse
 from locomotion.gait.rig import find_rig, measure_body
 from locomotion.samples.synth import PROFILES, synth_walk
@@ -114,7 +116,7 @@ def test_synthetic_loop_cycle_is_seamless_and_keeps_its_key_times(profile):
     period = int(round(walk.profile.cycle * 60))
     assert abs(cycle.frames - period) <= 1
     looped = global_pose(repeat(cycle, 3))
-    median = float(np.median(frame_jumps(analysis.pose, analysis.rig["pelvis"])))
+    median = float(np.median(frame_moves(analysis.pose, analysis.rig["pelvis"])))
     assert seam_ratio(looped, analysis.rig["pelvis"], [cycle.frames, 2 * cycle.frames], median) <= 1.5
     # Its key times are the clip's detected ones relative to its start (or one period away, where they wrap),
     # and those lie near the ground truth (detector accuracy itself is tested above).
@@ -159,14 +161,14 @@ def test_fast_filters_and_statistics_give_scipys_and_numpys_numbers():
     against the library calls they stand in for."""
     from scipy.signal import savgol_filter
 
-    from locomotion.gait.cycle import dtw_path, dtw_paths
-    from locomotion.gait.contact import _savgol, percentile
+    from locomotion.gait.loop import dtw_path, dtw_paths
+    from locomotion.gait.contact import percentile, savgol
     from locomotion.gait.contact import median_rows
     rng = np.random.default_rng(5)
     for frames, window, degree, deriv in ((12, 11, 3, 0), (40, 11, 2, 1), (390, 9, 3, 0), (1200, 5, 2, 1)):
         track = rng.normal(size=(frames, 3)) * 40.0
         expected = savgol_filter(track, window, degree, deriv=deriv, axis=0, mode="interp")
-        assert np.allclose(_savgol(track, window, degree, deriv), expected, rtol=0, atol=1e-9)
+        assert np.allclose(savgol(track, window, degree, deriv), expected, rtol=0, atol=1e-9)
     for size in (1, 2, 7, 130, 391):
         values = np.round(rng.normal(size=size), 2)
         for q in (0, 5, 37.5, 95, 98, 100):

@@ -8,7 +8,6 @@ import re
 import struct
 import xml.etree.ElementTree as ET
 
-import numpy as np
 import pytest
 from matplotlib.image import imread
 
