@@ -47,7 +47,7 @@ from locomotion.quality.skate import foot_skate  # noqa: E402
 from locomotion.samples.synth import synth_walk  # noqa: E402
 from locomotion.errors import CycleError, LocomotionError
 from locomotion.gait.analysis import analyse  # noqa: E402
-from locomotion.transfer.transfer import transfer  # noqa: E402
+from locomotion.timing.transfer import transfer  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 METHODS = {"natural": {"succession": "natural", "warp": "paced", "method": "rhythm"},

@@ -38,7 +38,7 @@ from locomotion.core.ops import resample, sample  # noqa: E402
 from locomotion.samples.synth import synth_walk  # noqa: E402
 from locomotion.errors import LocomotionError  # noqa: E402
 from locomotion.gait.analysis import analyse  # noqa: E402
-from locomotion.transfer.transfer import transfer  # noqa: E402
+from locomotion.timing.transfer import transfer  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "bandai"
 

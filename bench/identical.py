@@ -103,7 +103,7 @@ from locomotion.path.sources import plain_cycles  # noqa: E402
 from locomotion.path.synthesize import synthesize  # noqa: E402
 from locomotion.samples.synth import synth_walk  # noqa: E402
 from locomotion.errors import TransferError  # noqa: E402
-from locomotion.transfer.transfer import transfer  # noqa: E402
+from locomotion.timing.transfer import transfer  # noqa: E402
 from service.app import create_app  # noqa: E402
 from service.config import Settings  # noqa: E402
 # ==== END OF PROJECT IMPORTS ====

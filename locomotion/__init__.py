@@ -1,7 +1,7 @@
 """Temporal transfer of locomotion style for BVH motion capture.
 
 The names below are the library's promise; everything else stays importable from its
-subpackage (``locomotion.transfer.warp.paced_warp``, ...) but may move between releases.
+subpackage (``locomotion.timing.warp.paced_warp``, ...) but may move between releases.
 
 Data
     Motion, Skeleton        a clip: joint hierarchy and per-frame channels (core)
@@ -44,8 +44,8 @@ _PUBLIC = {
     "read_bvh": "locomotion.io.bvh",
     "write_bvh": "locomotion.io.bvh",
     "BvhLimits": "locomotion.io.bvh",
-    "transfer": "locomotion.transfer.transfer",
-    "TransferOptions": "locomotion.transfer.options",
+    "transfer": "locomotion.timing.transfer",
+    "TransferOptions": "locomotion.timing.options",
     "synthesize": "locomotion.path.synthesize",
     "SynthesisOptions": "locomotion.path.options",
     "synth_walk": "locomotion.samples.synth",
@@ -89,5 +89,5 @@ if TYPE_CHECKING:  # for type checkers and IDEs, which do not run __getattr__
     from locomotion.path.options import SynthesisOptions
     from locomotion.path.synthesize import synthesize
     from locomotion.samples.synth import synth_walk
-    from locomotion.transfer.options import TransferOptions
-    from locomotion.transfer.transfer import transfer
+    from locomotion.timing.options import TransferOptions
+    from locomotion.timing.transfer import transfer

@@ -18,8 +18,8 @@ from locomotion.gait.rig import BodyMeasures, Rig, find_rig, measure_body
 from locomotion.path.options import SynthesisOptions
 from locomotion.path.schedule import schedule_clip_keys  # noqa: F401  (the CLI and the service load clips by it)
 from locomotion.path.synthesize import synthesize
-from locomotion.transfer.options import TransferOptions
-from locomotion.transfer.transfer import Clip, transfer
+from locomotion.timing.options import TransferOptions
+from locomotion.timing.transfer import Clip, transfer
 
 Progress = Callable[..., None]
 AXES = "xyz"

@@ -18,7 +18,7 @@ import numpy as np
 from locomotion.errors import PathError, ScheduleError
 from locomotion.path.synthesize import Segment, parse_schedule, path_points
 from locomotion.errors import TransferError
-from locomotion.transfer.phases import parse_stretch
+from locomotion.timing.phases import parse_stretch
 
 from .config import Settings
 

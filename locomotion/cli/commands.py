@@ -16,7 +16,7 @@ from locomotion.cli.common import (CLIP_HELP, OUTPUT_HELP, ROLES_HELP, STDIO, Cl
 from locomotion.core.ops import resample
 from locomotion.errors import LocomotionError, PlotError
 from locomotion.io.bvh import LAYOUTS, BvhLayoutWarning
-from locomotion.transfer.options import FIELDS, METHODS, SUCCESSION_METHODS, WARPS, field_help
+from locomotion.timing.options import FIELDS, METHODS, SUCCESSION_METHODS, WARPS, field_help
 
 
 # `cycle` and `synthesize` (whose options have no options type yet); `transfer` takes TransferOptions' help.

@@ -22,8 +22,8 @@ from locomotion.gait.keytimes import Stance, detect_keytimes
 from locomotion.gait.rig import find_rig, measure_body
 from locomotion.path.schedule import Segment
 from locomotion.quality.report import quality_of_transfer
-from locomotion.transfer.retime import retime
-from locomotion.transfer.upper_body import upper_body
+from locomotion.timing.retime import retime
+from locomotion.timing.upper_body import upper_body
 
 
 @dataclass(frozen=True)

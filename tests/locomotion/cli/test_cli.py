@@ -11,7 +11,7 @@ import pytest
 
 from locomotion.cli.commands import transfer_params
 from locomotion.cli.main import build_parser, main
-from locomotion.transfer.options import FIELDS, METHODS, SUCCESSION_METHODS, WARPS, TransferOptions, field_help
+from locomotion.timing.options import FIELDS, METHODS, SUCCESSION_METHODS, WARPS, TransferOptions, field_help
 
 SUBCOMMANDS = ["info", "convert", "synth", "analyze", "cycle", "table", "transfer", "synthesize", "serve"]
 

@@ -233,7 +233,7 @@ def test_retimed_path_reports_the_quality_of_its_cycles(walked):
 
 
 def test_path_cycles_carry_the_upper_body_succession_and_leave_the_legs(clips):
-    from locomotion.transfer.retime import retime
+    from locomotion.timing.retime import retime
     from locomotion.gait.analysis import analyse
 
     input_motion = clips[SOURCES[0]]

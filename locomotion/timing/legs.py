@@ -26,9 +26,9 @@ from locomotion.gait.footlock import FootPlan, lock_feet
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions, leg_joints
 from locomotion.quality.measures import cycle_moves, frame_moves, pop_ratio
 from locomotion.quality.skate import foot_skate
-from locomotion.transfer.match import match_keytimes
-from locomotion.transfer.types import TimingResult
-from locomotion.transfer.warp import POP_GUARD, output_time, played_moves
+from locomotion.timing.match import match_keytimes
+from locomotion.timing.types import TimingResult
+from locomotion.timing.warp import POP_GUARD, output_time, played_moves
 
 SKATE_GUARD = 1.1   # legs on warps of their own keep the locked output's foot skate within this x the input cycle's
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from locomotion.core.skeleton import Motion
 from locomotion.gait.cycle import Cycle, KeyTime
-from locomotion.transfer.warp import speed_range
+from locomotion.timing.warp import speed_range
 
 
 @dataclass(frozen=True)

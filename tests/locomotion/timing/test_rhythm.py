@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from locomotion.io.bvh import read_bvh
-from locomotion.transfer.rhythm import BLENDS, PACE_SHARES, blend, cycle_rhythm, preference, rhythm
+from locomotion.timing.rhythm import BLENDS, PACE_SHARES, blend, cycle_rhythm, preference, rhythm
 from locomotion.samples.synth import synth_walk
 from locomotion.gait.analysis import analyse
-from locomotion.transfer.transfer import transfer
-from locomotion.transfer.phases import cumulative_arc
-from locomotion.transfer.retime import retime
+from locomotion.timing.transfer import transfer
+from locomotion.timing.phases import cumulative_arc
+from locomotion.timing.retime import retime
 
 
 def test_rhythm_reads_stance_shares_across_the_cycle_end_and_the_pelvis_speed_variation():

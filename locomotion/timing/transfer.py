@@ -16,13 +16,13 @@ from locomotion.gait.analysis import Analysis, analyse
 from locomotion.gait.cycle import repeat
 from locomotion.gait.footlock import lock_feet
 from locomotion.quality.report import quality_of_transfer
-from locomotion.transfer.legs import legs_locked as _legs_locked
-from locomotion.transfer.measure import detected_events as _detected_events
-from locomotion.transfer.measure import measure_output
-from locomotion.transfer.options import TransferOptions
-from locomotion.transfer.retime import retime
-from locomotion.transfer.types import TimingResult, UpperBodyResult
-from locomotion.transfer.upper_body import upper_body
+from locomotion.timing.legs import legs_locked as _legs_locked
+from locomotion.timing.measure import detected_events as _detected_events
+from locomotion.timing.measure import measure_output
+from locomotion.timing.options import TransferOptions
+from locomotion.timing.retime import retime
+from locomotion.timing.types import TimingResult, UpperBodyResult
+from locomotion.timing.upper_body import upper_body
 
 Clip = Motion | Analysis
 Progress = Callable[[float, str], None]

@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 
 from locomotion.io.bvh import read_bvh
-from locomotion.transfer.upper_body import cyclic_shift, dominant_order, harmonic, peak_phase
+from locomotion.timing.upper_body import cyclic_shift, dominant_order, harmonic, peak_phase
 from locomotion.gait.contact import KeyTimeParams
 from locomotion.gait.keytimes import toe_tip
 from locomotion.quality.report import ARM_LIMIT, HEAD_WARN_SLACK_DEG, POP_LIMIT, quality_warnings
 from locomotion.samples.synth import synth_walk
 from locomotion.errors import TransferError
 from locomotion.gait.analysis import analyse
-from locomotion.transfer.transfer import transfer
-from locomotion.transfer.warp import PACE_RAMP, PACE_SHARE, PHASE_BOUND, bound_phases, check_phases, paced_warp, smooth_warp, speed_range
+from locomotion.timing.transfer import transfer
+from locomotion.timing.warp import PACE_RAMP, PACE_SHARE, PHASE_BOUND, bound_phases, check_phases, paced_warp, smooth_warp, speed_range
 
 MEASURE_KEYS = {"name", "max_frame_change_ratio", "arm_leg_correlation", "head_orientation_range_deg",
                 "joint_range_violations", "hinge_violations"}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from locomotion.io.bvh import read_bvh
-from locomotion.transfer.legs import LEG_BOUND, STRENGTHS, leg_warp
+from locomotion.timing.legs import LEG_BOUND, STRENGTHS, leg_warp
 from locomotion.gait.contact import Span, contact_mask, longest_run, span_mask
 from locomotion.gait.cycle import cycle_spans, looped_at, looped_feet
 from locomotion.gait.cycle import repeat
@@ -22,8 +22,8 @@ from locomotion.samples.synth import synth_walk
 from locomotion.gait.cycle import side_of
 from locomotion.errors import CycleError
 from locomotion.gait.analysis import analyse
-from locomotion.transfer.transfer import transfer
-from locomotion.transfer.warp import smooth_warp
+from locomotion.timing.transfer import transfer
+from locomotion.timing.warp import smooth_warp
 
 
 def _shares(motion, analysis, copies: int = 3) -> dict[str, float]:
@@ -217,7 +217,7 @@ def test_synthetic_output_takes_the_sources_contact_shares():
 
 
 def test_legs_go_only_as_far_as_the_foot_shift_bound_allows(monkeypatch):
-    import locomotion.transfer.legs as legs
+    import locomotion.timing.legs as legs
     basic = synth_walk("basic", cycles=4, fps=30, noise=0.0).motion
     energetic = synth_walk("energetic", cycles=4, fps=30, noise=0.0).motion
     _, free = transfer(basic, [(energetic, 1.0)], cycles=1)
@@ -231,7 +231,7 @@ def test_legs_go_only_as_far_as_the_foot_shift_bound_allows(monkeypatch):
 
 
 def test_legs_that_make_the_feet_skate_go_less_far(monkeypatch):
-    import locomotion.transfer.legs as legs
+    import locomotion.timing.legs as legs
     basic = synth_walk("basic", cycles=4, fps=30, noise=0.0).motion
     energetic = synth_walk("energetic", cycles=4, fps=30, noise=0.0).motion
     monkeypatch.setattr(legs, "SKATE_GUARD", 0.0)       # any skate at all is too much ...

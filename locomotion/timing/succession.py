@@ -20,7 +20,7 @@ from locomotion.core.quat import circular_mean, continuous, mean_rotation, relat
 from locomotion.gait.analysis import Analysis
 from locomotion.gait.curves import FLAT_AMPLITUDE, JointCurve, joint_curve
 from locomotion.gait.rig import role_names, upper_pairs
-from locomotion.transfer.types import TimingResult, UpperBodyResult
+from locomotion.timing.types import TimingResult, UpperBodyResult
 
 PAPER_DELTA_BOUNDS = (0.25, 4.0)   # the paper's δ read literally: bounded only against a degenerate amplitude ratio
 

@@ -26,7 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from locomotion.gait.cycle import Cycle, mirrored_label
-from locomotion.transfer.warp import PACE_SHARE, Warp, WarpSetup, guarded_warp
+from locomotion.timing.warp import PACE_SHARE, Warp, WarpSetup, guarded_warp
 
 STANCE_SCALE = 0.05
 CV_SCALE = 0.035

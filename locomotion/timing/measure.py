@@ -7,9 +7,9 @@ import numpy as np
 from locomotion.gait.cycle import Cycle, repeated_pose, side_of
 from locomotion.gait.keytimes import detect_keytimes
 from locomotion.gait.rig import BodyMeasures, Rig
-from locomotion.transfer.phases import phase_lengths
-from locomotion.transfer.types import TimingResult
-from locomotion.transfer.warp import output_time
+from locomotion.timing.phases import phase_lengths
+from locomotion.timing.types import TimingResult
+from locomotion.timing.warp import output_time
 
 
 def detected_events(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:

@@ -5,7 +5,7 @@ from scipy.optimize import isotonic_regression
 
 from locomotion.errors import TransferError
 from locomotion.gait.cycle import Cycle, mirrored_label
-from locomotion.transfer.types import Correspondence
+from locomotion.timing.types import Correspondence
 
 TIE_SPREAD = 0.25   # frames between key times that fall on one frame, so the warp's knots stay apart
 

@@ -22,18 +22,18 @@ from locomotion.errors import TransferError
 from locomotion.gait.cycle import Cycle, KeyTime, with_wrap
 from locomotion.gait.rig import BodyMeasures, Rig
 from locomotion.quality.measures import cycle_moves, pop_ratio
-from locomotion.transfer.match import match_keytimes, untied
-from locomotion.transfer.phases import (
+from locomotion.timing.match import match_keytimes, untied
+from locomotion.timing.phases import (
     arclength_warp,
     cumulative_arc,
     parse_stretch,
     phase_lengths,
     ratio_phases,
 )
-from locomotion.transfer.rhythm import rhythm_choice
-from locomotion.transfer.options import METHODS, WARPS
-from locomotion.transfer.types import TimingResult
-from locomotion.transfer.warp import (
+from locomotion.timing.rhythm import rhythm_choice
+from locomotion.timing.options import METHODS, WARPS
+from locomotion.timing.types import TimingResult
+from locomotion.timing.warp import (
     PACE_SHARE,
     POP_GUARD,
     WarpSetup,

@@ -7,7 +7,7 @@ import pytest
 
 from locomotion import Analysis, TransferError, TransferOptions, analyse, read_bvh, transfer, write_bvh
 from locomotion.samples.synth import synth_walk
-from locomotion.transfer.options import FIELDS, METHODS, SUCCESSION_METHODS, WARPS, field_help
+from locomotion.timing.options import FIELDS, METHODS, SUCCESSION_METHODS, WARPS, field_help
 
 
 @pytest.fixture(scope="module")

@@ -9,12 +9,12 @@ from locomotion.io.bvh import read_bvh
 from locomotion.core.quat import continuous
 from locomotion.gait.curves import FLAT_AMPLITUDE, cyclic_peak, joint_curve
 from locomotion.gait.rig import leg_joints, upper_pairs
-from locomotion.transfer.succession import pair_measures, transfer_upper_body
+from locomotion.timing.succession import pair_measures, transfer_upper_body
 from locomotion.core.quat import wrap_fraction
 from locomotion.samples.synth import synth_walk
 from locomotion.gait.analysis import analyse
-from locomotion.transfer.transfer import transfer
-from locomotion.transfer.retime import retime
+from locomotion.timing.transfer import transfer
+from locomotion.timing.retime import retime
 
 
 def _rotations(motion):

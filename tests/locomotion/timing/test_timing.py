@@ -13,13 +13,13 @@ from locomotion.gait.cycle import KeyTime, repeat
 from locomotion.core.kinematics import global_pose, root_relative
 from locomotion.quality.skate import distance_to_track, foot_skate
 from locomotion.samples.synth import synth_walk
-from locomotion.transfer.warp import GUARD_STEPS
+from locomotion.timing.warp import GUARD_STEPS
 from locomotion.errors import CycleError, TransferError
 from locomotion.gait.analysis import analyse
-from locomotion.transfer.transfer import transfer
-from locomotion.transfer.match import match_keytimes
-from locomotion.transfer.phases import parse_stretch, ratio_phases
-from locomotion.transfer.retime import retime
+from locomotion.timing.transfer import transfer
+from locomotion.timing.match import match_keytimes
+from locomotion.timing.phases import parse_stretch, ratio_phases
+from locomotion.timing.retime import retime
 
 LABELS = ["SS_L", "MS_L", "ES_L", "SS_R", "MS_R", "ES_R"]
 

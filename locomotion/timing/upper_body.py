@@ -39,9 +39,9 @@ from locomotion.gait.joints import (
 from locomotion.gait.rig import ARM_ROLES, SIDES, role_names, upper_pairs
 from locomotion.quality.measures import RANGE_MARGIN_DEG
 from locomotion.quality.report import ARM_LIMIT
-from locomotion.transfer.options import SUCCESSION_METHODS
-from locomotion.transfer.succession import transfer_upper_body
-from locomotion.transfer.types import TimingResult, UpperBodyResult
+from locomotion.timing.options import SUCCESSION_METHODS
+from locomotion.timing.succession import transfer_upper_body
+from locomotion.timing.types import TimingResult, UpperBodyResult
 
 COHERENT = 0.5               # a harmonic must explain this share of a curve's variance for its phase to mean anything
 STILL_DEG = 3.0               # a joint swinging less than this (peak to peak) in either clip keeps its input track
