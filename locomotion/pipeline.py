@@ -94,19 +94,27 @@ def analyze_clip(motion: Motion, roles: dict | None = None, stances: list[dict] 
 
 def describe_clip(motion: Motion, roles: dict | None = None, stances: list[dict] | None = None) -> tuple[dict, dict]:
     """`clip_info` and `analyze_clip` of a clip from one analysis (one rig search, one forward kinematics)."""
-    result = analyse(motion, roles, stances)
-    return clip_info(motion, result=result), analysis_dict(result)
+    return describe_analysed(analyse(motion, roles, stances))
 
 
-def run_cycle(motion: Motion, params: dict | None = None, progress: Progress = _no_progress) -> tuple[Motion, dict]:
+def describe_analysed(result: Analysis) -> tuple[dict, dict]:
+    """`clip_info` and `analysis_dict` of an analysis made already (kept by the caller for later jobs)."""
+    return clip_info(result.motion, result=result), analysis_dict(result)
+
+
+def run_cycle(clip: Clip, params: dict | None = None, progress: Progress = _no_progress) -> tuple[Motion, dict]:
     """The clip's loop cycle repeated `repeat` times (default 1), starting at `start_stance` if given;
-    `mirror_half`: a clip without a whole gait cycle loops a half cycle and its mirror (with a warning)."""
+    `mirror_half`: a clip without a whole gait cycle loops a half cycle and its mirror (with a warning).
+    `clip` is a Motion or its Analysis (reused unless `params` bring roles or stances of their own)."""
     params = dict(params or {})
+    motion = clip.motion if isinstance(clip, Analysis) else clip
+    if isinstance(clip, Analysis) and (params.get("roles") is not None or params.get("stances") is not None):
+        clip = motion
     repeats = int(params.get("repeat", 1))
     if repeats < 1:
         raise LocomotionError(f"repeat must be at least 1, got {repeats}")
     progress(0.1, "analysing")
-    result = analyse(motion, params.get("roles"), params.get("stances"), params.get("start_stance"),
+    result = analyse(clip, params.get("roles"), params.get("stances"), params.get("start_stance"),
                      mirror_half=bool(params.get("mirror_half", False)))
     if result.cycle is None:
         raise LocomotionError(result.cycle_error or "no loop cycle")
