@@ -28,13 +28,13 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
 from . import __version__
-from .analysis import pipeline
+from .library import bvh_limits, pipeline
 from .budget import JobBudget, OverBudget, check_job
 from .config import Settings
 from .cpus import one_thread_per_process
 from .downloads import BINARY_MEDIA_TYPE, download_responses, immutable_download
 from .examples import ExampleClip, adopt_examples, ensure_examples
-from .jobs import JobRunner, bvh_limits
+from .jobs import JobRunner
 from .limits import BodyLimitMiddleware, HeaderLimitMiddleware
 from .idempotency import HEADER_DESCRIPTION, fingerprint, idempotent
 from .media import check_clip_body, require_json

@@ -15,10 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from locomotion.path import PathError, ScheduleError, Segment, parse_schedule, path_points
-from locomotion.timing import TransferError, parse_stretch
-
 from .config import Settings
+from .library import PathError, ScheduleError, Segment, TransferError, parse_schedule, parse_stretch, path_points
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from starlette.concurrency import run_in_threadpool
 
 from . import derived_worker, worker
 from .config import Settings
-from .jobs import bvh_limits
+from .library import bvh_limits
 from .problems import ApiError
 from .store import Store
 

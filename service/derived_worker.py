@@ -11,10 +11,7 @@ import secrets
 import warnings
 from pathlib import Path
 
-from locomotion.bvh import BvhLimits, read_bvh, write_bvh
-from locomotion.skeleton import Motion
-
-from .analysis import pipeline, user_errors, with_clip_meta
+from .library import BvhLimits, Motion, load_clip, named, pipeline, plots, read_bvh, user_errors, write_bvh
 
 
 def _write(target: Path, data: bytes) -> None:
@@ -26,9 +23,7 @@ def _write(target: Path, data: bytes) -> None:
 
 def _motion(spec: dict, limits: dict) -> Motion:
     """The clip a spec names: {"path", "name", "roles" (or None), "stances" (or None)}."""
-    motion = read_bvh(spec["path"], BvhLimits(**limits))
-    motion = Motion(motion.skeleton, motion.frame_time, motion.channels, name=spec["name"])
-    return with_clip_meta(motion, spec.get("roles"), spec.get("stances"))
+    return load_clip(spec["path"], BvhLimits(**limits), spec["name"], spec.get("roles"), spec.get("stances"))
 
 
 def _user_error_types() -> tuple[type[BaseException], ...]:
@@ -38,11 +33,10 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
 def render_clip_plot(clip: dict, kind: str, fmt: str, size: tuple[int, int], target: str,
                      limits: dict) -> str | None:
     """Plot `kind` of one clip (its analysis made here) into `target`; None, or why it cannot be made."""
-    from locomotion import plots
     try:
         motion = _motion(clip, limits)
         analysis = pipeline().analyse(motion)
-        data = plots.render_clip_plot(motion, analysis, kind, fmt, clip["name"], size=tuple(size))
+        data = plots().render_clip_plot(motion, analysis, kind, fmt, clip["name"], size=tuple(size))
     except _user_error_types() as error:
         return str(error)
     _write(Path(target), data)
@@ -52,10 +46,9 @@ def render_clip_plot(clip: dict, kind: str, fmt: str, size: tuple[int, int], tar
 def render_report_plot(report: dict, clips: dict[str, dict], kind: str, fmt: str, size: tuple[int, int],
                        target: str, limits: dict) -> str | None:
     """Plot `kind` of a job's report with its clips (input, source(s), output) into `target`."""
-    from locomotion import plots
     try:
         motions = {role: _motion(spec, limits) for role, spec in clips.items()}
-        data = plots.render_report_plot(report, motions, kind, fmt, size=tuple(size))
+        data = plots().render_report_plot(report, motions, kind, fmt, size=tuple(size))
     except _user_error_types() as error:
         return str(error)
     _write(Path(target), data)
@@ -68,7 +61,7 @@ def convert_layout(source: str, name: str, layout: str, target: str, limits: dic
         motion = read_bvh(source, BvhLimits(**limits))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # joints that keep position channels are still right
-            text = write_bvh(Motion(motion.skeleton, motion.frame_time, motion.channels, name=name), layout=layout)
+            text = write_bvh(named(motion, name), layout=layout)
     except _user_error_types() as error:
         return str(error)
     _write(Path(target), text.encode("utf-8"))

@@ -6,8 +6,6 @@ so a newer library version can replace the folder without touching existing sess
 """
 from __future__ import annotations
 
-import hashlib
-import importlib
 import json
 import logging
 import os
@@ -16,9 +14,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from locomotion.bvh import BvhLimits, read_bvh
-
-from .analysis import describe
+from .library import BvhLimits, describe, library_fingerprint, named, read_bvh, synth
 from .problems import ApiError
 
 log = logging.getLogger("service.examples")
@@ -36,26 +32,13 @@ class ExampleClip:
     analysis: dict
 
 
-def library_fingerprint() -> str:
-    """Hash of the locomotion sources: a change in synthesis or analysis regenerates the examples."""
-    import locomotion
-    digest = hashlib.sha256()
-    for source in sorted(Path(locomotion.__file__).parent.glob("*.py")):
-        digest.update(source.name.encode())
-        digest.update(source.read_bytes())
-    return digest.hexdigest()[:16]
-
-
 def _generate(folder: Path, limits: BvhLimits) -> list[dict]:
-    synth = importlib.import_module("locomotion.synth")
-    paths = [Path(p) for p in synth.write_example_library(folder)]
+    paths = [Path(p) for p in synth().write_example_library(folder)]
     entries = []
     for path in paths:
         try:
-            motion = read_bvh(path, limits)
             name = path.stem
-            motion = type(motion)(motion.skeleton, motion.frame_time, motion.channels, name=name)
-            info, analysis = describe(motion)
+            info, analysis = describe(named(read_bvh(path, limits), name))
         except (ApiError, ValueError) as error:
             log.warning("example %s left out: %s", path.name, error)
             path.unlink(missing_ok=True)

@@ -18,11 +18,10 @@ import time
 from dataclasses import asdict, dataclass
 from multiprocessing.connection import Connection, wait
 
-from locomotion.bvh import BvhLimits
-
 from . import worker
 from .config import Settings
 from .cpus import one_thread_per_process
+from .library import bvh_limits
 from .store import Store
 
 log = logging.getLogger("service.jobs")
@@ -31,12 +30,6 @@ RESTART_REASON = "the server stopped while the job was running (restart or crash
 DEAD_TWICE_REASON = ("the worker process running the job died twice (killed, or out of memory); "
                      "the job was run again once and not a third time")
 TICK = 0.05  # seconds between the supervisor's checks of deadlines and cancels
-
-
-def bvh_limits(settings: Settings) -> BvhLimits:
-    return BvhLimits(max_joints=settings.max_joints, max_depth=settings.max_depth,
-                     max_frames=settings.max_frames, max_bytes=settings.max_upload_bytes,
-                     min_frame_time=settings.min_frame_time, max_frame_time=settings.max_frame_time)
 
 
 def time_limit_message(seconds: float) -> str:

@@ -30,7 +30,8 @@ from celery.exceptions import SoftTimeLimitExceeded
 
 from .config import Settings
 from .cpus import one_thread_per_process
-from .jobs import bvh_limits, time_limit_message
+from .jobs import time_limit_message
+from .library import bvh_limits
 from .store import Store
 
 log = logging.getLogger("service.queue")

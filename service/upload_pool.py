@@ -11,10 +11,9 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-from locomotion.bvh import BvhLimits
-
 from . import worker
 from .config import Settings
+from .library import BvhLimits
 from .problems import ApiError
 
 log = logging.getLogger("service.uploads")

@@ -21,12 +21,10 @@ import threading
 import time
 import warnings
 
-from locomotion.bvh import BvhLayoutWarning, BvhLimits, read_bvh, write_bvh
-from locomotion.skeleton import Motion
-
-from .analysis import describe, jsonable, parse_bvh, pipeline, user_errors, with_clip_meta
-from .problems import ApiError
 from .config import Settings
+from .library import (BvhLayoutWarning, BvhLimits, describe, jsonable, load_clip, parse_bvh, pipeline, user_errors,
+                      write_bvh)
+from .problems import ApiError
 from .store import BlobMissing, Store
 
 log = logging.getLogger("service.worker")
@@ -206,11 +204,9 @@ def _load_clip(store: Store, session_id: str, clip_id: str, limits: BvhLimits):
         data = None
     if data is None:
         raise ClipMissing(f"clip {clip_id} was deleted before the job could read it")
-    motion = read_bvh(data, limits)
-    motion = Motion(motion.skeleton, motion.frame_time, motion.channels, name=row["name"])
     roles = json.loads(row["roles"]) if row["roles"] else None
     stances = json.loads(row["stances"]) if row["stances"] else None
-    return with_clip_meta(motion, roles, stances)
+    return load_clip(data, limits, row["name"], roles, stances)
 
 
 def _execute(store: Store, session_id: str, kind: str, params: dict, progress: Progress, limits: BvhLimits):

@@ -14,7 +14,7 @@ from locomotion import pipeline as real_pipeline
 from locomotion.bvh import read_bvh, write_bvh
 from locomotion.skeleton import Motion, Skeleton
 from service import worker
-from service.analysis import jsonable
+from service.library import jsonable
 from service.app import clean_name, parse_roles
 from service.blobs import BlobMissing, DatabaseStore, FileStore
 from service.config import Settings
