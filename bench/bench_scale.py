@@ -48,7 +48,7 @@ from conftest import TEST_BROKER_URL, TEST_DATABASE_URL, services_unreachable  #
 from service_support import Namespaces, Server, Worker, distributed_env, new_session, upload  # noqa: E402
 
 from service.config import Settings  # noqa: E402
-from service.store import Store  # noqa: E402
+from service.storage.store import Store  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "bandai"
 CLIPS = ["walk_normal_001.bvh", "walk_tired_001.bvh", "walk_happy_001.bvh", "walk_proud_001.bvh"]

@@ -48,7 +48,7 @@ from .models import (Clip, ClipFromJob, ClipList, Health, Job, JobAccepted, JobL
                      JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
 from .problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
 from .ratelimit import RateLimit
-from .store import IN_FLIGHT, BlobMissing, LimitReached, SessionGone, Store, new_id
+from .storage.store import IN_FLIGHT, BlobMissing, LimitReached, SessionGone, Store, new_id
 from .upload_pool import UploadAnalyser
 
 log = logging.getLogger("service")

@@ -27,7 +27,7 @@ from . import derived_worker, worker
 from .config import Settings
 from .library import bvh_limits
 from .problems import ApiError
-from .store import Store
+from .storage.store import Store
 
 
 def etag_matches(header: str | None, etag: str) -> bool:

@@ -22,7 +22,7 @@ from . import worker
 from .config import Settings
 from .cpus import one_thread_per_process
 from .library import bvh_limits
-from .store import Store
+from .storage.store import Store
 
 log = logging.getLogger("service.jobs")
 

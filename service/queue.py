@@ -32,7 +32,7 @@ from .config import Settings
 from .cpus import one_thread_per_process
 from .jobs import time_limit_message
 from .library import bvh_limits
-from .store import Store
+from .storage.store import Store
 
 log = logging.getLogger("service.queue")
 TASK = "locomotion.run_job"

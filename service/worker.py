@@ -25,7 +25,7 @@ from .config import Settings
 from .library import (BvhLayoutWarning, BvhLimits, describe, jsonable, load_clip, parse_bvh, pipeline, user_errors,
                       write_bvh)
 from .problems import ApiError
-from .store import BlobMissing, Store
+from .storage.store import BlobMissing, Store
 
 log = logging.getLogger("service.worker")
 PROGRESS_INTERVAL = 0.1  # seconds between progress writes (and cancel checks) when nothing changes much

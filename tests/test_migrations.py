@@ -9,8 +9,8 @@ import sqlite3
 import pytest
 from sqlalchemy import inspect, text
 
-from service.db import HEAD, PREVIOUS_RELEASE, make_engine, revision, upgrade
-from service.repository import Repository
+from service.storage.db import HEAD, PREVIOUS_RELEASE, make_engine, revision, upgrade
+from service.storage.repository import Repository
 
 # service/store.py's SCHEMA in the release before migrations (verbatim).
 PREVIOUS_SCHEMA = """

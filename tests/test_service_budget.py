@@ -15,7 +15,7 @@ from service.budget import JobBudget, OverBudget, check_job
 from service.config import Settings
 from service.models import CycleJob, SynthesizeJob, TransferJob
 from service.ratelimit import RateLimit
-from service.store import Store
+from service.storage.store import Store
 from service import worker
 
 

@@ -9,10 +9,10 @@ from sqlalchemy import func, select, text, update
 from starlette.responses import Response
 
 from service.config import Settings
-from service.db import idempotency_keys
+from service.storage.db import idempotency_keys
 from service.idempotency import ABANDONED_SECONDS, fingerprint, idempotent
 from service.problems import ApiError
-from service.store import Store
+from service.storage.store import Store
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

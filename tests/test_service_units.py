@@ -16,10 +16,10 @@ from locomotion.skeleton import Motion, Skeleton
 from service import worker
 from service.library import jsonable
 from service.app import clean_name, parse_roles
-from service.blobs import BlobMissing, DatabaseStore, FileStore
+from service.storage.blobs import BlobMissing, DatabaseStore, FileStore
 from service.config import Settings
-from service.db import jobs, sessions
-from service.store import LimitReached, Store, hash_token
+from service.storage.db import jobs, sessions
+from service.storage.store import LimitReached, Store, hash_token
 from sqlalchemy import select, text, update
 
 
@@ -284,7 +284,7 @@ def test_jsonable_turns_numpy_into_plain_json():
 
 def test_session_tokens_never_start_with_a_dash():
     """A token starting with '-' would be read as an option by `remote transfer --token T` (1 in 64 did)."""
-    from service.repository import new_token
+    from service.storage.repository import new_token
     tokens = [new_token() for _ in range(3000)]
     assert not [token for token in tokens if token.startswith("-")]
     assert len(set(tokens)) == len(tokens) and all(len(token) == 43 for token in tokens)

@@ -7,7 +7,7 @@ import re
 import pytest
 
 from service.config import Settings
-from service.store import Store
+from service.storage.store import Store
 from service_support import (Server, Worker, assert_problem, distributed_env, session_on, upload, wait_job,
                              wait_until)
 from service_support import submit as start

@@ -1,5 +1,5 @@
-"""The service's store: metadata rows (service.repository, SQLite or PostgreSQL) and clip/result
-bytes (service.blobs, files under the data directory or rows of the database).
+"""The service's store: metadata rows (storage.repository, SQLite or PostgreSQL) and clip/result
+bytes (storage.blobs, files under the data directory or rows of the database).
 
 Embedded (the default): SQLite in WAL mode and files under `data_dir/sessions/<sid>/`, one server
 per data directory. With LOCOMOTION_DATABASE_URL=postgresql://..., every API process and job
@@ -16,7 +16,7 @@ from pathlib import Path
 from sqlalchemy import update
 
 from .blobs import BlobMissing, BlobStore, FileStore, make_blob_store
-from .config import Settings
+from ..config import Settings
 from .db import jobs, make_engine, upgrade
 from .repository import FINISHED, IN_FLIGHT, LimitReached, Repository, SessionGone, hash_token, new_id, new_token
 

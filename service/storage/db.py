@@ -3,7 +3,7 @@
 One schema and one set of queries serve both databases: SQLite (WAL) in the data directory is the
 embedded default; `LOCOMOTION_DATABASE_URL=postgresql://...` (psycopg 3) lets any number of API
 processes and job workers share the metadata. The schema is created and upgraded by the Alembic
-migrations in service/migrations (`upgrade(engine)`), never by `metadata.create_all`, so a
+migrations in service/storage/migrations (`upgrade(engine)`), never by `metadata.create_all`, so a
 database made by an older release is upgraded in place.
 """
 from __future__ import annotations
@@ -85,7 +85,7 @@ idempotency_keys = Table(
     Column("created_at", Double, nullable=False),
 )
 
-# Clip and result bytes when LOCOMOTION_STORAGE=database (service/blobs.py); empty otherwise.
+# Clip and result bytes when LOCOMOTION_STORAGE=database (storage/blobs.py); empty otherwise.
 blobs = Table(
     "blobs", metadata,
     Column("key", Text, primary_key=True),
