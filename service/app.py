@@ -32,22 +32,22 @@ from .library import bvh_limits, pipeline
 from .budget import JobBudget, OverBudget, check_job
 from .config import Settings
 from .cpus import one_thread_per_process
-from .downloads import BINARY_MEDIA_TYPE, download_responses, immutable_download
+from .http.downloads import BINARY_MEDIA_TYPE, download_responses, immutable_download
 from .examples import ExampleClip, adopt_examples, ensure_examples
 from .jobs import JobRunner
-from .limits import BodyLimitMiddleware, HeaderLimitMiddleware
-from .idempotency import HEADER_DESCRIPTION, fingerprint, idempotent
-from .media import check_clip_body, require_json
-from .methods import MethodsMiddleware
-from .pagination import DEFAULT_PAGE_SIZE, LINK_HEADER, MAX_PAGE_SIZE, Limit, Offset, page_response
+from .http.limits import BodyLimitMiddleware, HeaderLimitMiddleware
+from .http.idempotency import HEADER_DESCRIPTION, fingerprint, idempotent
+from .http.media import check_clip_body, require_json
+from .http.methods import MethodsMiddleware
+from .http.pagination import DEFAULT_PAGE_SIZE, LINK_HEADER, MAX_PAGE_SIZE, Limit, Offset, page_response
 from . import problem_pages
 from .derived import DerivedFiles
 from .plots import plot_routes
 from .preview import install_cors, install_pages
 from .models import (Clip, ClipFromJob, ClipList, Health, Job, JobAccepted, JobList, JobReport,
                      JobRequest, KeytimesPatch, Problem, SessionCreated, SessionInfo)
-from .problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
-from .ratelimit import RateLimit
+from .http.problems import PROBLEM_MEDIA_TYPE, ApiError, install_handlers
+from .http.ratelimit import RateLimit
 from .storage.store import IN_FLIGHT, BlobMissing, LimitReached, SessionGone, Store, new_id
 from .upload_pool import UploadAnalyser
 

@@ -26,7 +26,7 @@ from starlette.concurrency import run_in_threadpool
 from . import derived_worker, worker
 from .config import Settings
 from .library import bvh_limits
-from .problems import ApiError
+from .http.problems import ApiError
 from .storage.store import Store
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .library import BvhLimits, describe, library_fingerprint, named, read_bvh, synth
-from .problems import ApiError
+from .http.problems import ApiError
 
 log = logging.getLogger("service.examples")
 MANIFEST = "manifest.json"

@@ -28,7 +28,7 @@ from locomotion.rig import RigError
 from locomotion.skeleton import Motion
 from locomotion.timing import TransferError, parse_stretch
 
-from .problems import ApiError
+from .http.problems import ApiError
 
 __all__ = [
     # the library's types and functions, as the service uses them

@@ -14,7 +14,7 @@ from fastapi import APIRouter, Query, Request, Response
 from . import __version__ as library_version
 from . import derived_worker
 from .derived import etag_matches, version_of
-from .problems import ApiError
+from .http.problems import ApiError
 
 CLIP_KINDS = ("gait", "curves", "path")
 REPORT_KINDS = ("gait", "curves", "phases", "upper-body", "warp", "path", "quality")

@@ -11,7 +11,7 @@ import html
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, JSONResponse
 
-from .problems import PROBLEM_TYPES, ApiError, problem_type
+from .http.problems import PROBLEM_TYPES, ApiError, problem_type
 
 # What each problem means and how to fix it (a type without an entry gets its title alone).
 EXPLANATIONS: dict[str, str] = {

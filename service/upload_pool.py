@@ -14,7 +14,7 @@ from concurrent.futures.process import BrokenProcessPool
 from . import worker
 from .config import Settings
 from .library import BvhLimits
-from .problems import ApiError
+from .http.problems import ApiError
 
 log = logging.getLogger("service.uploads")
 UPLOAD_NICE = 2  # below the API process, above the job workers: uploads answer before jobs finish

@@ -24,7 +24,7 @@ import warnings
 from .config import Settings
 from .library import (BvhLayoutWarning, BvhLimits, describe, jsonable, load_clip, parse_bvh, pipeline, user_errors,
                       write_bvh)
-from .problems import ApiError
+from .http.problems import ApiError
 from .storage.store import BlobMissing, Store
 
 log = logging.getLogger("service.worker")

@@ -14,7 +14,7 @@ from locomotion.bvh import read_bvh
 from service.budget import JobBudget, OverBudget, check_job
 from service.config import Settings
 from service.models import CycleJob, SynthesizeJob, TransferJob
-from service.ratelimit import RateLimit
+from service.http.ratelimit import RateLimit
 from service.storage.store import Store
 from service import worker
 

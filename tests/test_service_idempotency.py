@@ -1,4 +1,4 @@
-"""Idempotency-Key bookkeeping (service/idempotency.py) on a real store (SQLite, and PostgreSQL when it is
+"""Idempotency-Key bookkeeping (service/http/idempotency.py) on a real store (SQLite, and PostgreSQL when it is
 there): replay, reuse, in flight."""
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from starlette.responses import Response
 
 from service.config import Settings
 from service.storage.db import idempotency_keys
-from service.idempotency import ABANDONED_SECONDS, fingerprint, idempotent
-from service.problems import ApiError
+from service.http.idempotency import ABANDONED_SECONDS, fingerprint, idempotent
+from service.http.problems import ApiError
 from service.storage.store import Store
 
 

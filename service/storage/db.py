@@ -72,7 +72,7 @@ jobs = Table(
     Index("jobs_by_session", "session_id", "status"),
 )
 
-# Idempotency-Key answers (service/idempotency.py); a row without status is a claim in progress.
+# Idempotency-Key answers (service/http/idempotency.py); a row without status is a claim in progress.
 idempotency_keys = Table(
     "idempotency_keys", metadata,
     Column("session_id", Text, ForeignKey("sessions.id", ondelete="CASCADE"), primary_key=True),

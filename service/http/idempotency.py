@@ -20,9 +20,9 @@ from typing import Any, Callable, Iterator
 from sqlalchemy import delete, insert, select, update
 from starlette.responses import Response
 
-from .storage.db import idempotency_keys as keys
+from ..storage.db import idempotency_keys as keys
 from .problems import ApiError
-from .storage.store import Store
+from ..storage.store import Store
 
 MAX_KEY_LENGTH = 255
 ABANDONED_SECONDS = 600.0
