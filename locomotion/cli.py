@@ -465,7 +465,7 @@ def cmd_serve(args) -> None:
 
 
 def cmd_worker(args) -> None:
-    from service.queue import run_worker, worker_answers
+    from service.jobs.queue import run_worker, worker_answers
     if args.ping:
         sys.exit(0 if worker_answers() else 1)
     if args.data_dir:

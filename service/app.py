@@ -29,12 +29,12 @@ from starlette.datastructures import UploadFile
 
 from . import __version__
 from .library import bvh_limits, pipeline
-from .budget import JobBudget, OverBudget, check_job
+from .jobs.budget import JobBudget, OverBudget, check_job
 from .config import Settings
-from .cpus import one_thread_per_process
+from .jobs.cpus import one_thread_per_process
 from .http.downloads import BINARY_MEDIA_TYPE, download_responses, immutable_download
 from .examples import ExampleClip, adopt_examples, ensure_examples
-from .jobs import JobRunner
+from .jobs.runner import Runner, make_runner
 from .http.limits import BodyLimitMiddleware, HeaderLimitMiddleware
 from .http.idempotency import HEADER_DESCRIPTION, fingerprint, idempotent
 from .http.media import check_clip_body, require_json
@@ -220,24 +220,13 @@ def json_response(body: bytes | dict, status: int = 200, headers: dict | None = 
     return Response(body, status_code=status, headers=headers, media_type="application/json")
 
 
-def make_runner(settings: Settings, store: Store):
-    """Jobs on `locomotion worker`s through the broker when one is set, else in this process's pool."""
-    if settings.broker_url:
-        if not settings.shared:
-            raise ValueError("LOCOMOTION_BROKER_URL needs LOCOMOTION_DATABASE_URL=postgresql://...: workers on "
-                             "other machines cannot reach the embedded SQLite")
-        from .queue import QueueRunner
-        return QueueRunner(settings, store)
-    return JobRunner(settings, store)
-
-
 @dataclass
 class Context:
     """What the routes share: settings, store, job runner, the example library."""
 
     settings: Settings
     store: Store
-    runner: Any  # JobRunner (in-process pool) or service.queue.QueueRunner (LOCOMOTION_BROKER_URL)
+    runner: Runner  # jobs.pool.JobRunner (in-process pool) or jobs.queue.QueueRunner (LOCOMOTION_BROKER_URL)
     examples: list[ExampleClip] = field(default_factory=list)
     lock_file: Any = None
     analyser: UploadAnalyser | None = None

@@ -6,12 +6,13 @@ import os
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
+from .jobs.cpus import usable_cpus
+
 DEFAULT_DATA_DIR = "./var"
 
 
 def _cores() -> int:
-    """The affinity mask capped by a cgroup CPU quota (`docker run --cpus`): see service/cpus.py."""
-    from .cpus import usable_cpus
+    """The affinity mask capped by a cgroup CPU quota (`docker run --cpus`): see service/jobs/cpus.py."""
     return usable_cpus()
 
 

@@ -23,10 +23,11 @@ from typing import Callable
 
 from starlette.concurrency import run_in_threadpool
 
-from . import derived_worker, worker
+from . import derived_worker
 from .config import Settings
 from .library import bvh_limits
 from .http.problems import ApiError
+from .jobs.process import init_worker
 from .storage.store import Store
 
 
@@ -84,7 +85,7 @@ class DerivedFiles:
             if self._pool is None:  # started on first use: most servers never draw a plot
                 self._pool = ProcessPoolExecutor(max_workers=self.workers,
                                                  mp_context=multiprocessing.get_context("spawn"),
-                                                 initializer=worker.init_worker,
+                                                 initializer=init_worker,
                                                  initargs=(os.getpid(), self.settings.worker_nice))
             return self._pool
 

@@ -11,14 +11,30 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-from . import worker
 from .config import Settings
-from .library import BvhLimits
 from .http.problems import ApiError
+from .jobs.process import address_space_limit, init_worker, warm_up
+from .library import BvhLimits, describe, parse_bvh
 
 log = logging.getLogger("service.uploads")
 UPLOAD_NICE = 2  # below the API process, above the job workers: uploads answer before jobs finish
 RETRY_AFTER = "2"
+
+
+def analyse_upload(data: bytes, name: str, roles: dict | None, stances: list[dict] | None, limits: BvhLimits,
+                   memory_limit_mb: int) -> tuple:
+    """Parse and analyse an uploaded clip (in an upload worker process): ("ok", info, analysis),
+    or ("error", problem slug, detail, line) for the API process to answer with."""
+    try:
+        with address_space_limit(memory_limit_mb):
+            motion = parse_bvh(data, name, limits)
+            info, analysis = describe(motion, roles, stances)
+        return ("ok", info, analysis)
+    except ApiError as error:
+        return ("error", error.slug, error.detail, error.extra.get("line"))
+    except MemoryError:
+        return ("error", "analysis-failed", f"{name}: the clip needs more memory to analyse than the limit "
+                f"({memory_limit_mb} MB)", None)
 
 
 class UploadAnalyser:
@@ -33,13 +49,13 @@ class UploadAnalyser:
     def _new_pool(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=max(1, self.settings.upload_workers),
                                    mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=worker.init_worker, initargs=(os.getpid(), UPLOAD_NICE))
+                                   initializer=init_worker, initargs=(os.getpid(), UPLOAD_NICE))
 
     async def start(self) -> None:
         """Start the upload workers and wait until they have imported the pipeline (the first upload
         then costs what any other does)."""
         self._pool = self._new_pool()
-        await asyncio.gather(*(asyncio.wrap_future(self._pool.submit(worker.warm_up))
+        await asyncio.gather(*(asyncio.wrap_future(self._pool.submit(warm_up))
                                for _ in range(max(1, self.settings.upload_workers))))
 
     @property
@@ -62,7 +78,7 @@ class UploadAnalyser:
         self._pending += 1
         pool = self._pool
         try:
-            future = pool.submit(worker.analyse_upload, data, name, roles, stances, self.limits,
+            future = pool.submit(analyse_upload, data, name, roles, stances, self.limits,
                                  self.settings.upload_memory_limit_mb)
             outcome = await asyncio.wrap_future(future)
         except BrokenProcessPool:

@@ -11,12 +11,12 @@ import pytest
 
 from locomotion import pipeline
 from locomotion.bvh import read_bvh
-from service.budget import JobBudget, OverBudget, check_job
+from service.jobs.budget import JobBudget, OverBudget, check_job
 from service.config import Settings
 from service.models import CycleJob, SynthesizeJob, TransferJob
 from service.http.ratelimit import RateLimit
 from service.storage.store import Store
-from service import worker
+from service.jobs import process
 
 
 @pytest.fixture(scope="module")
@@ -149,9 +149,9 @@ def test_session_rate_limit_is_a_token_bucket_per_client():
 
 
 def test_the_address_space_limit_turns_an_allocation_past_it_into_memory_error():
-    worker.warm_up()
+    process.warm_up()
     with pytest.raises(MemoryError):
-        with worker.address_space_limit(64):
+        with process.address_space_limit(64):
             np.ones(200 * 1024 * 1024 // 8)
     assert np.ones(200 * 1024 * 1024 // 8).size  # lifted again
 

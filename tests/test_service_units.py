@@ -13,7 +13,7 @@ import pytest
 from locomotion import pipeline as real_pipeline
 from locomotion.bvh import read_bvh, write_bvh
 from locomotion.skeleton import Motion, Skeleton
-from service import worker
+from service.jobs import execute
 from service.library import jsonable
 from service.app import clean_name, parse_roles
 from service.storage.blobs import BlobMissing, DatabaseStore, FileStore
@@ -112,7 +112,7 @@ def test_store_uses_wal_and_keeps_only_token_hashes(store, tmp_path):
 def test_progress_is_monotonic_clamped_and_stops_a_cancelled_job(store):
     _, job_id = add_job(store)
     attempt = store.claim_job(job_id, "test", 30.0)
-    progress = worker.Progress(store, job_id, attempt, interval=0.0)
+    progress = execute.Progress(store, job_id, attempt, interval=0.0)
     progress(0.4, "halfway")
     assert tuple(store.get_job_any(job_id)[k] for k in ("progress", "message")) == (0.4, "halfway")
     progress(0.2)
@@ -121,7 +121,7 @@ def test_progress_is_monotonic_clamped_and_stops_a_cancelled_job(store):
     progress(7.0)
     assert store.get_job_any(job_id)["progress"] == 1.0
     store.finish_job(job_id, "cancelled")
-    with pytest.raises(worker.JobCancelled):
+    with pytest.raises(execute.JobCancelled):
         progress(1.0, "more")
 
 
@@ -135,8 +135,8 @@ def test_run_job_writes_result_report_and_progress(store, monkeypatch):
         seen["progress"] = store.get_job_any(job_id)["progress"]
         return motion.with_channels(np.vstack([motion.channels] * params["repeat"])), {"frames": np.int64(20)}
 
-    monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(run_cycle))
-    assert worker.run_job(store, job_id, {}) == "succeeded"
+    monkeypatch.setattr(execute, "pipeline", lambda: fake_pipeline(run_cycle))
+    assert execute.run_job(store, job_id, {}) == "succeeded"
     row = store.get_job_any(job_id)
     assert row["status"] == "succeeded" and row["progress"] == 1.0 and row["error"] is None
     assert json.loads(row["report"]) == {"frames": 20}
@@ -152,8 +152,8 @@ def test_run_job_failures_give_reasons_without_internals(store, monkeypatch):
     def refuse(motion, params, progress):
         raise real_pipeline.PipelineError("no loop cycle: only one stance of the left foot")
 
-    monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(refuse))
-    assert worker.run_job(store, job_id, {}) == "failed"
+    monkeypatch.setattr(execute, "pipeline", lambda: fake_pipeline(refuse))
+    assert execute.run_job(store, job_id, {}) == "failed"
     assert store.get_job_any(job_id)["error"] == "no loop cycle: only one stance of the left foot"
 
     set_status(store, job_id, "queued")
@@ -161,8 +161,8 @@ def test_run_job_failures_give_reasons_without_internals(store, monkeypatch):
     def crash(motion, params, progress):
         raise KeyError("secret internal detail")
 
-    monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(crash))
-    assert worker.run_job(store, job_id, {}) == "failed"
+    monkeypatch.setattr(execute, "pipeline", lambda: fake_pipeline(crash))
+    assert execute.run_job(store, job_id, {}) == "failed"
     error = store.get_job_any(job_id)["error"]
     assert "KeyError" in error and "secret" not in error
     assert not has_result(store, session_id, job_id)
@@ -177,19 +177,19 @@ def test_run_job_honours_a_cancel(store, monkeypatch):
         progress(0.9, "still going")
         raise AssertionError("progress should have stopped the job")
 
-    monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(cancelled_midway))
-    assert worker.run_job(store, job_id, {}) == "cancelled"
+    monkeypatch.setattr(execute, "pipeline", lambda: fake_pipeline(cancelled_midway))
+    assert execute.run_job(store, job_id, {}) == "cancelled"
     assert store.get_job_any(job_id)["status"] == "cancelled"
     # A job cancelled before a worker took it is not started at all.
-    assert worker.run_job(store, job_id, {}) == "skipped"
+    assert execute.run_job(store, job_id, {}) == "skipped"
 
     def finishes(motion, params, progress):
         store.finish_job(job_id, "cancelled")
         return motion, {}
 
     set_status(store, job_id, "queued")
-    monkeypatch.setattr(worker, "pipeline", lambda: fake_pipeline(finishes))
-    assert worker.run_job(store, job_id, {}) == "cancelled"
+    monkeypatch.setattr(execute, "pipeline", lambda: fake_pipeline(finishes))
+    assert execute.run_job(store, job_id, {}) == "cancelled"
     assert not has_result(store, session_id, job_id)
 
 

@@ -13,7 +13,7 @@ from sqlalchemy import update
 
 from service.config import Settings
 from service.storage.db import sessions
-from service.queue import make_celery, send_job
+from service.jobs.queue import make_celery, send_job
 from service.storage.store import Store
 from service_support import (Server, Worker, distributed_env, free_port, session_on, stop_all, upload, wait_job,
                              wait_until)

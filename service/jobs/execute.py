@@ -1,4 +1,4 @@
-"""Code that runs inside the job worker processes.
+"""Code that runs a job, inside a job worker process (the pool's or a Celery pool process).
 
 A worker owns its job row while it runs: it marks it running, records progress,
 and writes the result and the final status itself, so the API process only has to
@@ -8,24 +8,18 @@ worker expects, so a cancel (or a restart marking the job failed) always wins.
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import ctypes.util
-import gc
 import json
 import logging
 import os
-import resource
-import signal
 import socket
 import threading
 import time
 import warnings
 
-from .config import Settings
-from .library import (BvhLayoutWarning, BvhLimits, describe, jsonable, load_clip, parse_bvh, pipeline, user_errors,
-                      write_bvh)
-from .http.problems import ApiError
-from .storage.store import BlobMissing, Store
+from ..config import Settings
+from ..library import BvhLayoutWarning, BvhLimits, jsonable, load_clip, pipeline, user_errors, write_bvh
+from ..storage.store import BlobMissing, Store
+from .process import address_space_limit, init_worker, memory_limit_message, warm_up
 
 log = logging.getLogger("service.worker")
 PROGRESS_INTERVAL = 0.1  # seconds between progress writes (and cancel checks) when nothing changes much
@@ -37,104 +31,6 @@ class JobCancelled(Exception):
 
 class ClipMissing(Exception):
     """A clip the job names was deleted between the job's creation and its start."""
-
-
-def init_worker(parent_pid: int, nice: int) -> None:
-    """Pool initializer: lower priority, ignore Ctrl-C, exit when the server process is gone."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if nice:
-        try:
-            os.nice(nice)
-        except OSError:
-            pass
-
-    def watch_parent() -> None:
-        # After a kill -9 of the server nobody would stop us: leave instead of computing for nobody.
-        while True:
-            if os.getppid() != parent_pid:
-                os._exit(0)
-            time.sleep(0.5)
-
-    threading.Thread(target=watch_parent, name="parent-watch", daemon=True).start()
-
-
-def warm_up() -> None:
-    """Import the pipeline in a fresh worker, so the first job does not pay for it, and let OpenBLAS
-    allocate its buffers now: under a job's address-space limit it would abort the process instead
-    of raising MemoryError."""
-    pipeline()
-    import numpy as np
-    np.ones((256, 256)) @ np.ones((256, 256))
-    np.linalg.svd(np.ones((64, 64)))
-
-
-def memory_limit_message(megabytes: int) -> str:
-    return f"over the memory limit ({megabytes} MB)"
-
-
-def _statm_bytes(field: int) -> int:
-    """A size of this process from /proc/self/statm in bytes (field 0: VmSize, 1: VmRSS)."""
-    with open("/proc/self/statm") as statm:
-        return int(statm.read().split()[field]) * os.sysconf("SC_PAGE_SIZE")
-
-
-def _address_space() -> int:
-    """This process's virtual memory size in bytes (VmSize), the figure RLIMIT_AS bounds."""
-    return _statm_bytes(0)
-
-
-def resident_kb() -> int:
-    """This process's resident set size in KiB (VmRSS); 0 where /proc cannot tell."""
-    try:
-        return _statm_bytes(1) // 1024
-    except (OSError, ValueError, IndexError):
-        return 0
-
-
-def release_heap() -> None:
-    """Give the memory a failed allocation left behind back to the system (cycles collected, then
-    glibc's free lists trimmed), so the process can take the next job at its normal size."""
-    gc.collect()
-    name = ctypes.util.find_library("c")
-    try:
-        ctypes.CDLL(name).malloc_trim(0)
-    except (OSError, AttributeError, TypeError):  # not glibc: the collection alone
-        pass
-
-
-@contextlib.contextmanager
-def address_space_limit(megabytes: int):
-    """Let the block add at most `megabytes` to the process's address space (RLIMIT_AS, soft limit):
-    past it allocations fail with MemoryError. The limit is lifted again afterwards."""
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-    try:
-        wanted = _address_space() + megabytes * 1024 * 1024
-    except (OSError, ValueError):  # no /proc: run without the limit rather than not at all
-        yield
-        return
-    if hard != resource.RLIM_INFINITY:
-        wanted = min(wanted, hard)
-    resource.setrlimit(resource.RLIMIT_AS, (wanted, hard))
-    try:
-        yield
-    finally:
-        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
-
-
-def analyse_upload(data: bytes, name: str, roles: dict | None, stances: list[dict] | None, limits: BvhLimits,
-                   memory_limit_mb: int) -> tuple:
-    """Parse and analyse an uploaded clip (in an upload worker process): ("ok", info, analysis),
-    or ("error", problem slug, detail, line) for the API process to answer with."""
-    try:
-        with address_space_limit(memory_limit_mb):
-            motion = parse_bvh(data, name, limits)
-            info, analysis = describe(motion, roles, stances)
-        return ("ok", info, analysis)
-    except ApiError as error:
-        return ("error", error.slug, error.detail, error.extra.get("line"))
-    except MemoryError:
-        return ("error", "analysis-failed", f"{name}: the clip needs more memory to analyse than the limit "
-                f"({memory_limit_mb} MB)", None)
 
 
 class Progress:

@@ -1,6 +1,6 @@
 """The job runner of the API process: a supervised pool of worker processes, one job at a time each.
 
-Workers write their own progress and final status (service.worker). The supervisor thread here
+Workers write their own progress and final status (jobs.execute). The supervisor thread here
 hands queued job ids to idle workers and watches each one: past the job's wall-time limit, or a
 cancelled job that does not reach a progress check within the grace time, it kills that worker
 alone and starts a fresh one. A worker that dies fails only its own job: the job goes back to
@@ -18,11 +18,12 @@ import time
 from dataclasses import asdict, dataclass
 from multiprocessing.connection import Connection, wait
 
-from . import worker
-from .config import Settings
+from ..config import Settings
+from ..library import bvh_limits
+from ..storage.store import Store
+from . import execute
 from .cpus import one_thread_per_process
-from .library import bvh_limits
-from .storage.store import Store
+from .process import time_limit_message
 
 log = logging.getLogger("service.jobs")
 
@@ -30,10 +31,6 @@ RESTART_REASON = "the server stopped while the job was running (restart or crash
 DEAD_TWICE_REASON = ("the worker process running the job died twice (killed, or out of memory); "
                      "the job was run again once and not a third time")
 TICK = 0.05  # seconds between the supervisor's checks of deadlines and cancels
-
-
-def time_limit_message(seconds: float) -> str:
-    return f"over the time limit ({seconds:g} s)"
 
 
 @dataclass
@@ -123,7 +120,7 @@ class JobRunner:
     def _new_slot(self) -> Slot:
         ours, theirs = self._context.Pipe()
         process = self._context.Process(
-            target=worker.serve_jobs, name="locomotion-job-worker", daemon=True,
+            target=execute.serve_jobs, name="locomotion-job-worker", daemon=True,
             args=(theirs, os.getpid(), self.settings.worker_nice, self.settings, self._limits,
                   self.settings.job_memory_limit_mb))
         process.start()

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Settings
-from .library import PathError, ScheduleError, Segment, TransferError, parse_schedule, parse_stretch, path_points
+from ..config import Settings
+from ..library import PathError, ScheduleError, Segment, TransferError, parse_schedule, parse_stretch, path_points
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 The API process only queues job ids (`QueueRunner`, the same interface as the in-process
 JobRunner); `locomotion worker` processes on any machine with the same settings run them
-(service.worker.run_job). The database stays the truth: a worker claims the job row before it
+(jobs.execute.run_job). The database stays the truth: a worker claims the job row before it
 runs and only the claiming attempt may write progress or the result.
 
 Delivery: a message is acknowledged after the job ran (acks_late) and given back when the process
@@ -28,11 +28,12 @@ from functools import partial
 from celery import Celery, signals
 from celery.exceptions import SoftTimeLimitExceeded
 
-from .config import Settings
+from ..config import Settings
+from ..library import bvh_limits
+from ..storage.store import Store
+from . import execute, process
 from .cpus import one_thread_per_process
-from .jobs import time_limit_message
-from .library import bvh_limits
-from .storage.store import Store
+from .process import time_limit_message
 
 log = logging.getLogger("service.queue")
 TASK = "locomotion.run_job"
@@ -85,11 +86,9 @@ def _store() -> Store:
 
 
 def _run_task(task, job_id: str) -> str:
-    from . import worker
-
     store = _store()
     settings = store.settings
-    status = worker.run_job(store, job_id, asdict(bvh_limits(settings)), settings.job_memory_limit_mb,
+    status = execute.run_job(store, job_id, asdict(bvh_limits(settings)), settings.job_memory_limit_mb,
                             worker=f"{socket.gethostname()}:{os.getppid()}/{os.getpid()}",
                             time_limit=(SoftTimeLimitExceeded,),
                             time_limit_reason=time_limit_message(settings.job_time_limit_seconds))
@@ -98,7 +97,7 @@ def _run_task(task, job_id: str) -> str:
         # Leaving the process from inside the task would lose its result (Celery logs a WorkerLostError);
         # the heap is trimmed here, and a process still too big is replaced once its result is delivered
         # (worker_max_memory_per_child, set in run_worker).
-        worker.release_heap()
+        process.release_heap()
     return status
 
 
@@ -127,7 +126,7 @@ def watch_jobs(hostname: str) -> None:
     starts a fresh process), and what its result write left is removed.
 
     Sweep: like every API process, it sends the job messages that were never sent (`sweep_queue`)."""
-    from celery.worker import state
+    from celery.worker import state  # the worker's own request state: only in a worker's main process
 
     settings = Settings.from_env()
     store = Store(settings, pool_size=1)
@@ -173,11 +172,9 @@ def watch_jobs(hostname: str) -> None:
 @signals.worker_process_init.connect
 def _child_started(**_) -> None:
     """A pool process dies with its worker: after kill -9 of `locomotion worker` its job must not go on."""
-    from . import worker
-
     settings = Settings.from_env()
-    worker.init_worker(os.getppid(), settings.worker_nice)
-    worker.warm_up()
+    process.init_worker(os.getppid(), settings.worker_nice)
+    process.warm_up()
 
 
 def send_job(celery: Celery, job_id: str) -> None:
@@ -288,8 +285,7 @@ def run_worker(concurrency: int | None = None, loglevel: str = "INFO") -> None:
     if settings.job_memory_limit_mb:
         # A pool process that stays a whole job's memory budget above its starting size after a job
         # (the pool processes fork from this one) is replaced by billiard after its result is out.
-        from .worker import resident_kb
-        app.conf.worker_max_memory_per_child = resident_kb() + settings.job_memory_limit_mb * 1024
+        app.conf.worker_max_memory_per_child = process.resident_kb() + settings.job_memory_limit_mb * 1024
     # prefork: each job in a pool process (its memory limit and a kill stay with it); the worker
     # process itself stays small and keeps talking to the broker.
     app.worker_main(["worker", f"--concurrency={concurrency or settings.workers}", "--pool=prefork",
