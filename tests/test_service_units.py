@@ -15,7 +15,7 @@ from locomotion.bvh import read_bvh, write_bvh
 from locomotion.skeleton import Motion, Skeleton
 from service.jobs import execute
 from service.library import jsonable
-from service.app import clean_name, parse_roles
+from service.routes.clips import clean_name, parse_roles
 from service.storage.blobs import BlobMissing, DatabaseStore, FileStore
 from service.config import Settings
 from service.storage.db import jobs, sessions

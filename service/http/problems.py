@@ -91,6 +91,11 @@ def _validation_errors(error: RequestValidationError) -> list[dict]:
     return out
 
 
+def invalid(loc: list[str], message: str) -> RequestValidationError:
+    """A 422 validation problem at `loc` (["body", "stances", "0", "es"]) found by a route itself."""
+    return RequestValidationError([{"loc": tuple(loc), "msg": message, "type": "value_error"}])
+
+
 def install_handlers(app: FastAPI) -> None:
     """Route every error (ours, FastAPI's, BvhError, unexpected ones) to a problem document."""
 

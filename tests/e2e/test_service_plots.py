@@ -6,7 +6,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from service import plots as plot_routes
+from service.routes import plots as plot_routes
 from service_support import assert_problem, new_session, upload, wait_job
 
 

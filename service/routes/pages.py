@@ -1,17 +1,30 @@
-"""The pages problem `type` URIs resolve to: GET /problems/{name} explains one kind of problem.
+"""The pages outside the API (not in the OpenAPI document, which they document or serve):
+GET /problems and /problems/{name}, the pages problem `type` URIs resolve to (HTML by default, JSON
+with `Accept: application/json`); the preview page (/ and /app); the offline /docs and /redoc; /static.
 
-A problem document's `type` is `/problems/<name>`, relative to the API's base URL; these pages
-say what the problem means and what to do about it (HTML by default, JSON with
-`Accept: application/json`). GET /problems lists them all.
+A problem document's `type` is `/problems/<name>`, relative to the API's base URL; these pages say
+what the problem means and what to do about it. Everything the preview page and the docs load ships
+in `service/static/` (the vendored three.js, Swagger UI and ReDoc are listed with their versions and
+hashes in `static/vendor/VENDORED*.json`), so they work on a machine with no internet.
 """
 from __future__ import annotations
 
 import html
+from pathlib import Path
 
-from fastapi import APIRouter, Request
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
 
-from .http.problems import PROBLEM_TYPES, ApiError, problem_type
+from ..http.problems import PROBLEM_TYPES, ApiError, problem_type
+
+STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+PAGE = STATIC_DIR / "preview" / "index.html"
+VENDOR = "/static/vendor-docs"
+
+problem_router = APIRouter(include_in_schema=False)
+preview_router = APIRouter(include_in_schema=False)
 
 # What each problem means and how to fix it (a type without an entry gets its title alone).
 EXPLANATIONS: dict[str, str] = {
@@ -83,31 +96,58 @@ def _page(title: str, body: str) -> HTMLResponse:
                         f"</head><body>\n{body}\n</body></html>\n")
 
 
-def router() -> APIRouter:
-    """GET /problems and GET /problems/{name} (not in the OpenAPI document: they are its documentation)."""
-    pages = APIRouter(include_in_schema=False)
+@problem_router.get("/problems")
+def problem_index(request: Request):
+    entries = [explanation(slug) for slug in PROBLEM_TYPES]
+    if _wants_json(request):
+        return JSONResponse({"items": entries})
+    rows = "\n".join(f"<li><a href=\"{html.escape(e['type'])}\">{html.escape(e['name'])}</a> "
+                     f"({e['status']}): {html.escape(e['title'])}</li>" for e in entries)
+    return _page("locomotion API problem types", f"<h1>Problem types</h1>\n<p>Every error of the locomotion "
+                 f"API is an RFC 9457 problem document whose <code>type</code> is one of these.</p>\n"
+                 f"<ul>\n{rows}\n</ul>")
 
-    @pages.get("/problems")
-    def problem_index(request: Request):
-        entries = [explanation(slug) for slug in PROBLEM_TYPES]
-        if _wants_json(request):
-            return JSONResponse({"items": entries})
-        rows = "\n".join(f"<li><a href=\"{html.escape(e['type'])}\">{html.escape(e['name'])}</a> "
-                         f"({e['status']}): {html.escape(e['title'])}</li>" for e in entries)
-        return _page("locomotion API problem types", f"<h1>Problem types</h1>\n<p>Every error of the locomotion "
-                     f"API is an RFC 9457 problem document whose <code>type</code> is one of these.</p>\n"
-                     f"<ul>\n{rows}\n</ul>")
 
-    @pages.get("/problems/{name}")
-    def problem_page(name: str, request: Request):
-        if name not in PROBLEM_TYPES:
-            raise ApiError("not-found", f"no problem type {name!r}; GET /problems lists them")
-        entry = explanation(name)
-        if _wants_json(request):
-            return JSONResponse(entry)
-        return _page(html.escape(entry["title"]),
-                     f"<h1>{html.escape(entry['title'])}</h1>\n<p>Problem type <code>{html.escape(entry['type'])}"
-                     f"</code>, HTTP status {entry['status']}.</p>\n<p>{html.escape(entry['description'])}</p>\n"
-                     f"<p><a href=\"/problems\">All problem types</a></p>")
+@problem_router.get("/problems/{name}")
+def problem_page(name: str, request: Request):
+    if name not in PROBLEM_TYPES:
+        raise ApiError("not-found", f"no problem type {name!r}; GET /problems lists them")
+    entry = explanation(name)
+    if _wants_json(request):
+        return JSONResponse(entry)
+    return _page(html.escape(entry["title"]),
+                 f"<h1>{html.escape(entry['title'])}</h1>\n<p>Problem type <code>{html.escape(entry['type'])}"
+                 f"</code>, HTTP status {entry['status']}.</p>\n<p>{html.escape(entry['description'])}</p>\n"
+                 f"<p><a href=\"/problems\">All problem types</a></p>")
 
-    return pages
+
+def mount_static(app: FastAPI) -> None:
+    """/static: the preview page's files and the vendored scripts, from the package."""
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+
+
+@preview_router.get("/")
+def preview_page() -> FileResponse:
+    return FileResponse(PAGE, media_type="text/html; charset=utf-8", headers={"Cache-Control": "no-cache"})
+
+
+@preview_router.get("/app")
+def preview_app() -> RedirectResponse:
+    return RedirectResponse("/", status_code=308)
+
+
+@preview_router.get("/docs")
+def swagger_ui(request: Request) -> HTMLResponse:
+    app = request.app
+    return get_swagger_ui_html(openapi_url=app.openapi_url, title=f"{app.title} - API docs",
+                               swagger_js_url=f"{VENDOR}/swagger-ui/swagger-ui-bundle.js",
+                               swagger_css_url=f"{VENDOR}/swagger-ui/swagger-ui.css",
+                               swagger_favicon_url=f"{VENDOR}/swagger-ui/favicon-32x32.png")
+
+
+@preview_router.get("/redoc")
+def redoc(request: Request) -> HTMLResponse:
+    app = request.app
+    return get_redoc_html(openapi_url=app.openapi_url, title=f"{app.title} - ReDoc",
+                          redoc_js_url=f"{VENDOR}/redoc/redoc.standalone.js",
+                          redoc_favicon_url=f"{VENDOR}/swagger-ui/favicon-32x32.png", with_google_fonts=False)
