@@ -24,7 +24,7 @@ from pathlib import Path
 import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "e2e"))
+sys.path.insert(0, str(ROOT / "tests" / "service" / "e2e"))
 
 from browser_support import missing_browser, start_chromium, wait_for  # noqa: E402
 from service_support import Server, new_session, upload  # noqa: E402

@@ -41,7 +41,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "e2e"))
+sys.path.insert(0, str(ROOT / "tests" / "service" / "e2e"))
 sys.path.insert(0, str(ROOT / "tests"))  # first: `conftest` is tests/conftest.py
 
 from conftest import TEST_BROKER_URL, TEST_DATABASE_URL, services_unreachable  # noqa: E402

@@ -30,7 +30,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "e2e"))
+sys.path.insert(0, str(ROOT / "tests" / "service" / "e2e"))
 
 from locomotion.bvh import write_bvh  # noqa: E402
 from locomotion.synth import synth_walk  # noqa: E402

@@ -1,5 +1,5 @@
 """locomotion.client: the async client mirrors the sync one, every public method is typed, and
-problem documents become exceptions (httpx MockTransport; the live-server tests are in tests/e2e)."""
+problem documents become exceptions (httpx MockTransport; the live-server tests are in tests/service/e2e)."""
 from __future__ import annotations
 
 import inspect

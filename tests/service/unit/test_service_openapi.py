@@ -8,7 +8,7 @@ import pytest
 
 from service.openapi_export import openapi_text
 
-CHECKED_IN = Path(__file__).resolve().parents[1] / "openapi" / "openapi.json"
+CHECKED_IN = Path(__file__).resolve().parents[3] / "openapi" / "openapi.json"
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from locomotion.bvh import write_bvh
 from locomotion.cli import main
 from locomotion.synth import synth_walk
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 GENERATOR = Path(sys.executable).with_name("openapi-python-client")
 
 

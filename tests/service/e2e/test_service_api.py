@@ -293,7 +293,7 @@ def test_a_second_server_on_the_same_data_dir_refuses_to_start(server):
     import subprocess
     import sys
     if server.distributed:
-        pytest.skip("with PostgreSQL several API processes share one installation (tests/e2e/test_service_scale.py)")
+        pytest.skip("with PostgreSQL several API processes share one installation (tests/service/e2e/test_service_scale.py)")
     done = subprocess.run([sys.executable, "-m", "service", "--port", "0", "--data-dir", str(server.data_dir)],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 1

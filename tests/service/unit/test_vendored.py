@@ -7,7 +7,7 @@ import json
 import tomllib
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 STATIC = ROOT / "service" / "static"
 VENDOR = STATIC / "vendor"
 

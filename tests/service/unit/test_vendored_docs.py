@@ -6,7 +6,7 @@ import json
 import re
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 VENDOR = ROOT / "service" / "static" / "vendor-docs"
 RECORD = VENDOR / "VENDORED-docs.json"
 

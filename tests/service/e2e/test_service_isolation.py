@@ -117,7 +117,7 @@ def embedded_only(service_mode: str) -> None:
     """These tests watch the API's own job processes; `locomotion worker`s are tested in test_service_scale.
     Called before a server is started: a distributed one would only be stopped again."""
     if service_mode == "distributed":
-        pytest.skip("the in-process job pool only (distributed workers: tests/e2e/test_service_scale.py)")
+        pytest.skip("the in-process job pool only (distributed workers: tests/service/e2e/test_service_scale.py)")
 
 
 @pytest.fixture(scope="module")
