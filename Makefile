@@ -38,7 +38,7 @@ bench: $(VENV)/.installed-bench
 	$(BIN)/python bench/run_all.py
 
 openapi: install
-	$(BIN)/python -m service.openapi_export openapi/openapi.json
+	$(BIN)/python -m locomotion_service.openapi_export openapi/openapi.json
 
 # requirements.lock: every runtime dependency pinned with its hashes (what docker/Dockerfile installs).
 # Rewrite it after changing the dependencies in pyproject.toml; pip-tools runs from a venv of its own.

@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "service" / "e2e"))
 
 from locomotion.bvh import read_bvh  # noqa: E402
-from service_support import Server  # noqa: E402
+from e2e_support import Server  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "bandai"
 OK = {200, 201, 202, 204}

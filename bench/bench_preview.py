@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "service" / "e2e"))
 
 from browser_support import missing_browser, start_chromium, wait_for  # noqa: E402
-from service_support import Server, new_session, upload  # noqa: E402
+from e2e_support import Server, new_session, upload  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "bandai"
 TARGET_MS = 1000.0

@@ -45,10 +45,10 @@ sys.path.insert(0, str(ROOT / "tests" / "service" / "e2e"))
 sys.path.insert(0, str(ROOT / "tests"))  # first: `conftest` is tests/conftest.py
 
 from conftest import TEST_BROKER_URL, TEST_DATABASE_URL, services_unreachable  # noqa: E402
-from service_support import Namespaces, Server, Worker, distributed_env, new_session, upload  # noqa: E402
+from e2e_support import Namespaces, Server, Worker, distributed_env, new_session, upload  # noqa: E402
 
-from service.config import Settings  # noqa: E402
-from service.storage.store import Store  # noqa: E402
+from locomotion_service.config import Settings  # noqa: E402
+from locomotion_service.storage.store import Store  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "bandai"
 CLIPS = ["walk_normal_001.bvh", "walk_tired_001.bvh", "walk_happy_001.bvh", "walk_proud_001.bvh"]

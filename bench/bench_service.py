@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT / "tests" / "service" / "e2e"))
 
 from locomotion.bvh import write_bvh  # noqa: E402
 from locomotion.synth import synth_walk  # noqa: E402
-from service_support import Server, new_session, upload  # noqa: E402
+from e2e_support import Server, new_session, upload  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "bandai"
 IN_FLIGHT = 4  # two running (one per worker) and two queued, so no worker waits for the next poll

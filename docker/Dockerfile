@@ -18,7 +18,7 @@ COPY requirements.lock ./
 RUN pip install --require-hashes --no-deps -r requirements.lock
 COPY pyproject.toml README.md ./
 COPY locomotion ./locomotion
-COPY service ./service
+COPY locomotion_service ./locomotion_service
 # The service runs as uid 10001 (user and group `locomotion`): a bind-mounted data directory must be
 # writable by that uid (`sudo chown -R 10001:10001 ./data`, or `docker run --user "$(id -u):$(id -g)"`).
 RUN pip install --no-deps --no-build-isolation . \

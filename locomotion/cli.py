@@ -453,19 +453,14 @@ def cmd_plot(args) -> None:
 
 def cmd_serve(args) -> None:
     try:
-        import service
+        from locomotion_service.server import serve
     except ModuleNotFoundError:
-        raise CliError("the `service` package of locomotion is not installed (pip install locomotion)") from None
-    if getattr(service, "DISTRIBUTION", None) != "locomotion":
-        where = getattr(service, "__file__", None) or list(getattr(service, "__path__", []))
-        raise CliError(f"the `service` package found at {where} is not locomotion's (another distribution "
-                       "uses the name): install locomotion in a virtual environment of its own")
-    from service.server import serve
+        raise CliError("the service package of locomotion is not installed (pip install locomotion)") from None
     serve(args.host, args.port, args.data_dir)
 
 
 def cmd_worker(args) -> None:
-    from service.jobs.queue import run_worker, worker_answers
+    from locomotion_service.jobs.queue import run_worker, worker_answers
     if args.ping:
         sys.exit(0 if worker_answers() else 1)
     if args.data_dir:

@@ -22,7 +22,7 @@ from locomotion.kinematics import global_pose
 from locomotion.pipeline import rig_of
 
 ROOT = Path(__file__).resolve().parents[1]
-VENDOR = ROOT / "service" / "static" / "vendor"
+VENDOR = ROOT / "locomotion_service" / "static" / "vendor"
 THREE_READER = Path(__file__).parent / "js" / "three_bvh_world.mjs"
 
 # Every joint carries 6 channels (as in the Bandai clips); Spine's are constant, Tail's move.

@@ -13,7 +13,7 @@ from locomotion.kinematics import global_pose
 from locomotion.metrics import frame_jumps, seam_ratio
 from locomotion.ops import resample
 from locomotion.synth import synth_walk
-from service.models import CycleJob, SynthesizeJob, TransferJob
+from locomotion_service.models import CycleJob, SynthesizeJob, TransferJob
 
 
 @pytest.fixture(scope="module")

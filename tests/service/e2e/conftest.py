@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from service_support import Namespaces, Server, Worker, distributed_env, stop_all
+from e2e_support import Namespaces, Server, Worker, distributed_env, stop_all
 
 MODES = ["embedded", "distributed"]
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from locomotion.bvh import read_bvh
-from service_support import assert_problem, new_session, upload
+from e2e_support import assert_problem, new_session, upload
 
 BROKEN_CHANNEL = """HIERARCHY
 ROOT Hips
@@ -293,9 +293,10 @@ def test_a_second_server_on_the_same_data_dir_refuses_to_start(server):
     import subprocess
     import sys
     if server.distributed:
-        pytest.skip("with PostgreSQL several API processes share one installation (tests/service/e2e/test_service_scale.py)")
-    done = subprocess.run([sys.executable, "-m", "service", "--port", "0", "--data-dir", str(server.data_dir)],
-                          capture_output=True, text=True, timeout=60)
+        pytest.skip("with PostgreSQL several API processes share one installation "
+                    "(tests/service/e2e/test_service_scale.py)")
+    done = subprocess.run([sys.executable, "-m", "locomotion_service", "--port", "0",
+                           "--data-dir", str(server.data_dir)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 1
     assert "another server is using the data directory" in done.stderr and "Traceback" not in done.stderr
     assert httpx.get(f"{server.url}/healthz").status_code == 200

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from service_support import new_session, upload
+from e2e_support import new_session, upload
 
 from test_service_hostile import API_MEMORY_MB, peak_rss_mb
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from service_support import assert_problem, new_session, upload
+from e2e_support import assert_problem, new_session, upload
 
 API_MEMORY_MB = 500
 

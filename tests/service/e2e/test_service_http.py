@@ -7,7 +7,7 @@ import pytest
 
 from locomotion.bvh import write_bvh
 from locomotion.synth import synth_walk
-from service_support import assert_problem, new_session, wait_job
+from e2e_support import assert_problem, new_session, wait_job
 
 
 @pytest.fixture(scope="module")

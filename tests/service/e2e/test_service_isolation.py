@@ -15,7 +15,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from service_support import Server, new_session, upload, wait_job, wait_until
+from e2e_support import Server, new_session, upload, wait_job, wait_until
 
 LONG_CYCLE = 1000  # repeats: a cycle job of a few seconds and a few hundred MB
 

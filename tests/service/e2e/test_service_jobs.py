@@ -6,7 +6,7 @@ import pytest
 
 from locomotion.bvh import read_bvh, write_bvh
 from locomotion.skeleton import Motion
-from service_support import assert_problem, new_session, upload, wait_job
+from e2e_support import assert_problem, new_session, upload, wait_job
 
 LONG_CYCLE = 1000  # repeats: a cycle job that runs for a few seconds (about 40 MB of output)
 

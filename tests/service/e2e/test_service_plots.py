@@ -6,8 +6,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from service.routes import plots as plot_routes
-from service_support import assert_problem, new_session, upload, wait_job
+from locomotion_service.routes import plots as plot_routes
+from e2e_support import assert_problem, new_session, upload, wait_job
 
 
 def _png_size(data: bytes) -> tuple[int, int]:

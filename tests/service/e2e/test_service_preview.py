@@ -11,7 +11,7 @@ import pytest
 
 from locomotion.bvh import read_bvh
 from locomotion.kinematics import global_pose
-from service_support import assert_problem, new_session, upload, wait_job
+from e2e_support import assert_problem, new_session, upload, wait_job
 
 URL = re.compile(r"""(?:src|href)=["']([^"']+)["']|from\s+["']([^"']+)["']|import\s+["']([^"']+)["']""")
 

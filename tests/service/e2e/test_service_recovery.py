@@ -11,13 +11,13 @@ from pathlib import Path
 import pytest
 from sqlalchemy import update
 
-from service.config import Settings
-from service.storage.db import sessions
-from service.jobs.queue import make_celery, send_job
-from service.storage.store import Store
-from service_support import (Server, Worker, distributed_env, free_port, session_on, stop_all, upload, wait_job,
+from locomotion_service.config import Settings
+from locomotion_service.storage.db import sessions
+from locomotion_service.jobs.queue import make_celery, send_job
+from locomotion_service.storage.store import Store
+from e2e_support import (Server, Worker, distributed_env, free_port, session_on, stop_all, upload, wait_job,
                              wait_until)
-from service_support import submit as start
+from e2e_support import submit as start
 
 # 100 cycles at 1000 fps: ~107k output frames, whose 130 MB of BVH text take seconds to write with no progress report
 STUCK = {"kind": "transfer", "cycles": 100, "fps": 1000}

@@ -6,11 +6,11 @@ import re
 
 import pytest
 
-from service.config import Settings
-from service.storage.store import Store
-from service_support import (Server, Worker, assert_problem, distributed_env, session_on, upload, wait_job,
+from locomotion_service.config import Settings
+from locomotion_service.storage.store import Store
+from e2e_support import (Server, Worker, assert_problem, distributed_env, session_on, upload, wait_job,
                              wait_until)
-from service_support import submit as start
+from e2e_support import submit as start
 
 LONG_CYCLE = 1000  # repeats: a cycle job that runs for a few seconds
 

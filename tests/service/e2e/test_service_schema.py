@@ -13,9 +13,9 @@ from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import (content_type_conformance, response_headers_conformance,
                                                response_schema_conformance, status_code_conformance)
 
-from service.app import create_app
-from service.config import Settings
-from service_support import new_session, upload, wait_job
+from locomotion_service.app import create_app
+from locomotion_service.config import Settings
+from e2e_support import new_session, upload, wait_job
 
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_headers_conformance,
           response_schema_conformance]

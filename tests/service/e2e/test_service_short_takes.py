@@ -1,7 +1,7 @@
 """End-to-end: a take that holds less than a gait cycle, uploaded and looped with mirror_half."""
 from __future__ import annotations
 
-from service_support import new_session, upload, wait_job
+from e2e_support import new_session, upload, wait_job
 
 
 def test_short_take_says_what_is_missing_and_loops_mirrored_on_request(server, shared_data):

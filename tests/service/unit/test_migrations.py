@@ -9,10 +9,10 @@ import sqlite3
 import pytest
 from sqlalchemy import inspect, text
 
-from service.storage.db import HEAD, PREVIOUS_RELEASE, make_engine, revision, upgrade
-from service.storage.repository import Repository
+from locomotion_service.storage.db import HEAD, PREVIOUS_RELEASE, make_engine, revision, upgrade
+from locomotion_service.storage.repository import Repository
 
-# service/store.py's SCHEMA in the release before migrations (verbatim).
+# service/store.py's SCHEMA in the first release, the release before migrations (verbatim).
 PREVIOUS_SCHEMA = """
 CREATE TABLE IF NOT EXISTS sessions (
     id TEXT PRIMARY KEY,

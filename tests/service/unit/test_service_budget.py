@@ -11,12 +11,12 @@ import pytest
 
 from locomotion import pipeline
 from locomotion.bvh import read_bvh
-from service.jobs.budget import JobBudget, OverBudget, check_job
-from service.config import Settings
-from service.models import CycleJob, SynthesizeJob, TransferJob
-from service.http.ratelimit import RateLimit
-from service.storage.store import Store
-from service.jobs import process
+from locomotion_service.jobs.budget import JobBudget, OverBudget, check_job
+from locomotion_service.config import Settings
+from locomotion_service.models import CycleJob, SynthesizeJob, TransferJob
+from locomotion_service.http.ratelimit import RateLimit
+from locomotion_service.storage.store import Store
+from locomotion_service.jobs import process
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ import math
 import os
 from pathlib import Path
 
-from service.config import Settings
-from service.jobs.cpus import cgroup_cpu_limit, usable_cpus
+from locomotion_service.config import Settings
+from locomotion_service.jobs.cpus import cgroup_cpu_limit, usable_cpus
 
 
 def _tree(tmp_path: Path, proc: str, files: dict[str, str]) -> tuple[Path, Path]:
@@ -58,7 +58,7 @@ def test_the_settings_default_is_the_usable_cpus(monkeypatch):
 
 
 def test_job_processes_get_one_thread_per_numeric_library_unless_the_operator_chose():
-    from service.jobs.cpus import THREAD_VARIABLES, one_thread_per_process
+    from locomotion_service.jobs.cpus import THREAD_VARIABLES, one_thread_per_process
 
     environ = {"MKL_NUM_THREADS": "4"}
     assert one_thread_per_process(environ)

@@ -1,4 +1,4 @@
-"""service/http/downloads.py on content bigger than SMALL_FILE (streamed in chunks) and on bytes,
+"""locomotion_service/http/downloads.py on content bigger than SMALL_FILE (streamed in chunks) and on bytes,
 through a minimal app with the methods middleware (HEAD) and the problem handlers (416)."""
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import httpx
 import pytest
 from fastapi import FastAPI, Request
 
-from service.http.downloads import CHUNK, SMALL_FILE, content_disposition, immutable_download
-from service.http.methods import MethodsMiddleware
-from service.http.problems import install_handlers
+from locomotion_service.http.downloads import CHUNK, SMALL_FILE, content_disposition, immutable_download
+from locomotion_service.http.methods import MethodsMiddleware
+from locomotion_service.http.problems import install_handlers
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,5 @@
-"""Idempotency-Key bookkeeping (service/http/idempotency.py) on a real store (SQLite, and PostgreSQL when it is
-there): replay, reuse, in flight."""
+"""Idempotency-Key bookkeeping (locomotion_service/http/idempotency.py) on a real store (SQLite, and
+PostgreSQL when it is there): replay, reuse, in flight."""
 from __future__ import annotations
 
 import secrets
@@ -8,11 +8,11 @@ import pytest
 from sqlalchemy import func, select, text, update
 from starlette.responses import Response
 
-from service.config import Settings
-from service.storage.db import idempotency_keys
-from service.http.idempotency import ABANDONED_SECONDS, fingerprint, idempotent
-from service.http.problems import ApiError
-from service.storage.store import Store
+from locomotion_service.config import Settings
+from locomotion_service.storage.db import idempotency_keys
+from locomotion_service.http.idempotency import ABANDONED_SECONDS, fingerprint, idempotent
+from locomotion_service.http.problems import ApiError
+from locomotion_service.storage.store import Store
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from service.openapi_export import openapi_text
+from locomotion_service.openapi_export import openapi_text
 
 CHECKED_IN = Path(__file__).resolve().parents[3] / "openapi" / "openapi.json"
 

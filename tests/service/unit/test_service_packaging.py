@@ -78,25 +78,26 @@ def test_the_uid_of_the_image_is_documented_for_bind_mounts():
     assert f"uid {uid}" in text
 
 
-def test_a_foreign_service_package_is_refused_by_serve(tmp_path):
+def test_a_users_own_service_package_does_not_meet_ours(tmp_path):
+    """A `service` package of the user's (here one that fails on import) is not ours: the app imports
+    and `locomotion serve` parses as if it were not there."""
+    import os
     import subprocess
     import sys
     fake = tmp_path / "service"
     fake.mkdir()
-    (fake / "__init__.py").write_text("")
-    result = subprocess.run([sys.executable, "-c", "import sys; from locomotion.cli import main; "
-                             "sys.exit(main(['serve', '--port', '1']))"], capture_output=True, text=True,
-                            timeout=60, env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)}, cwd=tmp_path)
-    assert result.returncode == 1
-    assert "is not locomotion's" in result.stderr and str(fake) in result.stderr
-    assert "Traceback" not in result.stderr
+    (fake / "__init__.py").write_text("raise ImportError('the user\'s own service package')\n")
+    code = ("import sys, locomotion_service.app; from locomotion.cli import build_parser; "
+            "args = build_parser().parse_args(['serve', '--port', '1']); print(args.port, args.func.__module__)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "PYTHONPATH": str(tmp_path)}, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr and result.stdout.split()[0] == "1"
 
 
-def test_the_wheel_installs_locomotion_and_service_only():
+def test_the_wheel_installs_locomotion_and_locomotion_service_only():
     import tomllib
     from setuptools import find_packages
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
     top_level = {name.split(".")[0] for name in find_packages(str(ROOT), include=config["include"])}
-    assert top_level == {"locomotion", "service"}
-    import service
-    assert service.DISTRIBUTION == "locomotion"
+    assert top_level == {"locomotion", "locomotion_service"}

@@ -13,13 +13,13 @@ import pytest
 from locomotion import pipeline as real_pipeline
 from locomotion.bvh import read_bvh, write_bvh
 from locomotion.skeleton import Motion, Skeleton
-from service.jobs import execute
-from service.library import jsonable
-from service.routes.clips import clean_name, parse_roles
-from service.storage.blobs import BlobMissing, DatabaseStore, FileStore
-from service.config import Settings
-from service.storage.db import jobs, sessions
-from service.storage.store import LimitReached, Store, hash_token
+from locomotion_service.jobs import execute
+from locomotion_service.library import jsonable
+from locomotion_service.routes.clips import clean_name, parse_roles
+from locomotion_service.storage.blobs import BlobMissing, DatabaseStore, FileStore
+from locomotion_service.config import Settings
+from locomotion_service.storage.db import jobs, sessions
+from locomotion_service.storage.store import LimitReached, Store, hash_token
 from sqlalchemy import select, text, update
 
 
@@ -284,7 +284,7 @@ def test_jsonable_turns_numpy_into_plain_json():
 
 def test_session_tokens_never_start_with_a_dash():
     """A token starting with '-' would be read as an option by `remote transfer --token T` (1 in 64 did)."""
-    from service.storage.repository import new_token
+    from locomotion_service.storage.repository import new_token
     tokens = [new_token() for _ in range(3000)]
     assert not [token for token in tokens if token.startswith("-")]
     assert len(set(tokens)) == len(tokens) and all(len(token) == 43 for token in tokens)

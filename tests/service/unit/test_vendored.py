@@ -8,7 +8,7 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[3]
-STATIC = ROOT / "service" / "static"
+STATIC = ROOT / "locomotion_service" / "static"
 VENDOR = STATIC / "vendor"
 
 
@@ -50,8 +50,8 @@ def test_three_has_what_the_page_and_the_node_reader_import():
 
 def test_the_static_files_ship_inside_the_package():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    patterns = config["tool"]["setuptools"]["package-data"]["service"]
-    service_dir = ROOT / "service"
+    patterns = config["tool"]["setuptools"]["package-data"]["locomotion_service"]
+    service_dir = ROOT / "locomotion_service"
     for path in STATIC.rglob("*"):
         if path.is_file():
             relative = str(path.relative_to(service_dir))

@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[3]
-VENDOR = ROOT / "service" / "static" / "vendor-docs"
+VENDOR = ROOT / "locomotion_service" / "static" / "vendor-docs"
 RECORD = VENDOR / "VENDORED-docs.json"
 
 
@@ -44,9 +44,9 @@ def test_versions_are_pinned_and_licences_shipped():
 
 
 def test_the_docs_pages_load_only_the_vendored_files():
-    from service.routes.pages import VENDOR as URL_PREFIX
+    from locomotion_service.routes.pages import VENDOR as URL_PREFIX
     recorded = {name for package in _packages() for name in package["files"]}
-    source = (ROOT / "service" / "routes" / "pages.py").read_text()
+    source = (ROOT / "locomotion_service" / "routes" / "pages.py").read_text()
     for path in re.findall(r'\{VENDOR\}/([^"]+)"', source):
         assert path in recorded, f"/docs or /redoc loads {path}, which is not vendored"
     assert URL_PREFIX == "/static/vendor-docs"

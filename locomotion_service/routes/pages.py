@@ -4,7 +4,7 @@ with `Accept: application/json`); the preview page (/ and /app); the offline /do
 
 A problem document's `type` is `/problems/<name>`, relative to the API's base URL; these pages say
 what the problem means and what to do about it. Everything the preview page and the docs load ships
-in `service/static/` (the vendored three.js, Swagger UI and ReDoc are listed with their versions and
+in `locomotion_service/static/` (the vendored three.js, Swagger UI and ReDoc are listed with their versions and
 hashes in `static/vendor/VENDORED*.json`), so they work on a machine with no internet.
 """
 from __future__ import annotations

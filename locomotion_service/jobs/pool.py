@@ -25,7 +25,7 @@ from . import execute
 from .cpus import one_thread_per_process
 from .process import time_limit_message
 
-log = logging.getLogger("service.jobs")
+log = logging.getLogger("locomotion_service.jobs")
 
 RESTART_REASON = "the server stopped while the job was running (restart or crash); submit it again"
 DEAD_TWICE_REASON = ("the worker process running the job died twice (killed, or out of memory); "

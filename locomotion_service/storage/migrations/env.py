@@ -1,9 +1,10 @@
-"""Alembic environment: runs on the engine the service hands over (service.storage.db.upgrade), online only."""
+"""Alembic environment: runs on the engine the service hands over (locomotion_service.storage.db.upgrade),
+online only."""
 from __future__ import annotations
 
 from alembic import context
 
-from service.storage.db import metadata
+from locomotion_service.storage.db import metadata
 
 engine = context.config.attributes["engine"]
 with engine.connect() as connection:

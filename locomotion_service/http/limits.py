@@ -54,7 +54,7 @@ class BodyLimitMiddleware:
 class HeaderLimitMiddleware:
     """431 when the request's headers together pass `limit` bytes, before any route reads (or hashes) them.
 
-    The server's protocol (service.server) stops reading a head far past the limit; this answers
+    The server's protocol (locomotion_service.server) stops reading a head far past the limit; this answers
     the ones that arrived with a problem document."""
 
     def __init__(self, app: ASGIApp, limit: int):

@@ -1,6 +1,6 @@
 """Plot routes: GET .../clips/{cid}/plots/{kind}.{png,svg} and .../jobs/{jid}/plots/{kind}.{png,svg}.
 
-A plot is rendered once in the render process (service.derived), kept with the clip or job and
+A plot is rendered once in the render process (locomotion_service.derived), kept with the clip or job and
 served with an ETag; `If-None-Match` gets a 304. `locomotion.plots` (matplotlib) is imported by
 the render process only, so the kinds are listed here and checked against the library by a test.
 """

@@ -3,7 +3,7 @@
 One schema and one set of queries serve both databases: SQLite (WAL) in the data directory is the
 embedded default; `LOCOMOTION_DATABASE_URL=postgresql://...` (psycopg 3) lets any number of API
 processes and job workers share the metadata. The schema is created and upgraded by the Alembic
-migrations in service/storage/migrations (`upgrade(engine)`), never by `metadata.create_all`, so a
+migrations in locomotion_service/storage/migrations (`upgrade(engine)`), never by `metadata.create_all`, so a
 database made by an older release is upgraded in place.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ from sqlalchemy.engine import Connection, Engine
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 HEAD = "0003"          # the newest migration; `upgrade` brings a database here
-PREVIOUS_RELEASE = "0001"  # the schema service/store.py created before migrations existed
+PREVIOUS_RELEASE = "0001"  # the schema the first release's service/store.py created before migrations existed
 
 metadata = MetaData()
 
@@ -72,7 +72,7 @@ jobs = Table(
     Index("jobs_by_session", "session_id", "status"),
 )
 
-# Idempotency-Key answers (service/http/idempotency.py); a row without status is a claim in progress.
+# Idempotency-Key answers (locomotion_service/http/idempotency.py); a row without status is a claim in progress.
 idempotency_keys = Table(
     "idempotency_keys", metadata,
     Column("session_id", Text, ForeignKey("sessions.id", ondelete="CASCADE"), primary_key=True),

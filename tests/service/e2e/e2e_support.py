@@ -84,7 +84,7 @@ class Worker(_Process):
 
 
 class Server(_Process):
-    """`python -m service` in a subprocess, with its own data directory and LOCOMOTION_* settings.
+    """`python -m locomotion_service` in a subprocess, with its own data directory and LOCOMOTION_* settings.
 
     In distributed mode (`workers` given) the jobs run in those `locomotion worker` processes."""
 
@@ -123,7 +123,7 @@ class Server(_Process):
         log = open(self.log_path, "ab")
         self._log_offset = log.tell()
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(self.port),
+            [sys.executable, "-m", "locomotion_service", "--host", "127.0.0.1", "--port", str(self.port),
              "--data-dir", str(self.data_dir)], cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT)
         log.close()
         deadline = time.monotonic() + timeout

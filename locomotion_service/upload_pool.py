@@ -16,7 +16,7 @@ from .http.problems import ApiError
 from .jobs.process import address_space_limit, init_worker, warm_up
 from .library import BvhLimits, describe, parse_bvh
 
-log = logging.getLogger("service.uploads")
+log = logging.getLogger("locomotion_service.uploads")
 UPLOAD_NICE = 2  # below the API process, above the job workers: uploads answer before jobs finish
 RETRY_AFTER = "2"
 

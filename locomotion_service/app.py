@@ -28,7 +28,7 @@ from .library import pipeline
 from .routes import clips, health, jobs, pages, plots, sessions
 from .routes.openapi import openapi_document
 
-log = logging.getLogger("service")
+log = logging.getLogger("locomotion_service")
 
 
 def remove_orphan_files(ctx: Context) -> None:

@@ -1,4 +1,4 @@
-"""`python -m service [--host H] [--port P] [--data-dir D]`: the same as `locomotion serve`."""
+"""`python -m locomotion_service [--host H] [--port P] [--data-dir D]`: the same as `locomotion serve`."""
 from __future__ import annotations
 
 import argparse
@@ -7,7 +7,8 @@ from .server import serve
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m service", description="start the locomotion REST service")
+    parser = argparse.ArgumentParser(prog="python -m locomotion_service",
+                                     description="start the locomotion REST service")
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8000)
     parser.add_argument("--data-dir", default=None, help="default: $LOCOMOTION_DATA_DIR or ./var")

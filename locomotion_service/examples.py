@@ -17,7 +17,7 @@ from pathlib import Path
 from .library import BvhLimits, describe, library_fingerprint, named, read_bvh, synth
 from .http.problems import ApiError
 
-log = logging.getLogger("service.examples")
+log = logging.getLogger("locomotion_service.examples")
 MANIFEST = "manifest.json"
 
 

@@ -12,7 +12,7 @@ DEFAULT_DATA_DIR = "./var"
 
 
 def _cores() -> int:
-    """The affinity mask capped by a cgroup CPU quota (`docker run --cpus`): see service/jobs/cpus.py."""
+    """The affinity mask capped by a cgroup CPU quota (`docker run --cpus`): see locomotion_service/jobs/cpus.py."""
     return usable_cpus()
 
 

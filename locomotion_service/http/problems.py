@@ -11,7 +11,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
-log = logging.getLogger("service")
+log = logging.getLogger("locomotion_service")
 
 # Problem type slug -> (status, title). Types are URI references relative to the API host.
 PROBLEM_TYPES: dict[str, tuple[int, str]] = {

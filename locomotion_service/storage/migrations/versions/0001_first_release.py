@@ -1,6 +1,6 @@
-"""The schema of the first release (service/store.py's CREATE TABLE statements before migrations).
+"""The schema of the first release (the first release's service/store.py's CREATE TABLE statements before migrations).
 
-A database that release made has these tables and no alembic_version: service.storage.db.upgrade stamps
+A database that release made has these tables and no alembic_version: locomotion_service.storage.db.upgrade stamps
 it with this revision and upgrades from here.
 
 Revision ID: 0001

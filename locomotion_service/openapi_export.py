@@ -1,4 +1,4 @@
-"""Write the app's OpenAPI document: `python -m service.openapi_export openapi/openapi.json`."""
+"""Write the app's OpenAPI document: `python -m locomotion_service.openapi_export openapi/openapi.json`."""
 from __future__ import annotations
 
 import json
@@ -18,7 +18,7 @@ def openapi_text() -> str:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1 or args[0] in ("-h", "--help"):
-        print("usage: python -m service.openapi_export OUTPUT.json", file=sys.stderr)
+        print("usage: python -m locomotion_service.openapi_export OUTPUT.json", file=sys.stderr)
         return 2
     target = Path(args[0])
     target.parent.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,7 @@ from ..library import BvhLayoutWarning, BvhLimits, jsonable, load_clip, pipeline
 from ..storage.store import BlobMissing, Store
 from .process import address_space_limit, init_worker, memory_limit_message, warm_up
 
-log = logging.getLogger("service.worker")
+log = logging.getLogger("locomotion_service.worker")
 PROGRESS_INTERVAL = 0.1  # seconds between progress writes (and cancel checks) when nothing changes much
 
 

@@ -35,7 +35,7 @@ from . import execute, process
 from .cpus import one_thread_per_process
 from .process import time_limit_message
 
-log = logging.getLogger("service.queue")
+log = logging.getLogger("locomotion_service.queue")
 TASK = "locomotion.run_job"
 MAX_ATTEMPTS = 2
 DEAD_WORKER_REASON = ("the worker running the job stopped (killed, or its machine went away) twice; "
