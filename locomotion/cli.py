@@ -10,10 +10,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import sys
 import warnings
-from importlib.metadata import PackageNotFoundError, version
+from importlib.metadata import PackageNotFoundError, entry_points, version
 from pathlib import Path
 
 from . import pipeline
@@ -451,21 +450,31 @@ def cmd_plot(args) -> None:
     _say(args, f"wrote {args.output}: {args.kind} plot, {size[0]}x{size[1]} px")
 
 
-def cmd_serve(args) -> None:
-    try:
-        from locomotion_service.server import serve
-    except ModuleNotFoundError:
-        raise CliError("the service package of locomotion is not installed (pip install locomotion)") from None
-    serve(args.host, args.port, args.data_dir)
+# Sub-commands other packages add: each entry point of this group is a hook(subparsers, parents) that adds its
+# own (pyproject.toml: the service's `serve` and `worker`). One listed here that no hook added says which
+# extra provides it.
+PLUGIN_GROUP = "locomotion.commands"
+PLUGIN_EXTRAS = {"serve": "service", "worker": "service,distributed"}
 
 
-def cmd_worker(args) -> None:
-    from locomotion_service.jobs.queue import run_worker, worker_answers
-    if args.ping:
-        sys.exit(0 if worker_answers() else 1)
-    if args.data_dir:
-        os.environ["LOCOMOTION_DATA_DIR"] = args.data_dir
-    run_worker(args.concurrency, args.loglevel)
+def _plugin_commands(subparsers, parents: list[argparse.ArgumentParser]) -> None:
+    """Add the sub-commands of every hook registered under PLUGIN_GROUP (in name order); a command of
+    PLUGIN_EXTRAS that none added still parses, then exits 2 naming the extra to install."""
+    for entry in sorted(entry_points(group=PLUGIN_GROUP), key=lambda entry: entry.name):
+        if entry.name in subparsers.choices:  # the same hook from a second installation of the project
+            continue
+        try:
+            hook = entry.load()
+        except Exception as error:  # a broken plugin must not take the library's own commands with it
+            print(f"locomotion: the command {entry.name!r} ({entry.value}) cannot be loaded: {error}", file=sys.stderr)
+            continue
+        hook(subparsers, parents)
+    for name, extra in PLUGIN_EXTRAS.items():
+        if name not in subparsers.choices:
+            install = f"pip install 'locomotion[{extra}]'"
+            p = subparsers.add_parser(name, help=f"not installed: {install}", add_help=False, prefix_chars="\0")
+            p.add_argument("arguments", nargs="*", help=argparse.SUPPRESS)  # whatever was given: the answer is the same
+            p.set_defaults(func=lambda args, p=p, install=install: p.error(f"this command is not installed: {install}"))
 
 
 CLIP_HELP = "BVH file (- reads standard input)"
@@ -604,23 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="the plot file, .png or .svg")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("serve", parents=common, help="start the REST service")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8000, help="port to listen on (default 8000)")
-    p.add_argument("--data-dir", default=None, help="default: $LOCOMOTION_DATA_DIR or ./var")
-    p.set_defaults(func=cmd_serve)
-
-    p = sub.add_parser("worker", parents=common, help="run service jobs from the queue (LOCOMOTION_BROKER_URL, "
-                                                      "LOCOMOTION_DATABASE_URL: the API's settings)")
-    p.add_argument("--concurrency", type=int, default=None, help="jobs at once (default: $LOCOMOTION_WORKERS, "
-                                                                  "or the cores)")
-    p.add_argument("--data-dir", default=None, help="the shared data directory (files storage); default: "
-                                                    "$LOCOMOTION_DATA_DIR or ./var")
-    p.add_argument("--loglevel", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
-                   help="log level (default INFO)")
-    p.add_argument("--ping", action="store_true", help="exit 0 when a worker on this host answers through the "
-                                                       "broker, else 1 (a container health check)")
-    p.set_defaults(func=cmd_worker)
+    _plugin_commands(sub, common)  # serve, worker
 
     remote = sub.add_parser("remote", help="run a command on a locomotion server (see `remote transfer -h`)")
     remote_sub = remote.add_subparsers(dest="remote_command", required=True)

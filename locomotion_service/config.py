@@ -9,6 +9,9 @@ from pathlib import Path
 from .jobs.cpus import usable_cpus
 
 DEFAULT_DATA_DIR = "./var"
+# What to install for a mode whose packages are missing (the extras of pyproject.toml).
+SERVICE_EXTRA = "pip install 'locomotion[service]'"
+DISTRIBUTED_EXTRA = "pip install 'locomotion[service,distributed]'"
 
 
 def _cores() -> int:

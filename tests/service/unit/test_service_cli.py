@@ -1,0 +1,93 @@
+"""`locomotion serve` and `locomotion worker` come from the service's entry points ("locomotion.commands"),
+and say which extra to install where the service's packages (or the distributed mode's) are missing."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from importlib.metadata import entry_points
+from pathlib import Path
+
+import pytest
+
+import locomotion.cli
+from locomotion.cli import build_parser
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def _run(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT,
+                          env={**os.environ, "LOCOMOTION_DATA_DIR": os.devnull})
+
+
+def test_the_service_registers_serve_and_worker_as_entry_points():
+    hooks = {entry.name: entry.value for entry in entry_points(group="locomotion.commands")}
+    assert hooks["serve"] == "locomotion_service.cli:add_serve"
+    assert hooks["worker"] == "locomotion_service.cli:add_worker"
+
+
+def test_serve_and_worker_keep_their_options_and_help(capsys):
+    parser = build_parser()
+    serve = parser.parse_args(["serve", "--host", "0.0.0.0", "--port", "8001", "--data-dir", "d", "--quiet"])
+    assert (serve.host, serve.port, serve.data_dir, serve.quiet) == ("0.0.0.0", 8001, "d", True)
+    assert serve.func.__module__ == "locomotion_service.cli"
+    worker = parser.parse_args(["worker", "--concurrency", "3", "--loglevel", "DEBUG", "--ping"])
+    assert (worker.concurrency, worker.loglevel, worker.ping, worker.data_dir) == (3, "DEBUG", True, None)
+    with pytest.raises(SystemExit) as exit_info:
+        parser.parse_args(["--help"])
+    assert exit_info.value.code == 0
+    listing = capsys.readouterr().out
+    assert "start the REST service" in listing and "run service jobs from the queue" in listing
+    # The commands keep their place in the listing: after plot, before remote.
+    assert listing.index("    plot ") < listing.index("    serve ") < listing.index("    worker ") < \
+        listing.index("    remote ")
+
+
+def test_the_library_never_imports_the_service():
+    result = _run("import sys, locomotion, locomotion.cli, locomotion.pipeline; "
+                  "print(sorted(m for m in sys.modules if m.split('.')[0] in ('locomotion_service', 'service')))")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
+
+
+def test_serve_without_the_service_extra_names_it_and_exits_2():
+    result = _run("import sys; sys.modules['uvicorn'] = sys.modules['fastapi'] = None; "
+                  "from locomotion.cli import main; sys.exit(main(['serve', '--port', '1']))")
+    assert result.returncode == 2, result.stderr
+    assert "pip install 'locomotion[service]'" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_worker_without_the_distributed_extra_names_it_and_exits_2():
+    result = _run("import sys; sys.modules['celery'] = None; "
+                  "from locomotion.cli import main; sys.exit(main(['worker']))")
+    assert result.returncode == 2, result.stderr
+    assert "pip install 'locomotion[service,distributed]'" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_without_the_service_package_serve_still_says_which_extra(monkeypatch, capsys):
+    """A library-only install, where no hook registers the commands."""
+    monkeypatch.setattr(locomotion.cli, "entry_points", lambda group: [])
+    for argv, extra in ((["serve", "--host", "0.0.0.0", "-h"], "service"), (["worker"], "service,distributed")):
+        args = build_parser().parse_args(argv)
+        with pytest.raises(SystemExit) as exit_info:
+            args.func(args)
+        assert exit_info.value.code == 2
+        assert f"this command is not installed: pip install 'locomotion[{extra}]'" in capsys.readouterr().err
+
+
+def test_a_broken_plugin_does_not_take_the_other_commands_with_it(monkeypatch, capsys):
+    class Broken:
+        name, value = "serve", "nowhere.cli:add_serve"
+
+        def load(self):
+            raise ImportError("no module named nowhere")
+
+    monkeypatch.setattr(locomotion.cli, "entry_points", lambda group: [Broken()])
+    parser = build_parser()
+    assert "cannot be loaded" in capsys.readouterr().err
+    assert parser.parse_args(["info", "clip.bvh"]).clip == "clip.bvh"
+    args = parser.parse_args(["serve"])
+    with pytest.raises(SystemExit):
+        args.func(args)
+    assert "pip install 'locomotion[service]'" in capsys.readouterr().err
