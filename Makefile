@@ -1,4 +1,5 @@
-# Two entry points for a fresh machine with Python 3.11+: `make run` and `make test`.
+# Two entry points for a fresh machine with Python 3.11+: `make run` (the library and the embedded service:
+# extra [service]) and `make test` (everything: extra [test] = service, distributed, plots, client and the tools).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -12,7 +13,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install -q --upgrade pip
 
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e .
+	$(BIN)/python -m pip install -q -e '.[service]'
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
@@ -40,13 +41,14 @@ bench: $(VENV)/.installed-bench
 openapi: install
 	$(BIN)/python -m locomotion_service.openapi_export openapi/openapi.json
 
-# requirements.lock: every runtime dependency pinned with its hashes (what docker/Dockerfile installs).
-# Rewrite it after changing the dependencies in pyproject.toml; pip-tools runs from a venv of its own.
+# requirements.lock: every runtime dependency of the service in both modes (the library, [service] and
+# [distributed]) pinned with its hashes: what docker/Dockerfile installs. Rewrite it after changing the
+# dependencies in pyproject.toml; pip-tools runs from a venv of its own.
 LOCK_VENV := .venv-lock
 lock:
 	test -x $(LOCK_VENV)/bin/pip-compile || ($(PYTHON) -m venv $(LOCK_VENV) && $(LOCK_VENV)/bin/pip install -q "pip-tools>=7.4")
 	$(LOCK_VENV)/bin/pip-compile --quiet --generate-hashes --allow-unsafe --strip-extras --build-deps-for wheel \
-	    --no-emit-index-url --no-emit-find-links --output-file requirements.lock pyproject.toml
+	    --extra service --extra distributed --no-emit-index-url --no-emit-find-links --output-file requirements.lock pyproject.toml
 
 clean:
 	rm -rf $(VENV) $(LOCK_VENV) var .pytest_cache

@@ -13,10 +13,12 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /app
 # The dependencies first, exactly as pinned (and hashed) in requirements.lock (`make lock` rewrites it from
-# pyproject.toml): the same image from the same commit, and a cached layer while only the code changes.
+# pyproject.toml): the library with the extras [service] and [distributed], so the image runs `locomotion serve`
+# in either mode and `locomotion worker`; the same image from the same commit, and a cached layer while only
+# the code changes.
 COPY requirements.lock ./
 RUN pip install --require-hashes --no-deps -r requirements.lock
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md LICENSE ./
 COPY locomotion ./locomotion
 COPY locomotion_service ./locomotion_service
 # The service runs as uid 10001 (user and group `locomotion`): a bind-mounted data directory must be

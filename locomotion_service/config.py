@@ -14,6 +14,10 @@ SERVICE_EXTRA = "pip install 'locomotion[service]'"
 DISTRIBUTED_EXTRA = "pip install 'locomotion[service,distributed]'"
 
 
+class MissingExtra(RuntimeError):
+    """The settings ask for a mode whose packages are not installed; the message names the extra."""
+
+
 def _cores() -> int:
     """The affinity mask capped by a cgroup CPU quota (`docker run --cpus`): see locomotion_service/jobs/cpus.py."""
     return usable_cpus()

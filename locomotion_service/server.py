@@ -9,7 +9,7 @@ import uvicorn
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 from .app import create_app
-from .config import Settings
+from .config import MissingExtra, Settings
 
 HEAD_SLACK = 4  # the protocol stops reading a head this many times over the header limit
 
@@ -60,7 +60,11 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike
         _check_data_dir(settings)
     # One process: the job pool, the SQLite writer and the data-directory lock belong to it. With a shared
     # database, start more `locomotion serve` processes (on any machines) instead.
-    uvicorn.run(create_app(settings), host=host, port=int(port), workers=1, proxy_headers=False,
+    try:
+        app = create_app(settings)
+    except MissingExtra as error:  # PostgreSQL or a broker configured without the distributed extra
+        raise SystemExit(f"locomotion serve: {error}") from None
+    uvicorn.run(app, host=host, port=int(port), workers=1, proxy_headers=False,
                 server_header=False, timeout_graceful_shutdown=3,
                 http=bounded_head_protocol(settings.max_header_bytes))
 

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from ..config import Settings
+from ..config import DISTRIBUTED_EXTRA, MissingExtra, Settings
 from ..storage.store import Store
 from .pool import JobRunner
-
-DISTRIBUTED_EXTRA = "pip install 'locomotion[distributed]'"
 
 
 class Runner(Protocol):
@@ -34,7 +32,7 @@ def make_runner(settings: Settings, store: Store) -> Runner:
         try:
             from .queue import QueueRunner  # Celery, of the distributed extra: only when a broker is set
         except ImportError as error:
-            raise RuntimeError(f"LOCOMOTION_BROKER_URL is set, but the distributed mode's packages are not "
+            raise MissingExtra(f"LOCOMOTION_BROKER_URL is set, but the distributed mode's packages are not "
                                f"installed ({error.name} is missing): {DISTRIBUTED_EXTRA}") from None
         return QueueRunner(settings, store)
     return JobRunner(settings, store)

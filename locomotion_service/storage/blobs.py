@@ -118,9 +118,9 @@ class DatabaseStore:
 
     def _insert(self):
         if is_sqlite(self.engine):
-            from sqlalchemy.dialects.sqlite import insert
+            from sqlalchemy.dialects.sqlite import insert  # the dialect's INSERT (ON CONFLICT DO UPDATE)
         else:
-            from sqlalchemy.dialects.postgresql import insert
+            from sqlalchemy.dialects.postgresql import insert  # the dialect's INSERT (ON CONFLICT DO UPDATE)
         return insert(blobs)
 
     def put(self, key: str, data: bytes) -> None:

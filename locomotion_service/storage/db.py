@@ -15,6 +15,8 @@ from sqlalchemy import (Column, Double, ForeignKey, Index, Integer, LargeBinary,
                         event, inspect, text)
 from sqlalchemy.engine import Connection, Engine
 
+from ..config import DISTRIBUTED_EXTRA, MissingExtra
+
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 HEAD = "0003"          # the newest migration; `upgrade` brings a database here
 PREVIOUS_RELEASE = "0001"  # the schema the first release's service/store.py created before migrations existed
@@ -121,11 +123,15 @@ def make_engine(url: str, schema: str = "", pool_size: int = 5) -> Engine:
         raise ValueError(f"LOCOMOTION_DATABASE_SCHEMA must be a lower-case identifier, got {schema!r}")
     # No pre-ping: it would double the round trips of every read; a connection PostgreSQL closed (a
     # restart) fails one request and is replaced (pool_recycle bounds a connection's age).
-    engine = create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_recycle=1800)
+    try:
+        engine = create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_recycle=1800)
+    except ModuleNotFoundError as error:  # the driver (psycopg) is the distributed extra's
+        raise MissingExtra(f"LOCOMOTION_DATABASE_URL names a PostgreSQL database, but its driver is not installed "
+                           f"({error.name} is missing): {DISTRIBUTED_EXTRA}") from None
     if schema:
         @event.listens_for(engine, "connect")
         def set_search_path(dbapi_connection, _record) -> None:
-            import psycopg
+            import psycopg  # the driver, of the distributed extra: PostgreSQL only
 
             try:
                 with dbapi_connection.cursor() as cursor:
@@ -162,13 +168,13 @@ def revision(engine: Engine) -> str | None:
     with engine.connect() as connection:
         tables = set(inspect(connection).get_table_names())
         if "alembic_version" in tables:
-            from alembic.migration import MigrationContext
+            from alembic.migration import MigrationContext  # Alembic loads when a schema is read or migrated
             return MigrationContext.configure(connection).get_current_revision()
         return PREVIOUS_RELEASE if "sessions" in tables else None
 
 
 def alembic_config(engine: Engine):
-    from alembic.config import Config
+    from alembic.config import Config  # Alembic loads when a schema is read or migrated
 
     config = Config()
     config.set_main_option("script_location", str(MIGRATIONS))
@@ -182,7 +188,7 @@ MIGRATION_LOCK = 0x6C6F636F  # PostgreSQL advisory lock key: one process migrate
 def upgrade(engine: Engine) -> None:
     """Bring the database to HEAD: create it when empty, upgrade an older one in place. On PostgreSQL
     an advisory lock makes API processes and workers that start together migrate one after another."""
-    from alembic import command
+    from alembic import command  # Alembic loads when a schema is read or migrated
 
     config = alembic_config(engine)
     with engine.connect() as lock:

@@ -16,9 +16,9 @@ from locomotion.cli import build_parser
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def _run(code: str) -> subprocess.CompletedProcess:
+def _run(code: str, **env: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT,
-                          env={**os.environ, "LOCOMOTION_DATA_DIR": os.devnull})
+                          env={**os.environ, "LOCOMOTION_DATA_DIR": os.devnull, **env})
 
 
 def test_the_service_registers_serve_and_worker_as_entry_points():
@@ -62,6 +62,15 @@ def test_worker_without_the_distributed_extra_names_it_and_exits_2():
     result = _run("import sys; sys.modules['celery'] = None; "
                   "from locomotion.cli import main; sys.exit(main(['worker']))")
     assert result.returncode == 2, result.stderr
+    assert "pip install 'locomotion[service,distributed]'" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_serve_on_postgresql_without_the_distributed_extra_says_which_extra(tmp_path):
+    result = _run("import sys; sys.modules['psycopg'] = None; from locomotion.cli import main; "
+                  f"sys.exit(main(['serve', '--port', '1', '--data-dir', {str(tmp_path)!r}]))",
+                  LOCOMOTION_DATABASE_URL="postgresql://nobody@127.0.0.1:1/none")
+    assert result.returncode == 1, result.stderr
+    assert result.stderr.startswith("locomotion serve: LOCOMOTION_DATABASE_URL names a PostgreSQL database")
     assert "pip install 'locomotion[service,distributed]'" in result.stderr and "Traceback" not in result.stderr
 
 

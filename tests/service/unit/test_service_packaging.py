@@ -49,8 +49,11 @@ def test_the_lock_pins_every_dependency_with_hashes_within_the_declared_bounds()
     from packaging.version import Version
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())
     pins = _lock()
-    declared = [Requirement(text) for text in project["project"]["dependencies"]]
-    declared += [Requirement(text) for text in project["build-system"]["requires"]]
+    # The image's set: the library, the service in both modes, and what builds the project.
+    extras = project["project"]["optional-dependencies"]
+    declared = [Requirement(text) for text in project["project"]["dependencies"] + extras["service"]
+                + extras["distributed"] + project["build-system"]["requires"]]
+    declared = [requirement for requirement in declared if requirement.marker is None or requirement.marker.evaluate()]
     for requirement in declared:
         name = requirement.name.lower().replace("_", "-")
         assert name in pins, f"{name} is a dependency but is not in requirements.lock: run `make lock`"
@@ -101,3 +104,21 @@ def test_the_wheel_installs_locomotion_and_locomotion_service_only():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
     top_level = {name.split(".")[0] for name in find_packages(str(ROOT), include=config["include"])}
     assert top_level == {"locomotion", "locomotion_service"}
+
+
+def test_the_library_needs_numpy_and_scipy_alone_and_the_extras_bring_the_rest():
+    import tomllib
+
+    from packaging.requirements import Requirement
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    names = lambda texts: {Requirement(text).name.lower() for text in texts}  # noqa: E731
+    extras = project["optional-dependencies"]
+    assert names(project["dependencies"]) == {"numpy", "scipy"}
+    assert names(extras["plots"]) == {"matplotlib"} and names(extras["client"]) == {"httpx"}
+    assert {"fastapi", "uvicorn", "pydantic", "python-multipart", "sqlalchemy", "alembic", "matplotlib"} <= \
+        names(extras["service"])
+    assert not names(extras["service"]) & {"celery", "psycopg", "redis"}
+    assert names(extras["distributed"]) == {"psycopg", "celery", "redis"}
+    assert "locomotion[service,distributed,plots,client]" in extras["test"]
+    assert project["license"] and (ROOT / "LICENSE").is_file()
+    assert all((ROOT / path).is_file() for path in project["license-files"])
