@@ -26,13 +26,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
-for helpers in ("tests/service/e2e", "tests/e2e"):
-    if (ROOT / helpers / "service_support.py").is_file():
+for helpers, module in (("tests/service/e2e", "e2e_support"), ("tests/e2e", "service_support")):
+    if (ROOT / helpers / f"{module}.py").is_file():
         sys.path.insert(0, str(ROOT / helpers))
         break
 
 from bench_transfer import ten_seconds  # noqa: E402
-from service_support import Server, new_session, submit, upload  # noqa: E402
+try:
+    from e2e_support import Server, new_session, submit, upload  # noqa: E402
+except ImportError:   # a checkout from before the service tests moved
+    from service_support import Server, new_session, submit, upload  # noqa: E402
 
 from locomotion import read_bvh, write_bvh  # noqa: E402
 

@@ -31,10 +31,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "e2e"))
+sys.path.insert(0, str(ROOT / "tests" / "service" / "e2e"))
 
 from locomotion.io.bvh import read_bvh  # noqa: E402
-from service_support import Server  # noqa: E402
+from e2e_support import Server  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "bandai"
 OK = {200, 201, 202, 204}

@@ -97,15 +97,15 @@ sys.path.insert(0, str(ROOT))
 
 # ==== PROJECT IMPORTS: every `locomotion` / `service` import of this script, and nothing else here. ====
 import locomotion  # noqa: E402
-import service  # noqa: E402
+import locomotion_service as service  # noqa: E402
 from locomotion.io.bvh import read_bvh, write_bvh  # noqa: E402
 from locomotion.path.sources import plain_cycles  # noqa: E402
 from locomotion.path.synthesize import synthesize  # noqa: E402
 from locomotion.samples.synth import synth_walk  # noqa: E402
 from locomotion.errors import TransferError  # noqa: E402
 from locomotion.timing.transfer import transfer  # noqa: E402
-from service.app import create_app  # noqa: E402
-from service.config import Settings  # noqa: E402
+from locomotion_service.app import create_app  # noqa: E402
+from locomotion_service.config import Settings  # noqa: E402
 # ==== END OF PROJECT IMPORTS ====
 
 DATA = ROOT.parent / "shared" / "data"

@@ -15,7 +15,7 @@ from locomotion.quality.measures import frame_moves
 from locomotion.quality.skate import seam_ratio
 from locomotion.core.ops import resample
 from locomotion.samples.synth import synth_walk
-from service.models import CycleJob, SynthesizeJob, TransferJob
+from locomotion_service.models import CycleJob, SynthesizeJob, TransferJob
 
 
 @pytest.fixture(scope="module")
