@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any, Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -105,6 +106,24 @@ class Cycle:
         """Global pose of the cycle's frames, computed once (read only): the transfer's arc lengths, foot lock,
         measuring, upper-body step and quality block all read the same cycles."""
         return global_pose(self.motion)
+
+    @cached_property
+    def memo(self) -> dict:
+        """Results that depend only on this cycle and the rig and body measures of its clip, kept per Cycle
+        object so that an Analysis re-timed again (a preview slider) reads them instead of computing them:
+        key -> (rig, body, value), reused only for the same rig and body objects (see `memoised`). Not a
+        dataclass field: `dataclasses.replace` makes a Cycle with another motion and an empty memo."""
+        return {}
+
+    def memoised(self, key: str, rig: Rig, body: BodyMeasures, compute: Callable[[], Any]) -> Any:
+        """compute() once per (key, rig, body) for this cycle; the value is shared, so callers must not
+        modify it."""
+        hit = self.memo.get(key)
+        if hit is not None and hit[0] is rig and hit[1] is body:
+            return hit[2]
+        value = compute()
+        self.memo[key] = (rig, body, value)
+        return value
 
     @property
     def heading_change(self) -> float:

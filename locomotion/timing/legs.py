@@ -45,18 +45,46 @@ STRENGTHS = (1.0, 0.75, 0.5, 0.25, 0.0)   # how far toward the plan the legs go,
 SHIFT_BOUND = 0.1        # leg lengths: the most a foot may be moved from where its leg's own pose puts it
 
 
-def _legs_pop_guard(cycle: Cycle, rig: Rig, sources: Sequence[Analysis]) -> tuple[dict, float]:
+def _legs_pop_guard(cycle: Cycle, rig: Rig, body: BodyMeasures, sources: Sequence[Analysis]) -> tuple[dict, float]:
     """contact.retime_legs's pop guard: the input cycle's per-frame moves (N,) of each leg's joints and of the rest
-    of the body relative to the pelvis, and POP_GUARD x the largest frame-change ratio of input and sources."""
+    of the body relative to the pelvis, and POP_GUARD x the largest frame-change ratio of input and sources.
+    Each cycle's share is kept in its memo (Cycle.memoised): a preview re-times the same Analyses again."""
+    moves = cycle.memoised("legs_pop_moves", rig, body, lambda: _leg_moves(cycle, rig))
+    allowed = POP_GUARD * max([_pop_ratio(cycle, rig, body)] + [_pop_ratio(s.cycle, s.rig, s.body) for s in sources])
+    return moves, allowed
+
+
+def _leg_moves(cycle: Cycle, rig: Rig) -> dict:
+    """The input cycle's per-frame moves (N,) relative to the pelvis of each leg's joints and of the rest."""
     pelvis = rig["pelvis"]
     below = [j for j in joints_below(cycle.motion.skeleton, pelvis) if j != pelvis]
     legs = {side: leg_joints(rig, cycle.motion.skeleton, side) for side in SIDES}
     rest = [j for j in below if not any(j in joints for joints in legs.values())]
-    moves = {name: frame_moves(cycle.pose, pelvis, joints, cyclic=True)
-             for name, joints in [*legs.items(), ("body", rest or [pelvis])]}
-    allowed = POP_GUARD * max([pop_ratio(cycle_moves(cycle, rig)[0])]
-                              + [pop_ratio(cycle_moves(s.cycle, s.rig)[0]) for s in sources])
-    return moves, allowed
+    return {name: frame_moves(cycle.pose, pelvis, joints, cyclic=True)
+            for name, joints in [*legs.items(), ("body", rest or [pelvis])]}
+
+
+def _pop_ratio(cycle: Cycle, rig: Rig, body: BodyMeasures) -> float:
+    """pop_ratio of a cycle's frame moves, once per cycle (its memo)."""
+    return cycle.memoised("pop_ratio", rig, body, lambda: pop_ratio(cycle_moves(cycle, rig)[0]))
+
+
+def _spans(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
+    """cycle_spans, once per cycle (its memo; the dict is shared: read only)."""
+    return cycle.memoised("cycle_spans", rig, body, lambda: cycle_spans(cycle, rig, body))
+
+
+def _ankle_flags(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
+    """The input cycle's planted-ankle flags (N,) per side, read on the middle of three copies; once per cycle."""
+    n = cycle.frames
+    return cycle.memoised("ankle_planted", rig, body, lambda: {
+        side: planted_flags(looped_feet(cycle, rig, side), body, cycle.motion.fps, KeyTimeParams())[0][n:2 * n]
+        for side in SIDES})
+
+
+def input_skate(cycle: Cycle, rig: Rig, body: BodyMeasures) -> float:
+    """foot_skate of three copies of the input cycle (what the locked output's skate is held to); once per cycle."""
+    return cycle.memoised("foot_skate_3", rig, body, lambda: foot_skate(repeat(cycle, 3), rig, body))
 
 
 class _LegSetup(NamedTuple):
@@ -79,21 +107,20 @@ def _leg_setup(result: TimingResult, target: Analysis, analysed: Sequence[Analys
     spans, maps = [], []
     for source in analysed:
         matched = match_keytimes(cycle, source.cycle)
-        found = cycle_spans(source.cycle, source.rig, source.body)
+        found = _spans(source.cycle, source.rig, source.body)
         spans.append({"left": found["right"], "right": found["left"]} if matched.mirrored else found)
         by_label = dict(zip(matched.labels, matched.source_frames))
         shared = [k for k, x in enumerate(result.labels) if x in by_label]
         maps.append(key_map(np.array([by_label[result.labels[k]] for k in shared]), result.target_times[shared],
                             source.cycle.frames, n_out))
-    input_spans = cycle_spans(cycle, rig, body)
+    input_spans = _spans(cycle, rig, body)
     planned = planned_spans(spans, maps, [s.cycle.frames for s in analysed], weights / weights.sum(), n_out)
-    flags = {side: planted_flags(looped_feet(cycle, rig, side), body, cycle.motion.fps,
-                                 KeyTimeParams())[0][n_in:2 * n_in] for side in SIDES}
+    flags = _ankle_flags(cycle, rig, body)
     body_times = dict(zip(result.labels, result.target_times))
     # MS is the other foot's swing peak: each leg's swing peak stays where the body's warp puts it.
     anchors = {side: body_times.get(f"MS_{'R' if side == 'left' else 'L'}") for side in SIDES}
-    return _LegSetup(input_spans, planned, flags, anchors, with_wrap(cycle)[0],
-                     _legs_pop_guard(cycle, rig, analysed))
+    track = cycle.memoised("wrap_rotations", rig, body, lambda: with_wrap(cycle)[0])
+    return _LegSetup(input_spans, planned, flags, anchors, track, _legs_pop_guard(cycle, rig, body, analysed))
 
 
 def retime_legs_to_sources(result: TimingResult, target: Analysis, setup: _LegSetup,
@@ -141,7 +168,7 @@ def legs_locked(result: TimingResult, target: Analysis, analysed: Sequence[tuple
     and unlocked results, the lock's report and the feet's plans (None: one warp)."""
     setup = _leg_setup(result, target, [a for a, _ in analysed], np.array([w for _, w in analysed], dtype=float))
     rig, body = target.rig, target.body
-    allowed = max(SKATE_GUARD * foot_skate(repeat(target.cycle, 3), rig, body), SKATE_FLOOR)
+    allowed = max(SKATE_GUARD * input_skate(target.cycle, rig, body), SKATE_FLOOR)
     strengths = STRENGTHS
     while True:
         legged, plans = retime_legs_to_sources(result, target, setup, strengths)
