@@ -7,9 +7,10 @@ spans found (`cycle_spans`). Building one from a clip is loop.py.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -39,6 +40,12 @@ class KeyTime:
     @property
     def label(self) -> str:
         return f"{self.kind}_{self.foot[0].upper()}"
+
+
+def read_only(array: np.ndarray) -> np.ndarray:
+    """The array made read-only (in place) and returned: a value kept in a Cycle's memo is shared between calls."""
+    array.setflags(write=False)
+    return array
 
 
 def mirrored_label(label: str) -> str:
@@ -109,20 +116,21 @@ class Cycle:
 
     @cached_property
     def memo(self) -> dict:
-        """Results that depend only on this cycle and the rig and body measures of its clip, kept per Cycle
-        object so that an Analysis re-timed again (a preview slider) reads them instead of computing them:
-        key -> (rig, body, value), reused only for the same rig and body objects (see `memoised`). Not a
-        dataclass field: `dataclasses.replace` makes a Cycle with another motion and an empty memo."""
+        """Results that depend only on this cycle and a few objects given with it (its clip's rig and body
+        measures, an input cycle), kept per Cycle object so that Analyses re-timed again (a preview slider)
+        read them instead of computing them: key -> (owners, value), see `memoised`. Not a dataclass field:
+        `dataclasses.replace` makes a Cycle with another motion and an empty memo."""
         return {}
 
-    def memoised(self, key: str, rig: Rig, body: BodyMeasures, compute: Callable[[], Any]) -> Any:
-        """compute() once per (key, rig, body) for this cycle; the value is shared, so callers must not
-        modify it."""
+    def memoised(self, key: Hashable, compute: Callable[[], Any], *owners: object) -> Any:
+        """compute() once per key for this cycle, reused while `owners` are the same objects as when it was
+        computed (compared by identity: a rig or body measures of another clip computes it again). The value
+        is shared between calls: callers must not modify it (arrays in it are best made read-only)."""
         hit = self.memo.get(key)
-        if hit is not None and hit[0] is rig and hit[1] is body:
-            return hit[2]
+        if hit is not None and len(hit[0]) == len(owners) and all(a is b for a, b in zip(hit[0], owners)):
+            return hit[1]
         value = compute()
-        self.memo[key] = (rig, body, value)
+        self.memo[key] = (owners, value)
         return value
 
     @property

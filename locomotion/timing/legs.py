@@ -18,6 +18,7 @@ from locomotion.gait.cycle import (
     looped_at,
     looped_feet,
     looped_rotations_at,
+    read_only,
     repeat,
     side_of,
     with_wrap,
@@ -49,7 +50,7 @@ def _legs_pop_guard(cycle: Cycle, rig: Rig, body: BodyMeasures, sources: Sequenc
     """contact.retime_legs's pop guard: the input cycle's per-frame moves (N,) of each leg's joints and of the rest
     of the body relative to the pelvis, and POP_GUARD x the largest frame-change ratio of input and sources.
     Each cycle's share is kept in its memo (Cycle.memoised): a preview re-times the same Analyses again."""
-    moves = cycle.memoised("legs_pop_moves", rig, body, lambda: _leg_moves(cycle, rig))
+    moves = cycle.memoised("legs_pop_moves", lambda: _leg_moves(cycle, rig), rig, body)
     allowed = POP_GUARD * max([_pop_ratio(cycle, rig, body)] + [_pop_ratio(s.cycle, s.rig, s.body) for s in sources])
     return moves, allowed
 
@@ -66,25 +67,25 @@ def _leg_moves(cycle: Cycle, rig: Rig) -> dict:
 
 def _pop_ratio(cycle: Cycle, rig: Rig, body: BodyMeasures) -> float:
     """pop_ratio of a cycle's frame moves, once per cycle (its memo)."""
-    return cycle.memoised("pop_ratio", rig, body, lambda: pop_ratio(cycle_moves(cycle, rig)[0]))
+    return cycle.memoised("pop_ratio", lambda: pop_ratio(cycle_moves(cycle, rig)[0]), rig, body)
 
 
 def _spans(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
     """cycle_spans, once per cycle (its memo; the dict is shared: read only)."""
-    return cycle.memoised("cycle_spans", rig, body, lambda: cycle_spans(cycle, rig, body))
+    return cycle.memoised("cycle_spans", lambda: cycle_spans(cycle, rig, body), rig, body)
 
 
 def _ankle_flags(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
     """The input cycle's planted-ankle flags (N,) per side, read on the middle of three copies; once per cycle."""
     n = cycle.frames
-    return cycle.memoised("ankle_planted", rig, body, lambda: {
+    return cycle.memoised("ankle_planted", lambda: {
         side: planted_flags(looped_feet(cycle, rig, side), body, cycle.motion.fps, KeyTimeParams())[0][n:2 * n]
-        for side in SIDES})
+        for side in SIDES}, rig, body)
 
 
 def input_skate(cycle: Cycle, rig: Rig, body: BodyMeasures) -> float:
     """foot_skate of three copies of the input cycle (what the locked output's skate is held to); once per cycle."""
-    return cycle.memoised("foot_skate_3", rig, body, lambda: foot_skate(repeat(cycle, 3), rig, body))
+    return cycle.memoised("foot_skate_3", lambda: foot_skate(repeat(cycle, 3), rig, body), rig, body)
 
 
 class _LegSetup(NamedTuple):
@@ -103,7 +104,7 @@ class _LegSetup(NamedTuple):
 def _leg_setup(result: TimingResult, target: Analysis, analysed: Sequence[Analysis], weights: np.ndarray) -> _LegSetup:
     """The sources' contact spans planned on the output cycle (contact.planned_spans) and the rest of _LegSetup."""
     cycle, rig, body = target.cycle, target.rig, target.body
-    n_in, n_out = cycle.frames, result.motion.frame_count
+    n_out = result.motion.frame_count
     spans, maps = [], []
     for source in analysed:
         matched = match_keytimes(cycle, source.cycle)
@@ -119,7 +120,7 @@ def _leg_setup(result: TimingResult, target: Analysis, analysed: Sequence[Analys
     body_times = dict(zip(result.labels, result.target_times))
     # MS is the other foot's swing peak: each leg's swing peak stays where the body's warp puts it.
     anchors = {side: body_times.get(f"MS_{'R' if side == 'left' else 'L'}") for side in SIDES}
-    track = cycle.memoised("wrap_rotations", rig, body, lambda: with_wrap(cycle)[0])
+    track = cycle.memoised("wrap_rotations", lambda: read_only(with_wrap(cycle)[0]))
     return _LegSetup(input_spans, planned, flags, anchors, track, _legs_pop_guard(cycle, rig, body, analysed))
 
 

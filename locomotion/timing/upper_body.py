@@ -28,6 +28,7 @@ from locomotion.core.ops import with_rotations
 from locomotion.core.quat import circular_mean, continuous, mean_rotation, relative_rotvec, slerp, wrapped
 from locomotion.gait.analysis import Analysis
 from locomotion.gait.curves import joint_curve
+from locomotion.gait.cycle import Cycle, read_only
 from locomotion.gait.joints import (
     Hinge,
     arm_leg_correlation,
@@ -116,10 +117,21 @@ def _allowed_scale(track: np.ndarray, mean: np.ndarray, wanted: float, ranges: t
     return 1.0, reason
 
 
+def _source_curves_once(source: Analysis, target: Analysis, start_label: str, joints: list[int],
+                        axes: dict[int, np.ndarray], same_layout: bool, roles: dict[int, str],
+                        source_roles: dict[str, int]):
+    """_source_curves, once per source cycle and input (the source cycle's memo; shared: read only): `axes`
+    and `roles` come from the input's cycle and rig, `source_roles` from the source's rig."""
+    return source.cycle.memoised(
+        ("upper_source_curves", start_label, tuple(joints), same_layout),
+        lambda: _source_curves(source, start_label, joints, axes, same_layout, roles, source_roles),
+        source.rig, target.cycle, target.rig)
+
+
 def _source_curves(source: Analysis, start_label: str, joints: Sequence[int], axes: dict[int, np.ndarray],
                    same_layout: bool, roles: dict[int, str], source_roles: dict[str, int]):
     """Per input joint: the source's curve (on the input's axis where the layouts match) and the phase origin."""
-    rotations = continuous(np.array(source.cycle.motion.rotations), axis=0)
+    rotations = continuous_rotations(source.cycle)
     origin = next((k.frame for k in source.cycle.keytimes if k.label == start_label), None)
     if origin is None:
         return None, {}
@@ -131,6 +143,20 @@ def _source_curves(source: Analysis, start_label: str, joints: Sequence[int], ax
         curve = joint_curve(rotations[:, mine], axes[joint] if same_layout else None)
         curves[joint] = (curve, mine)
     return float(origin), curves
+
+
+def continuous_rotations(cycle: Cycle) -> np.ndarray:
+    """A cycle's local rotations (N, J, 4) made continuous over frames (read only), once per cycle (its memo):
+    the upper-body step reads the input's and every source's on each transfer."""
+    return cycle.memoised("continuous_rotations",
+                          lambda: read_only(continuous(np.array(cycle.motion.rotations), axis=0)))
+
+
+def _input_curves(target: Analysis, input_rot: np.ndarray, joints: set[int]) -> dict:
+    """The input cycle's rotation curve (gait.curves.joint_curve) of each of `joints`, once per cycle (its memo;
+    shared: read only)."""
+    return target.cycle.memoised(("upper_input_curves", tuple(sorted(joints))),
+                                 lambda: {j: joint_curve(input_rot[:, j]) for j in joints}, target.rig)
 
 
 def _role_index(rig) -> tuple[dict[int, str], dict[str, int]]:
@@ -147,8 +173,8 @@ def natural_upper_body(result: TimingResult, target: Analysis, sources: Sequence
     pairs = upper_pairs(target.rig, skeleton)
     joints = [c for _, c in pairs]
     parent_of = {c: p for p, c in pairs}
-    input_rot = continuous(np.array(target.cycle.motion.rotations), axis=0)
-    input_curves = {j: joint_curve(input_rot[:, j]) for j in set(joints) | set(parent_of.values())}
+    input_rot = continuous_rotations(target.cycle)
+    input_curves = _input_curves(target, input_rot, set(joints) | set(parent_of.values()))
     axes = {j: c.axis for j, c in input_curves.items()}
     start_label = target.cycle.keytimes[0].label
     roles, _ = _role_index(target.rig)
@@ -159,12 +185,14 @@ def natural_upper_body(result: TimingResult, target: Analysis, sources: Sequence
             continue
         same = analysis.motion.skeleton.same_layout(skeleton)
         _, source_roles = _role_index(analysis.rig)
-        origin, curves = _source_curves(analysis, start_label, list(input_curves), axes, same, roles, source_roles)
+        origin, curves = _source_curves_once(analysis, target, start_label, list(input_curves), axes, same, roles,
+                                             source_roles)
         if origin is not None:
             per_source.append((float(weight), origin, curves, same, analysis))
-    hinges = {h.joint: h for h in find_hinges(target.cycle.motion, target.rig)}
+    hinges = target.cycle.memoised("hinges", lambda: {h.joint: h for h in find_hinges(target.cycle.motion, target.rig)},
+                                   target.rig)
     translations = np.array(motion.translations)
-    source_rotations = [continuous(np.array(a.cycle.motion.rotations), axis=0) for *_, a in per_source]
+    source_rotations = [continuous_rotations(a.cycle) for *_, a in per_source]
 
     rotations = continuous(np.array(motion.rotations), axis=0)
     changed: set[int] = set()
