@@ -7,8 +7,10 @@ spans found (`cycle_spans`). Building one from a clip is loop.py.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -38,6 +40,12 @@ class KeyTime:
     @property
     def label(self) -> str:
         return f"{self.kind}_{self.foot[0].upper()}"
+
+
+def read_only(array: np.ndarray) -> np.ndarray:
+    """The array made read-only (in place) and returned: a value kept in a Cycle's memo is shared between calls."""
+    array.setflags(write=False)
+    return array
 
 
 def mirrored_label(label: str) -> str:
@@ -105,6 +113,25 @@ class Cycle:
         """Global pose of the cycle's frames, computed once (read only): the transfer's arc lengths, foot lock,
         measuring, upper-body step and quality block all read the same cycles."""
         return global_pose(self.motion)
+
+    @cached_property
+    def memo(self) -> dict:
+        """Results that depend only on this cycle and a few objects given with it (its clip's rig and body
+        measures, an input cycle), kept per Cycle object so that Analyses re-timed again (a preview slider)
+        read them instead of computing them: key -> (owners, value), see `memoised`. Not a dataclass field:
+        `dataclasses.replace` makes a Cycle with another motion and an empty memo."""
+        return {}
+
+    def memoised(self, key: Hashable, compute: Callable[[], Any], *owners: object) -> Any:
+        """compute() once per key for this cycle, reused while `owners` are the same objects as when it was
+        computed (compared by identity: a rig or body measures of another clip computes it again). The value
+        is shared between calls: callers must not modify it (arrays in it are best made read-only)."""
+        hit = self.memo.get(key)
+        if hit is not None and len(hit[0]) == len(owners) and all(a is b for a, b in zip(hit[0], owners)):
+            return hit[1]
+        value = compute()
+        self.memo[key] = (owners, value)
+        return value
 
     @property
     def heading_change(self) -> float:
