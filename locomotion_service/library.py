@@ -11,8 +11,10 @@ problem documents here.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
+import pickle
 import math
 from dataclasses import asdict
 from pathlib import Path
@@ -39,6 +41,7 @@ __all__ = [
     "pipeline", "plots", "synth", "library_fingerprint",
     # the service's use of them
     "bvh_limits", "user_errors", "jsonable", "parse_bvh", "named", "load_clip", "describe", "with_clip_meta",
+    "analysed_clip", "stored_analysis", "motion_of",
 ]
 
 
@@ -57,6 +60,7 @@ def synth() -> ModuleType:
     return importlib.import_module("locomotion.samples.synth")
 
 
+@functools.cache   # the sources do not change while a process runs
 def library_fingerprint() -> str:
     """Hash of the locomotion sources (every module, subpackages too): a change in synthesis or analysis
     regenerates the examples."""
@@ -134,6 +138,48 @@ def describe(motion: Motion, roles: dict | None = None,
     except user_errors() as error:
         raise ApiError("analysis-failed", f"{motion.name or 'clip'}: {error}") from None
     return jsonable(info), jsonable(analysis)
+
+
+ANALYSIS_FORMAT = "locomotion-analysis/1"
+
+
+def analysed_clip(data: bytes, name: str, roles: dict | None, stances: list[dict] | None,
+                  limits: BvhLimits) -> tuple[dict, dict, bytes]:
+    """(clip_info, analysis) of an uploaded clip as plain JSON, and the Analysis itself packed for the clip's
+    jobs (`stored_analysis`): made from the clip exactly as a job loads it (`load_clip`), with the loop cycles
+    on both feet built, so that a job on the clip detects and builds nothing again. 422 on bad BVH or a clip
+    the analysis refuses."""
+    clip = with_clip_meta(named(parse_bvh(data, name, limits), name), roles, stances)
+    module = pipeline()
+    try:
+        analysis = module.analyse(clip)
+        for foot in ("left", "right"):   # a transfer asks a source for its cycle on the input's foot
+            module.analyse(analysis, foot=foot)
+        info, document = module.describe_analysed(analysis)
+    except user_errors() as error:
+        raise ApiError("analysis-failed", f"{name or 'clip'}: {error}") from None
+    packed = pickle.dumps((ANALYSIS_FORMAT, library_fingerprint(), roles, stances, analysis), protocol=5)
+    return jsonable(info), jsonable(document), packed
+
+
+def motion_of(clip) -> Motion:
+    """The Motion of a clip a job loaded (a Motion, or the Analysis stored at upload)."""
+    return clip if isinstance(clip, Motion) else clip.motion
+
+
+def stored_analysis(packed: bytes, roles: dict | None, stances: list[dict] | None):
+    """The Analysis `analysed_clip` packed, or None where it cannot serve: made by other library code (its
+    fingerprint differs), for other roles or key-time overrides than the clip has now, or unreadable.
+    The bytes are the service's own (written at upload, never taken from a client)."""
+    try:
+        form, fingerprint, made_roles, made_stances, analysis = pickle.loads(packed)
+    except Exception:   # a truncated or older blob: the job analyses the clip instead
+        return None
+    if form != ANALYSIS_FORMAT or fingerprint != library_fingerprint():
+        return None
+    if made_roles != roles or made_stances != stances:
+        return None
+    return analysis
 
 
 def with_clip_meta(motion: Motion, roles: dict | None, stances: list[dict] | None) -> Motion:

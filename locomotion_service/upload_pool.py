@@ -14,7 +14,7 @@ from concurrent.futures.process import BrokenProcessPool
 from .config import Settings
 from .http.problems import ApiError
 from .jobs.process import address_space_limit, init_worker, warm_up
-from .library import BvhLimits, describe, parse_bvh
+from .library import BvhLimits, analysed_clip
 
 log = logging.getLogger("locomotion_service.uploads")
 UPLOAD_NICE = 2  # below the API process, above the job workers: uploads answer before jobs finish
@@ -23,13 +23,12 @@ RETRY_AFTER = "2"
 
 def analyse_upload(data: bytes, name: str, roles: dict | None, stances: list[dict] | None, limits: BvhLimits,
                    memory_limit_mb: int) -> tuple:
-    """Parse and analyse an uploaded clip (in an upload worker process): ("ok", info, analysis),
-    or ("error", problem slug, detail, line) for the API process to answer with."""
+    """Parse and analyse an uploaded clip (in an upload worker process): ("ok", info, analysis, the packed
+    Analysis the clip's jobs read), or ("error", problem slug, detail, line) for the API process to answer."""
     try:
         with address_space_limit(memory_limit_mb):
-            motion = parse_bvh(data, name, limits)
-            info, analysis = describe(motion, roles, stances)
-        return ("ok", info, analysis)
+            info, analysis, packed = analysed_clip(data, name, roles, stances, limits)
+        return ("ok", info, analysis, packed)
     except ApiError as error:
         return ("error", error.slug, error.detail, error.extra.get("line"))
     except MemoryError:
@@ -38,7 +37,8 @@ def analyse_upload(data: bytes, name: str, roles: dict | None, stances: list[dic
 
 
 class UploadAnalyser:
-    """`await describe(...)` gives a clip's (info, analysis) or raises the ApiError the upload answers."""
+    """`await describe(...)` gives a clip's (info, analysis, packed Analysis) or raises the ApiError the
+    upload answers."""
 
     def __init__(self, settings: Settings, limits: BvhLimits):
         self.settings = settings
@@ -73,7 +73,7 @@ class UploadAnalyser:
                            headers={"Retry-After": RETRY_AFTER})
 
     async def describe(self, data: bytes, name: str, roles: dict | None,
-                       stances: list[dict] | None = None) -> tuple[dict, dict]:
+                       stances: list[dict] | None = None) -> tuple[dict, dict, bytes]:
         self.check_room()
         self._pending += 1
         pool = self._pool
@@ -99,7 +99,7 @@ class UploadAnalyser:
         if outcome[0] == "error":
             _, slug, detail, line = outcome
             raise ApiError(slug, detail, line=line) if slug == "invalid-bvh" else ApiError(slug, detail)
-        return outcome[1], outcome[2]
+        return outcome[1], outcome[2], outcome[3]
 
     def shutdown(self) -> None:
         """Stop the upload workers now (an analysis in flight is abandoned; its request is gone)."""

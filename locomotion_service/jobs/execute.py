@@ -17,7 +17,8 @@ import time
 import warnings
 
 from ..config import Settings
-from ..library import BvhLayoutWarning, BvhLimits, jsonable, load_clip, pipeline, user_errors, write_bvh
+from ..library import (BvhLayoutWarning, BvhLimits, jsonable, load_clip, motion_of, pipeline, stored_analysis,
+                       user_errors, write_bvh)
 from ..storage.store import BlobMissing, Store
 from .process import address_space_limit, init_worker, memory_limit_message, warm_up
 
@@ -102,7 +103,11 @@ def _load_clip(store: Store, session_id: str, clip_id: str, limits: BvhLimits):
         raise ClipMissing(f"clip {clip_id} was deleted before the job could read it")
     roles = json.loads(row["roles"]) if row["roles"] else None
     stances = json.loads(row["stances"]) if row["stances"] else None
-    return load_clip(data, limits, row["name"], roles, stances)
+    try:
+        stored = stored_analysis(store.blobs.get(store.analysis_key(session_id, clip_id)), roles, stances)
+    except BlobMissing:   # a clip kept before analyses were stored, or an example clip
+        stored = None
+    return stored if stored is not None else load_clip(data, limits, row["name"], roles, stances)
 
 
 def _execute(store: Store, session_id: str, kind: str, params: dict, progress: Progress, limits: BvhLimits):
@@ -121,9 +126,10 @@ def _execute(store: Store, session_id: str, kind: str, params: dict, progress: P
     if kind == "transfer":
         timing = [(clip(entry["clip"]), float(entry["weight"])) for entry in params["timing"]]
         return module.run_transfer(source, timing, options, progress)
-    if kind == "synthesize":
-        timing_clips = {clip_id: clip(clip_id) for clip_id in params["timing_clips"]}
-        return module.run_synthesize(source, params["path"], params["schedule"], timing_clips, options, progress)
+    if kind == "synthesize":   # path synthesis takes the clips' Motions
+        timing_clips = {clip_id: motion_of(clip(clip_id)) for clip_id in params["timing_clips"]}
+        return module.run_synthesize(motion_of(source), params["path"], params["schedule"], timing_clips, options,
+                                     progress)
     raise ValueError(f"unknown job kind {kind!r}")
 
 

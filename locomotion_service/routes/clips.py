@@ -79,28 +79,31 @@ async def store_clip(ctx: Context, session_id: str, data: bytes, name: str, role
                      source_job: str | None = None) -> tuple[str, bytes]:
     """Parse and analyse a clip in the upload workers (off the event loop), then keep it."""
     check_clip_room(ctx, session_id)
-    info, analysis = await ctx.analyser.describe(data, name, roles)
-    return await run_in_threadpool(keep_clip, ctx, session_id, data, name, roles, origin, source_job, info, analysis)
+    info, analysis, packed = await ctx.analyser.describe(data, name, roles)
+    return await run_in_threadpool(keep_clip, ctx, session_id, data, name, roles, origin, source_job, info, analysis,
+                                   packed)
 
 
 def keep_clip(ctx: Context, session_id: str, data: bytes, name: str, roles: dict | None, origin: str,
-              source_job: str | None, info: dict, analysis: dict) -> tuple[str, bytes]:
+              source_job: str | None, info: dict, analysis: dict, packed: bytes) -> tuple[str, bytes]:
     store = ctx.store
     clip_id = new_id("c")
     key = store.clip_key(session_id, clip_id)
     store.blobs.put(key, data)  # bytes first, then the row: a row never names missing bytes
+    # The analysis the clip's jobs read instead of analysing it again (a job without it analyses the BVH).
+    store.blobs.put(store.analysis_key(session_id, clip_id), packed)
     try:
         store.add_clip(ctx.settings.max_clips_per_session, clip_id=clip_id, session_id=session_id, name=name,
                        origin=origin, size=len(data), info=info, analysis=analysis, roles=roles,
                        source_job=source_job)
     except SessionGone:
-        store.blobs.delete(key)
+        store.delete_clip_blobs(session_id, clip_id)
         raise ApiError("not-found", f"no session {session_id}") from None
     except LimitReached as error:
-        store.blobs.delete(key)
+        store.delete_clip_blobs(session_id, clip_id)
         raise clip_limit_error(ctx, error.count) from None
     except BaseException:
-        store.blobs.delete(key)
+        store.delete_clip_blobs(session_id, clip_id)
         raise
     return clip_id, clip_json(store.get_clip(session_id, clip_id))
 
@@ -231,7 +234,9 @@ async def patch_keytimes(ctx: Ctx, session: SessionRow, _: Annotated[None, Depen
         data = await run_in_threadpool(store.blobs.get, store.clip_key(session["id"], cid))
     except BlobMissing:
         raise ApiError("not-found", f"the BVH file of clip {cid} is missing from the store") from None
-    _, analysis = await ctx.analyser.describe(data, row["name"], loads(row["roles"]), stances)
+    _, analysis, packed = await ctx.analyser.describe(data, row["name"], loads(row["roles"]), stances)
+    # The stored analysis first: one made for the old key times no longer serves (stored_analysis checks).
+    await run_in_threadpool(store.blobs.put, store.analysis_key(session["id"], cid), packed)
     await run_in_threadpool(store.update_clip_analysis, session["id"], cid, analysis, stances)
     return json_response(clip_json(clip_row(ctx, session["id"], cid)))
 

@@ -50,6 +50,11 @@ class Store(Repository):
         return f"sessions/{session_id}/clips/{clip_id}.bvh"
 
     @staticmethod
+    def analysis_key(session_id: str, clip_id: str) -> str:
+        """The clip's analysis made at upload (library.analysed_clip), which its jobs read."""
+        return f"sessions/{session_id}/analyses/{clip_id}.pickle"
+
+    @staticmethod
     def result_key(session_id: str, job_id: str) -> str:
         return f"sessions/{session_id}/results/{job_id}.bvh"
 
@@ -107,8 +112,13 @@ class Store(Repository):
 
     def delete_clip(self, session_id: str, clip_id: str) -> bool:
         deleted = super().delete_clip(session_id, clip_id)
-        self.blobs.delete(self.clip_key(session_id, clip_id))
+        self.delete_clip_blobs(session_id, clip_id)
         return deleted
+
+    def delete_clip_blobs(self, session_id: str, clip_id: str) -> None:
+        """The clip's BVH bytes and its stored analysis."""
+        self.blobs.delete(self.clip_key(session_id, clip_id))
+        self.blobs.delete(self.analysis_key(session_id, clip_id))
 
     def discard_result(self, session_id: str, job_id: str) -> None:
         """Remove a job's result and whatever a killed write of it left (a temporary file beside it)."""

@@ -344,3 +344,21 @@ def test_the_sweep_lock_is_held_by_one_process_of_an_installation(store):
             assert after
     finally:
         other.close()
+
+
+def test_the_upload_analysis_serves_the_clips_jobs_while_it_fits():
+    """The Analysis packed at upload is what a job reads: for the clip's roles and key times, by this
+    library's code; anything else (other overrides, unreadable bytes) makes the job analyse the BVH."""
+    from locomotion import Analysis, transfer
+    from locomotion.samples.synth import synth_walk
+    from locomotion_service.library import BvhLimits, analysed_clip, load_clip, stored_analysis
+    text = write_bvh(synth_walk("basic", cycles=4, fps=30, noise=0.0).motion).encode()
+    info, document, packed = analysed_clip(text, "basic", None, None, BvhLimits())
+    assert info["name"] == "basic" and document["cycle"] is not None
+    stored = stored_analysis(packed, None, None)
+    assert isinstance(stored, Analysis) and len(stored.cycles) >= 1
+    assert stored_analysis(packed, {"pelvis": "Hips"}, None) is None
+    assert stored_analysis(packed, None, [{"foot": "left", "ss": 0, "ff": 1, "ms": 2, "ho": 3, "es": 4}]) is None
+    assert stored_analysis(packed[:100], None, None) is None
+    loaded = load_clip(text, BvhLimits(), "basic", None, None)
+    assert write_bvh(transfer(stored, [(stored, 1.0)])[0]) == write_bvh(transfer(loaded, [(loaded, 1.0)])[0])
