@@ -11,7 +11,8 @@ import secrets
 import warnings
 from pathlib import Path
 
-from .library import BvhLimits, Motion, load_clip, named, pipeline, plots, read_bvh, user_errors, write_bvh
+from .library import (BvhLimits, Motion, load_clip, named, pipeline, plots, read_bvh, stored_analysis, user_errors,
+                      write_bvh)
 
 
 def _write(target: Path, data: bytes) -> None:
@@ -26,6 +27,16 @@ def _motion(spec: dict, limits: dict) -> Motion:
     return load_clip(spec["path"], BvhLimits(**limits), spec["name"], spec.get("roles"), spec.get("stances"))
 
 
+def _clip(spec: dict, limits: dict):
+    """The clip's Analysis stored at upload ("analysis": its file) where it still fits the clip, else its Motion
+    (the plot analyses it): a plot of a stored clip detects nothing again."""
+    stored = None
+    analysis = Path(spec["analysis"]) if spec.get("analysis") else None
+    if analysis is not None and analysis.is_file():
+        stored = stored_analysis(analysis.read_bytes(), spec.get("roles"), spec.get("stances"))
+    return stored if stored is not None else _motion(spec, limits)
+
+
 def _user_error_types() -> tuple[type[BaseException], ...]:
     return (*user_errors(), ValueError)
 
@@ -34,9 +45,8 @@ def render_clip_plot(clip: dict, kind: str, fmt: str, size: tuple[int, int], tar
                      limits: dict) -> str | None:
     """Plot `kind` of one clip (its analysis made here) into `target`; None, or why it cannot be made."""
     try:
-        motion = _motion(clip, limits)
-        analysis = pipeline().analyse(motion)
-        data = plots().render_clip_plot(motion, analysis, kind, fmt, clip["name"], size=tuple(size))
+        analysis = pipeline().analyse(_clip(clip, limits))
+        data = plots().render_clip_plot(analysis.motion, analysis, kind, fmt, clip["name"], size=tuple(size))
     except _user_error_types() as error:
         return str(error)
     _write(Path(target), data)
@@ -47,8 +57,8 @@ def render_report_plot(report: dict, clips: dict[str, dict], kind: str, fmt: str
                        target: str, limits: dict) -> str | None:
     """Plot `kind` of a job's report with its clips (input, source(s), output) into `target`."""
     try:
-        motions = {role: _motion(spec, limits) for role, spec in clips.items()}
-        data = plots().render_report_plot(report, motions, kind, fmt, size=tuple(size))
+        given = {role: _clip(spec, limits) for role, spec in clips.items()}
+        data = plots().render_report_plot(report, given, kind, fmt, size=tuple(size))
     except _user_error_types() as error:
         return str(error)
     _write(Path(target), data)

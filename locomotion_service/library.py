@@ -29,6 +29,9 @@ from locomotion.errors import BvhError, LocomotionError, PathError, ScheduleErro
 from locomotion.io.bvh import BvhLayoutWarning, BvhLimits, read_bvh, write_bvh
 from locomotion.path.geometry import path_points
 from locomotion.path.schedule import Segment, parse_schedule
+from locomotion.timing.options import FIELDS as TRANSFER_FIELDS
+from locomotion.timing.options import METHODS as TRANSFER_METHODS
+from locomotion.timing.options import SUCCESSION_METHODS, WARPS
 from locomotion.timing.phases import parse_stretch
 
 from .http.problems import ApiError
@@ -42,6 +45,8 @@ __all__ = [
     # the service's use of them
     "bvh_limits", "user_errors", "jsonable", "parse_bvh", "named", "load_clip", "describe", "with_clip_meta",
     "analysed_clip", "stored_analysis", "motion_of",
+    # the transfer's options, one definition for the job schema (TransferJob) and the library
+    "TRANSFER_METHODS", "SUCCESSION_METHODS", "WARPS", "transfer_help",
 ]
 
 
@@ -160,6 +165,11 @@ def analysed_clip(data: bytes, name: str, roles: dict | None, stances: list[dict
         raise ApiError("analysis-failed", f"{name or 'clip'}: {error}") from None
     packed = pickle.dumps((ANALYSIS_FORMAT, library_fingerprint(), roles, stances, analysis), protocol=5)
     return jsonable(info), jsonable(document), packed
+
+
+def transfer_help(name: str) -> str:
+    """The library's help text of one TransferOptions field (the job schema's description)."""
+    return TRANSFER_FIELDS[name].metadata["help"]
 
 
 def motion_of(clip) -> Motion:

@@ -6,6 +6,8 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from .library import SUCCESSION_METHODS, TRANSFER_METHODS, WARPS, transfer_help
+
 NEXT_DESCRIPTION = "URL of the next page (absent on the last page; also in the `Link: rel=\"next\"` header)"
 
 ClipId = Annotated[str, Field(min_length=1, max_length=64, examples=["c_3f9a01b2c4d5e6f7"])]
@@ -282,28 +284,16 @@ class TransferJob(BaseModel):
     timing: ClipId | Annotated[list[TimingSource], Field(max_length=16)] = Field(
         default_factory=list, description="timing source clip id, or a weighted blend of several (none: `stretch` "
                                           "alone edits the input's own timing)")
-    method: Literal["rhythm", "shares", "ratio", "arclength"] = Field(
-        "rhythm", description="global timing transfer: the blend of the source's phase shares and phase ratios "
-                              "whose predicted rhythm (stance shares, pelvis-speed variation) is most the source's "
-                              "(rhythm), the source's phase shares (shares), phase ratios (ratio, paper Eq. 1), "
-                              "or the arc-length baseline")
-    succession: Literal["natural", "paper"] = Field("natural", description="upper-body step: each joint's phase "
-                                                    "relative to the gait cycle made the source's, amplitudes "
-                                                    "bounded, head steadied (natural), or the paper's Eq. 3-4 "
-                                                    "read literally (paper)")
-    warp: Literal["paced", "smooth", "linear"] = Field("paced", description="time warp: monotone C1 with each "
-                                                       "phase's share kept within a bound, paced inside each "
-                                                       "phase by the source's pelvis speed (paced) or not "
-                                                       "(smooth), or piecewise linear (linear)")
-    leg_timing: bool = Field(True, description="methods rhythm and shares: each leg on a time warp of its own, so "
-                             "each foot's ground contact takes the source's share and place (false: one warp for the "
-                             "whole body)")
-    shift: bool = Field(True, description="transfer the upper-body peak shifts")
-    scale: bool = Field(True, description="transfer the upper-body amplitude ratios")
-    cycles: int = Field(1, ge=1, le=100, description="output cycles")
-    stretch: dict[str, Annotated[float, Field(gt=0, le=100)]] | None = Field(
-        None, description="phase edits: phase -> duration factor, e.g. {\"MS-ES\": 1.5}")
-    fps: float | None = Field(None, gt=0, le=1000, description="output frame rate (default: the input's)")
+    # Names, defaults, choices and help of the options are the library's TransferOptions (library.transfer_help).
+    method: Literal[TRANSFER_METHODS] = Field("rhythm", description=transfer_help("method"))
+    succession: Literal[SUCCESSION_METHODS] = Field("natural", description=transfer_help("succession"))
+    warp: Literal[WARPS] = Field("paced", description=transfer_help("warp"))
+    leg_timing: bool = Field(True, description=transfer_help("leg_timing"))
+    shift: bool = Field(True, description=transfer_help("shift"))
+    scale: bool = Field(True, description=transfer_help("scale"))
+    cycles: int = Field(1, ge=1, le=100, description=transfer_help("cycles"))
+    stretch: dict[str, Annotated[float, Field(gt=0, le=100)]] | None = Field(None, description=transfer_help("stretch"))
+    fps: float | None = Field(None, gt=0, le=1000, description=transfer_help("fps"))
     layout: ResultLayout = None
     mirror_half: bool | None = Field(None, description="where a clip holds only half a gait cycle, loop it with "
                                                         "its left-right mirror (the report warns: the gait becomes "

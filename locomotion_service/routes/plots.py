@@ -45,13 +45,15 @@ def _image(path, etag: str, fmt: str) -> Response:
 
 
 def clip_spec(ctx: Context, session_id: str, clip_id: str) -> dict | None:
-    """What the render process needs of a clip (its file, name, roles and key times); None when it is gone."""
+    """What the render process needs of a clip (its file, the analysis stored at upload, name, roles and key
+    times); None when it is gone."""
     store = ctx.store
     row = store.get_clip(session_id, clip_id)
     path = store.clip_path(session_id, clip_id)
     if row is None or not path.is_file():
         return None
-    return {"path": str(path), "name": row["name"], "roles": json.loads(row["roles"]) if row["roles"] else None,
+    return {"path": str(path), "analysis": str(store.file_for(store.analysis_key(session_id, clip_id))),
+            "name": row["name"], "roles": json.loads(row["roles"]) if row["roles"] else None,
             "stances": json.loads(row["stances"]) if row["stances"] else None}
 
 
