@@ -13,9 +13,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
+from scipy.spatial.transform import Rotation
 
-from locomotion.core.ik import Leg, pelvis_drop, solve_legs, toe_pivot
-from locomotion.core.kinematics import Pose
+from locomotion.core.ik import Leg, pelvis_drop, solve_leg, solve_legs, toe_pivot
+from locomotion.core.kinematics import Pose, forward_kinematics
 from locomotion.core.ops import with_rotations, with_translations
 from locomotion.core.skeleton import Motion
 from locomotion.gait.contact import KeyTimeParams, held_through, planted_flags, runs_of
@@ -204,11 +205,7 @@ class FootPlan:
 
 # ------------------------------------------------------------------------------------ the path's lock
 # lock_path (was path._lock_feet, _pivot_on_toe) stands beside lock_feet until the two are merged, so that
-# the merge is one diff; its own imports stay here with it until then.
-from scipy.spatial.transform import Rotation  # noqa: E402
-
-from locomotion.core.ik import solve_leg  # noqa: E402
-from locomotion.core.kinematics import forward_kinematics  # noqa: E402
+# the merge is one diff.
 
 HEEL_OFF = 0.015   # leg lengths the ankle rises above its landing height before the foot turns on the toe
 
