@@ -149,11 +149,12 @@ class Store(Repository):
         orphans = []
         for key in keys:
             parts = key.split("/")
-            if len(parts) != 4 or parts[2] not in ("clips", "results"):
+            if len(parts) != 4 or parts[2] not in ("clips", "results", "analyses"):
                 continue
             session_id, kind, name = parts[1], parts[2], parts[3]
-            known = clips if kind == "clips" else kept_results
-            if not name.endswith(".bvh") or (session_id, name[:-4]) not in known:
+            known = kept_results if kind == "results" else clips
+            suffix = ".pickle" if kind == "analyses" else ".bvh"   # a clip's stored analysis goes with its row
+            if not name.endswith(suffix) or (session_id, name[:-len(suffix)]) not in known:
                 orphans.append(key)
         return orphans
 

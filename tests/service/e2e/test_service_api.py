@@ -267,7 +267,7 @@ def test_sessions_expire_and_are_cleaned_up(start_server, shared_data):
 
 
 def test_new_sessions_get_the_example_library(server):
-    pytest.importorskip("locomotion.synth")
+    pytest.importorskip("locomotion.samples.synth")
     examples = httpx.get(f"{server.url}/healthz").json()["examples"]
     assert examples > 0
     answer = httpx.post(f"{server.url}/v1/sessions")

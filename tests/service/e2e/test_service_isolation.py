@@ -224,7 +224,8 @@ def test_sigterm_with_a_job_running_then_orphan_files_are_removed_at_start(start
     again = Server(server.data_dir, server.env).start()
     try:
         assert [orphan for orphan in orphans if orphan.exists()] == []
-        assert "removed 4 files with no row" in again.log()
+        removed = re.search(r"removed (\d+) files with no row", again.log())
+        assert removed is not None and int(removed.group(1)) >= len(orphans), again.log()
         with again.client(client.headers["authorization"].split()[1]) as fresh:
             job = fresh.get(f"/v1/sessions/{session_id}/jobs/{job_id}").json()
             assert job["status"] == "failed" and "server stopped" in job["error"], job

@@ -252,6 +252,7 @@ def test_leftover_bytes_are_swept_in_distributed_mode(request, shared_data, stor
         assert via.get(f"/v1/sessions/{session_id}/clips/{clip['id']}/bvh").content == walk.read_bytes()
         assert via.get(f"/v1/sessions/{session_id}/jobs/{done}/result").content == result
     assert sorted(store.blobs.older_keys(f"sessions/{session_id}/", float("inf"))) == sorted(
-        [store.clip_key(session_id, clip["id"]), store.result_key(session_id, done)])
+        [store.clip_key(session_id, clip["id"]), store.analysis_key(session_id, clip["id"]),
+         store.result_key(session_id, done)])
     logs = a.log() + b.log()
     assert "stored files no row stands for" in logs and f"session {expired_id} expired" in logs
