@@ -16,8 +16,8 @@ from locomotion.gait.analysis import Analysis, analyse
 from locomotion.gait.cycle import repeat
 from locomotion.gait.footlock import lock_feet
 from locomotion.quality.report import quality_of_transfer
-from locomotion.timing.legs import legs_locked as _legs_locked
-from locomotion.timing.measure import detected_events as _detected_events
+from locomotion.timing.legs import legs_locked
+from locomotion.timing.measure import detected_events
 from locomotion.timing.measure import measure_output
 from locomotion.timing.options import TransferOptions
 from locomotion.timing.retime import retime
@@ -79,9 +79,7 @@ def transfer(input: Clip, sources: Sequence[tuple[Clip, float]], options: Transf
         result, global_errors = _measured(result, unlocked, target, lock=options.lock and plans is None)
     cycle = upper.cycle
     output = repeat(cycle, options.cycles) if options.cycles > 1 else cycle.motion
-    report = _report(result, upper, target, analysed, options)
-    report["global_keytime_errors"] = global_errors
-    report["foot_lock"] = foot_lock
+    report = _report(result, upper, target, analysed, options, global_errors, foot_lock)
     tell(1.0, "done")
     return output, report
 
@@ -92,7 +90,7 @@ def _locked(result: TimingResult, target: Analysis, analysed: list[tuple[Analysi
     allow), the result before the lock, the lock's report and the feet's plans (None: one warp)."""
     if analysed and options.legs_on_own_warps and result.warp_kind != "linear":
         tell(0.6, "re-timing the legs and locking planted feet")
-        return _legs_locked(result, target, analysed)
+        return legs_locked(result, target, analysed)
     if not options.lock:
         return result, result, None, None
     tell(0.6, "locking planted feet")
@@ -105,7 +103,7 @@ def _measured(result: TimingResult, unlocked: TimingResult, target: Analysis, lo
     """The result with the key times detected on its output, and the time warp's own key-time errors."""
     rig, body = target.rig, target.body
     try:
-        input_events = _detected_events(target.cycle, rig, body)
+        input_events = detected_events(target.cycle, rig, body)
         measured = measure_output(result, target.cycle, rig, body, input_events)
         # The foot lock holds ankles still, which can move where the detector sees a foot lift: the time warp
         # itself is judged before it, unless the legs are on warps of their own, which only the lock makes whole.
@@ -117,7 +115,7 @@ def _measured(result: TimingResult, unlocked: TimingResult, target: Analysis, lo
 
 
 def _report(result: TimingResult, upper: UpperBodyResult, target: Analysis, analysed: list[tuple[Analysis, float]],
-            options: TransferOptions) -> dict:
+            options: TransferOptions, global_errors: list | None, foot_lock: dict | None) -> dict:
     """The transfer's JSON report (see README: the transfer report)."""
     cycle = upper.cycle
     input_motion = target.motion
@@ -127,9 +125,9 @@ def _report(result: TimingResult, upper: UpperBodyResult, target: Analysis, anal
     # The quality block measures the output like the key times do: measure=False (speed runs) skips both.
     report["quality"] = (quality_of_transfer(target, [a for a, _ in analysed], cycle, result.phase_factors(),
                                              list(result.warnings)) if options.measure else None)
-    report["global_keytime_errors"] = None
+    report["global_keytime_errors"] = global_errors
     report["cycles"] = options.cycles
-    report["foot_lock"] = None
+    report["foot_lock"] = foot_lock
     report["input_cycle"] = target.cycle.to_dict()
     report["source_cycles"] = [a.cycle.to_dict() for a, _ in analysed]
     report["weights"] = [float(w) for _, w in analysed]
