@@ -5,14 +5,35 @@ Nothing here comes from the code it judges: forward kinematics from the raw BVH 
 and a contact rule of its own (issue 9): a foot is down while its ankle or toe is within
 3% L of that joint's planted level (its 5th-percentile height) and slower than 0.2 L/s,
 with a 0.1 s median filter. The motion measured is a loop cycle repeated a whole number of
-times (`copies`), so the cycle length is known by construction.
+times (`copies`), so the cycle length is known by construction; cycle figures are read off
+the middle copy (of 3 or more), figures about frame-to-frame changes off the whole repeat, so
+the loop seams between copies are inside.
+
+What `measure` reads (L = leg length, hip to knee to ankle at frame 0):
+- pop: largest pelvis-relative joint move between frames over its median;
+- arm_leg: per arm, correlation of the wrist's forward position relative to the pelvis with the
+  opposite ankle's (arm-leg coordination); arm_swing: the range of that wrist position, L;
+- head_range: largest head world-orientation angle from its mean, degrees; head_bob: range of the
+  head's height, L; head_humps: maxima of the head height per cycle;
+- features: each foot's stance share, double-support share, pelvis ground-speed CV (std/mean,
+  central differences), each wrist's lag behind the opposite ankle (cycle fractions); limp =
+  |stance share L - stance share R|;
+- pelvis_peak: largest pelvis ground speed between consecutive frames, L/s (seams included);
+- hinge angles: each elbow's and knee's flexion, degrees, signed about the clip's own hinge axis
+  (0 = straight, negative = bent backwards); knee_straightest: each knee's smallest flexion over
+  the cycle; snap: the largest |second difference| of any of the four flexions times fps^2,
+  deg/s^2, over the whole repeat, with where it happens (snap_at);
+- swing_humps: per foot, the number of maxima of the swing ankle's speed in each swing (the
+  contact rule's off-ground runs of the middle copy, one frame either side), after a 3-frame
+  moving average and with a prominence of at least 5 % of that swing's peak speed and 0.05 L/s.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import median_filter
+from scipy.ndimage import median_filter, uniform_filter1d
+from scipy.signal import find_peaks
 from scipy.spatial.transform import Rotation
 
 ROLE_NAMES = {
@@ -26,6 +47,8 @@ ROLE_NAMES = {
     "l_toe": ("Toes_L", "LeftToeBase"), "r_toe": ("Toes_R", "RightToeBase"),
 }
 FEATURES = ("stance_L", "stance_R", "double_support", "pelvis_speed_cv", "wrist_lag_L", "wrist_lag_R")
+HINGES = ("l_knee", "r_knee", "l_elbow", "r_elbow")
+HUMP_PROMINENCE = (0.05, 0.05)   # swing-speed maxima: at least this share of the swing's peak and this many L/s
 
 
 def roles(names) -> dict[str, int]:
@@ -80,6 +103,27 @@ class Measured:
     positions: np.ndarray
     matrices: np.ndarray
     roles: dict
+    arm_swing: dict | None = None         # side -> range of the wrist's forward position relative to the pelvis, L
+    pelvis_peak: float = 0.0        # largest pelvis ground speed between frames over the whole repeat, L/s
+    hinge_angles: dict | None = None      # hinge -> (F,) signed flexion over the whole repeat, degrees
+    knee_straightest: dict | None = None  # "l"/"r" -> smallest knee flexion over the cycle, degrees
+    snap: float = 0.0               # largest |second difference| of a hinge flexion, deg/s^2
+    snap_at: tuple = ()             # (hinge, frame in the cycle, frames per cycle) of that snap
+    swing_humps: dict | None = None       # "l"/"r" -> list of speed maxima counts, one per swing of the cycle
+    head_bob: float = 0.0           # range of the head's height over the cycle, L
+    head_humps: int = 0             # maxima of the head's height per cycle
+    fps: float = 30.0
+    leg: float = 1.0
+
+    @property
+    def pelvis_cv(self) -> float:
+        """Pelvis ground-speed variation over the cycle (std / mean): FEATURES' pelvis_speed_cv."""
+        return float(self.features[FEATURES.index("pelvis_speed_cv")])
+
+    @property
+    def limp(self) -> float:
+        """|stance share L - stance share R| by the contact rule."""
+        return float(abs(self.features[0] - self.features[1]))
 
 
 def _hinge_local(positions, matrices, r, side: str, kind: str) -> np.ndarray:
@@ -91,6 +135,51 @@ def _hinge_local(positions, matrices, r, side: str, kind: str) -> np.ndarray:
     cross = np.cross(upper / np.linalg.norm(upper, axis=1, keepdims=True),
                      lower / np.linalg.norm(lower, axis=1, keepdims=True))
     return np.einsum("fji,fj->fi", matrices[:, r[top]], cross)   # R^T cross
+
+
+def _hinge_bones(positions, r, side: str, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    top, mid, end = ((f"{side}_shoulder", f"{side}_elbow", f"{side}_wrist") if kind == "elbow"
+                     else (f"{side}_hip", f"{side}_knee", f"{side}_ankle"))
+    return positions[:, r[mid]] - positions[:, r[top]], positions[:, r[end]] - positions[:, r[mid]]
+
+
+def flexion(positions, matrices, r, key: str, axis: np.ndarray) -> np.ndarray:
+    """(F,) flexion of a hinge ("l_knee", ...), degrees: the angle between its bones, signed about `axis`
+    (in the upper bone's joint frame, as hinge_axes), so it runs smoothly through straight."""
+    side, kind = key.split("_")
+    upper, lower = _hinge_bones(positions, r, side, kind)
+    upper = upper / np.linalg.norm(upper, axis=1, keepdims=True)
+    lower = lower / np.linalg.norm(lower, axis=1, keepdims=True)
+    local = np.einsum("fji,fj->fi", matrices[:, r[f"{side}_{'shoulder' if kind == 'elbow' else 'hip'}"]],
+                      np.cross(upper, lower))
+    return np.degrees(np.arctan2(local @ axis, np.sum(upper * lower, axis=1)))
+
+
+def snap(angles: dict, fps: float) -> tuple[float, str, int]:
+    """Largest |second difference| of any hinge's flexion times fps^2 (deg/s^2), that hinge and frame."""
+    best = (0.0, "", -1)
+    for key, angle in angles.items():
+        acc = np.abs(angle[2:] - 2.0 * angle[1:-1] + angle[:-2]) * fps * fps
+        if acc.size and acc.max() > best[0]:
+            best = (float(acc.max()), key, int(np.argmax(acc)) + 1)
+    return best
+
+
+def humps(signal: np.ndarray, floor: float = HUMP_PROMINENCE[1], share: float = HUMP_PROMINENCE[0]) -> int:
+    """Maxima of a short signal after a 3-frame moving average, prominence >= max(share x its peak, floor)."""
+    smooth = uniform_filter1d(np.asarray(signal, dtype=float), size=3, mode="nearest")
+    if smooth.size < 3:
+        return 0
+    low = float(smooth.min()) - float(np.ptp(smooth)) - 1.0
+    padded = np.concatenate([[low], smooth, [low]])   # a maximum at either end counts
+    peaks, _ = find_peaks(padded, prominence=max(share * float(smooth.max()), floor))
+    return int(peaks.size)
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) of each run of True."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
 
 
 def measure(motion, copies: int, reference_axes: dict | None = None) -> Measured:
@@ -127,7 +216,7 @@ def measure(motion, copies: int, reference_axes: dict | None = None) -> Measured
     mean = head.mean()
     head_range = float(np.degrees((mean.inv() * head).magnitude().max()))
 
-    down = {}
+    down, down_all = {}, {}
     window = max(1, int(round(0.1 * fps))) | 1
     for side in "lr":
         either = np.zeros(frames, dtype=bool)
@@ -136,7 +225,8 @@ def measure(motion, copies: int, reference_axes: dict | None = None) -> Measured
             level = np.percentile(height, 5)
             speed = np.linalg.norm(np.gradient(positions[:, r[joint]], axis=0), axis=1) * fps / leg
             either |= (height - level < 0.03 * leg) & (speed < 0.2)
-        down[side] = median_filter(either.astype(np.uint8), size=window, mode="wrap").astype(bool)[mid]
+        down_all[side] = median_filter(either.astype(np.uint8), size=window, mode="wrap").astype(bool)
+        down[side] = down_all[side][mid]
     speed = np.linalg.norm(np.gradient(pelvis[:, flat], axis=0), axis=1)[mid]
 
     def lag(a, b):
@@ -162,7 +252,40 @@ def measure(motion, copies: int, reference_axes: dict | None = None) -> Measured
 
     reach = max(float(ground(positions[:, r[f"{s}_ankle"]] - pelvis).max()) for s in "lr") / leg
     step = float(ground(positions[:, r["l_ankle"]] - positions[:, r["r_ankle"]]).max()) / leg
-    return Measured(float(pop), arm_leg, head_range, features, axes, reach, step, positions, matrices, r)
+
+    arm_swing = {"left": float(np.ptp(fwd("l_wrist"))) / leg, "right": float(np.ptp(fwd("r_wrist"))) / leg}
+    pelvis_peak = float(np.linalg.norm(np.diff(pelvis[:, flat], axis=0), axis=1).max()) * fps / leg
+    angles = {key: flexion(positions, matrices, r, key, axes[key]) for key in HINGES}
+    knee_straightest = {s: float(angles[f"{s}_knee"][mid].min()) for s in "lr"}
+    snap_value, snap_hinge, snap_frame = snap(angles, fps)
+
+    # Swing-foot speed maxima: the off-ground runs that start in the middle copy (a whole run, one frame either side).
+    swing_humps = {}
+    start = mid.start
+    stop = mid.stop
+    for side in "lr":
+        ankle_speed = np.linalg.norm(np.gradient(positions[:, r[f"{side}_ankle"]], axis=0), axis=1) * fps / leg
+        counts = []
+        for a, b in runs(~down_all[side]):
+            if start <= a < stop and a > 0 and b < frames:
+                counts.append(humps(ankle_speed[a - 1:b + 1]))
+        swing_humps[side] = counts
+
+    head_height = positions[mid, r["head"], up] * sign
+    head_bob = float(np.ptp(head_height)) / leg
+    # Maxima of the head height per cycle, on the cycle as a loop (one cycle of context either side).
+    loop = positions[:, r["head"], up] * sign / leg
+    if copies >= 3:
+        smooth = uniform_filter1d(loop, size=3, mode="nearest")
+        peaks, _ = find_peaks(smooth, prominence=max(0.2 * head_bob, 0.002))
+        head_humps = int(np.sum((peaks >= start) & (peaks < stop)))
+    else:
+        head_humps = humps(loop[mid], floor=0.002, share=0.0)
+    return Measured(float(pop), arm_leg, head_range, features, axes, reach, step, positions, matrices, r,
+                    arm_swing=arm_swing, pelvis_peak=pelvis_peak, hinge_angles=angles,
+                    knee_straightest=knee_straightest, snap=snap_value,
+                    snap_at=(snap_hinge, snap_frame % n if snap_frame >= 0 else -1, n), swing_humps=swing_humps,
+                    head_bob=head_bob, head_humps=head_humps, fps=float(fps), leg=leg)
 
 
 def hinge_reversals(m: Measured, axes: dict, slack_deg: float = 1.0) -> tuple[int, float]:

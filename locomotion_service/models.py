@@ -289,6 +289,7 @@ class TransferJob(BaseModel):
     succession: Literal[SUCCESSION_METHODS] = Field("natural", description=transfer_help("succession"))
     warp: Literal[WARPS] = Field("paced", description=transfer_help("warp"))
     leg_timing: bool = Field(True, description=transfer_help("leg_timing"))
+    pelvis: bool = Field(True, description=transfer_help("pelvis"))
     shift: bool = Field(True, description=transfer_help("shift"))
     scale: bool = Field(True, description=transfer_help("scale"))
     cycles: int = Field(1, ge=1, le=100, description=transfer_help("cycles"))
@@ -313,7 +314,7 @@ class TransferJob(BaseModel):
     def options(self) -> dict:
         return {"method": self.method, "shift": self.shift, "scale": self.scale, "cycles": self.cycles,
                 "stretch": self.stretch, "fps": self.fps, "succession": self.succession, "warp": self.warp,
-                "mirror_half": bool(self.mirror_half), "leg_timing": self.leg_timing}
+                "mirror_half": bool(self.mirror_half), "leg_timing": self.leg_timing, "pelvis": self.pelvis}
 
 
 class SynthesizeJob(BaseModel):

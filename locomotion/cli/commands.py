@@ -244,13 +244,15 @@ def _switch(p, flag: str, name: str) -> None:
 
 def add_transfer_options(p, clip_help: str) -> None:
     """The options of `transfer`, shared with `remote transfer`: choices, defaults and help of the
-    TransferOptions fields (the flags keep their names: --one-warp is leg_timing false)."""
+    TransferOptions fields (the flags keep their names: --one-warp is leg_timing false, --input-pelvis pelvis
+    false)."""
     p.add_argument("--input", required=True, help=clip_help + ": the clip to re-time")
     p.add_argument("--timing", action="append", help="timing source BVH, optionally PATH:WEIGHT; repeat to blend")
     for name, choices in (("method", METHODS), ("succession", SUCCESSION_METHODS), ("warp", WARPS)):
         default = FIELDS[name].default
         p.add_argument(f"--{name}", default=default, choices=choices, help=_library_help(name, f"; default {default}"))
     _switch(p, "--one-warp", "leg_timing")
+    _switch(p, "--input-pelvis", "pelvis")
     _switch(p, "--no-shift", "shift")
     _switch(p, "--no-scale", "scale")
     cycles = FIELDS["cycles"]
@@ -321,7 +323,7 @@ def transfer_params(args) -> dict:
     check_output(args.report, args.force, "--report file")
     return {"method": args.method, "shift": args.shift, "scale": args.scale, "cycles": args.cycles,
             "stretch": stretch, "fps": args.fps, "mirror_half": args.mirror_half, "succession": args.succession,
-            "warp": args.warp, "leg_timing": args.leg_timing}
+            "warp": args.warp, "leg_timing": args.leg_timing, "pelvis": args.pelvis}
 
 
 def add_transfer(subparsers, parents) -> None:

@@ -156,11 +156,12 @@ def _leg_locals(hip_pos: np.ndarray, knee_pos: np.ndarray, ankle_pos: np.ndarray
 
 
 def toe_pivot(hip: np.ndarray, ankle_goal: np.ndarray, toe_goal: np.ndarray, reach: np.ndarray,
-              ankle_rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+              ankle_rotation: np.ndarray, weight: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Ankle goals (F, 3) and global ankle orientations (F, 3, 3) that keep a held toe where the leg cannot reach
     its ankle goal: the ankle moves onto the point of the circle it can take around the toe that the hip reaches
     (`reach` (F,) from the hip), on the side of its goal, and the foot turns with it (the heel lifts, as in
-    push off). Frames within reach keep their goal and orientation."""
+    push off). Frames within reach keep their goal and orientation. `weight` (F,) in [0, 1]: how far each
+    frame's goal goes from its own toward the pivoted one (so a pivot eases out as the toe lifts)."""
     foot = np.linalg.norm(toe_goal - ankle_goal, axis=-1)
     to_hip = hip - toe_goal
     distance = np.maximum(np.linalg.norm(to_hip, axis=-1), 1e-12)
@@ -172,6 +173,9 @@ def toe_pivot(hip: np.ndarray, ankle_goal: np.ndarray, toe_goal: np.ndarray, rea
     across = _normalise(across)
     pivoted = toe_goal + a[:, None] * along + np.sqrt(np.maximum(foot ** 2 - a ** 2, 0.0))[:, None] * across
     goal = np.where(far[:, None], pivoted, ankle_goal)
+    if weight is not None:
+        goal = ankle_goal + np.asarray(weight, dtype=float)[:, None] * (goal - ankle_goal)
+        far &= np.asarray(weight) > 0
     turn = np.broadcast_to(np.eye(3), (goal.shape[0], 3, 3)).copy()
     if far.any():
         turn[far] = _rotation_between(toe_goal[far] - ankle_goal[far], toe_goal[far] - goal[far])

@@ -12,7 +12,13 @@ then moves each foot as the input's moved at its leg's time and holds it over it
 
 A foot is down, for the spans here, while its ankle or its toe is within CONTACT_HEIGHT leg
 lengths of that joint's planted level (its 5th-percentile height) and slower than CONTACT_SPEED
-leg lengths per second, with a CONTACT_SMOOTHING median filter: the rule issue 9 judges by.
+leg lengths per second, with a CONTACT_SMOOTHING median filter. The speed bound was 0.2 L/s (issue
+9): at 30 fps a foot that has just struck still rolls and a central difference at the strike frame
+still sees the swing, so that bound found foot flat rather than the strike, stance 0.35-0.50 of the
+cycle and no double support in 6 of bandai2's 7 styles, which no walk has. At 1.0 L/s stance is
+0.50-0.62 and double support 0-0.25 (normal 0.55 / 0.09), and the slow approach and lift of a
+shuffling walk (elderly: 0.62) count as the contact a viewer sees; the foot lock still holds a foot
+only where it is planted (held_flags).
 
 No stance is stretched or squeezed by the correction past LEG_BOUND times what the body's warp
 gives it (nor its swing); where the source's span would need more, the span goes as far as the
@@ -34,7 +40,7 @@ from locomotion.core.skeleton import Motion
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig, foot_positions
 
 CONTACT_HEIGHT = 0.03    # leg lengths above the joint's planted level
-CONTACT_SPEED = 0.2      # leg lengths per second
+CONTACT_SPEED = 1.0      # leg lengths per second (see the module text)
 CONTACT_SMOOTHING = 0.1  # seconds, median filter
 
 
@@ -88,15 +94,23 @@ def planted_on_warp(flags: np.ndarray, warp: np.ndarray) -> np.ndarray:
     return flags[np.rint(np.asarray(warp[:-1], dtype=float)).astype(np.int64) % n]
 
 
-def held_flags(span: Span, ankle_planted: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """The foot lock's ankle and toe flags (frames,) over a span: the ankle held from the span's first frame to
-    the last one the input's ankle is planted on (heel strike included: the leg is on its own time, so a foot
-    left free before its heel is planted would slide), the toe over the whole span. A frame next to the span
-    moves, so a central difference there reads the foot as moving: one frame either side is held too."""
+def held_flags(span: Span, ankle_planted: np.ndarray, toe_planted: np.ndarray,
+               frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """The foot lock's ankle and toe flags (frames,) over a span: the ankle held from the first frame of the
+    span the input's ankle or toe is planted on (the heel strike of a heel walker, the toe's of a toe walker)
+    to the last its ankle is planted on; the toe held over the span where the input's toe is planted, and
+    wherever the ankle is held. The span (CONTACT_SPEED) also holds the foot's slow approach and lift, which a
+    lock holding them still would pull the foot through and let go of with a jump. A frame next to the span
+    moves, so a central difference there reads the foot as moving: one frame either side counts as the span."""
     inside = span_mask(Span(span.start - 1.0, span.length + 2.0), frames)
     first = int(np.floor(span.start - 1.0)) % frames   # rolled to start there, the span does not wrap
-    held = held_through(np.roll(inside, -first), np.roll(ankle_planted & inside, -first))
-    return np.roll(held, first), inside
+    rolled = np.roll(inside, -first)
+    planted = np.roll((ankle_planted | toe_planted) & inside, -first)
+    # Held from the first planted frame of each run (not from the run's start) to its last planted ankle.
+    started = rolled & (np.cumsum(planted) > 0)
+    held = held_through(started, np.roll(ankle_planted & inside, -first))
+    held = np.roll(held, first)
+    return held, inside & (toe_planted | held)
 
 
 def held_through(contact: np.ndarray, ankle_planted: np.ndarray) -> np.ndarray:

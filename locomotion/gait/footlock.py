@@ -91,6 +91,15 @@ def _lowered(motion: Motion, translations: np.ndarray, root: int, world_shift: n
     return out
 
 
+def _eased(mask: np.ndarray, frames: int) -> np.ndarray:
+    """(F,) 1 on a cyclic mask's frames, falling linearly to 0 over `frames` frames either side of it."""
+    weight = mask.astype(float)
+    for k in range(1, frames + 1):
+        step = mask.astype(float) * (1.0 - k / (frames + 1))
+        weight = np.maximum(weight, np.maximum(np.roll(step, k), np.roll(step, -k)))
+    return weight
+
+
 def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures,
               plans: dict | None = None) -> tuple[Motion, dict]:
     """Hold planted feet still on the re-timed loop with two-bone IK on the legs (leg joints only).
@@ -138,7 +147,7 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures,
             continue
         largest = max(largest, float(size.max()) / body.leg_length)
         locked_frames += int(active.sum())
-        reach = 0.998 * (np.linalg.norm(pose.positions[:, knee] - pose.positions[:, hip], axis=-1)
+        reach = 0.9993 * (np.linalg.norm(pose.positions[:, knee] - pose.positions[:, hip], axis=-1)
                          + np.linalg.norm(pose.positions[:, ankle_joint] - pose.positions[:, knee], axis=-1))
         orientation = pose.rotations[:, ankle_joint] if plan is None else plan.ankle_rotation
         contact = (ankle_planted | toe_planted)[n:2 * n]
@@ -149,15 +158,16 @@ def lock_feet(cycle: Cycle, rig: Rig, body: BodyMeasures,
         # A leg on a warp of its own may hold its foot where the body has moved past the leg's reach: the pelvis
         # sinks (at most PELVIS_DROP leg lengths) so it reaches, as a body does in a longer stance.
         drop = pelvis_drop(np.stack(hips), np.stack([leg.target for leg, *_ in requests]),
-                           0.997 * np.stack([reach for _, _, reach, _ in requests]), body.up,
+                           0.9997 * np.stack([reach for _, _, reach, _ in requests]), body.up,
                            PELVIS_DROP * body.leg_length, max(1, int(round(0.1 * motion.fps))))
         translations = _lowered(motion, translations, cycle.root_joint, drop[:, None] * body.up)
         hips = [h - drop[:, None] * body.up for h in hips]
     legs_requested = []
     for (leg, toe_goal, reach, contact), hip_position in zip(requests, hips):
-        # Where the held foot is past the leg's reach, the toe stays and the heel lifts (in contact only).
-        reach = np.where(contact, reach, np.inf)
-        goal, orientation = toe_pivot(hip_position, leg.target, toe_goal, reach, leg.target_rotation)
+        # Where the held foot is past the leg's reach, the toe stays and the heel lifts: in contact, easing out
+        # over the first frames of the swing (cut at the toe's lift, the ankle would jump and the knee snap).
+        goal, orientation = toe_pivot(hip_position, leg.target, toe_goal, reach, leg.target_rotation,
+                                      _eased(contact, ramp))
         legs_requested.append(replace(leg, target=goal, target_rotation=orientation))
     requests = legs_requested
     rotations = solve_legs(motion.skeleton, rotations, translations, requests)   # both legs in one pass

@@ -17,6 +17,13 @@ MEASURES = (
     ("head_orientation_range_deg", None, "head orientation range", "degrees"),
     ("hinge_violations", "count", "elbows / knees bent backwards", "frames"),
     ("joint_range_violations", "count", "joint axes out of range", "joint axes"),
+    ("pelvis_speed", "peak", "pelvis peak ground speed", "leg lengths / s"),
+    ("pelvis_speed", "variation", "pelvis speed variation", "std / mean"),
+    ("largest_angular_acceleration", "knee", "largest knee acceleration", "degrees / s²"),
+    ("largest_angular_acceleration", "elbow", "largest elbow acceleration", "degrees / s²"),
+    ("straightest_knee_deg", "left", "left knee at its straightest", "degrees bent"),
+    ("straightest_knee_deg", "right", "right knee at its straightest", "degrees bent"),
+    ("limp", None, "limp (stance shares apart)", "share of the cycle"),
 )
 
 
@@ -101,7 +108,7 @@ def quality_figure(report: dict, names: dict[str, str], size):
              for k, m in enumerate(block.get("sources") or [])]
     rows.append(("output", _bare(block["output"].get("name"), "output") or names.get("output", ""), block["output"]))
     figure = new_figure(size)
-    panels = figure.subplots(2, 4).ravel()
+    panels = figure.subplots(3, 5).ravel()
     for axes, (key, sub, title, unit) in zip(panels, MEASURES):
         axes.set_gid(f"axes-{key}{'-' + sub if sub else ''}")
         _bars(axes, rows, key, sub, title, unit)

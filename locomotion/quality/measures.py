@@ -1,4 +1,5 @@
-"""How natural a loop cycle looks: pops, arm-leg opposition, head steadiness, joint ranges, hinges.
+"""How natural a loop cycle looks: pops, arm-leg opposition, head steadiness, joint ranges, hinges, pelvis
+surges, snaps, knees that stay bent, limps.
 
 These are the checks an animator makes on a re-timed walk (DESIGN.md, "Judging
 naturalness"), measured on a loop cycle (the wrap frame included) so that input,
@@ -19,6 +20,7 @@ import numpy as np
 
 from locomotion.core.kinematics import Pose, joints_below, root_relative
 from locomotion.core.quat import continuous, mean_rotation, relative_rotvec
+from locomotion.gait.contact import contact_mask, longest_run
 from locomotion.gait.cycle import Cycle, looped_track, repeated_pose
 from locomotion.gait.joints import (
     HINGE_SLACK_DEG,
@@ -29,7 +31,7 @@ from locomotion.gait.joints import (
     signed_bend,
     walking_direction,
 )
-from locomotion.gait.rig import BodyMeasures, Rig, upper_pairs
+from locomotion.gait.rig import SIDES, BodyMeasures, Rig, upper_pairs
 
 RANGE_MARGIN_DEG = 3.0   # a joint may leave the range seen in input and sources by this much
 
@@ -133,16 +135,79 @@ def hinge_violations(motion, hinges: tuple[Hinge, ...]) -> dict:
     return {"count": count, "worst_deg": round(worst, 3)}
 
 
+def pelvis_speed(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
+    """The pelvis's ground-plane speed over a loop cycle (the step to the wrap frame included): its peak in leg
+    lengths per second and its variation (standard deviation over mean), what a surge at every strike raises."""
+    track = looped_track(cycle.pose.positions[:, rig["pelvis"]], cycle.transform, wrap=True)
+    speed = np.linalg.norm(np.diff(body.horizontal(track), axis=0), axis=1) * cycle.motion.fps / body.leg_length
+    mean = float(speed.mean())
+    return {"peak": round(float(speed.max()), 4), "variation": round(float(speed.std()) / max(mean, 1e-12), 4)}
+
+
+def hinge_measures(cycle: Cycle, hinges: tuple[Hinge, ...]) -> dict:
+    """Per hinge kind, the largest angular acceleration (degrees/s², cyclic: the loop seam is inside), what a
+    one-frame snap raises; per knee, its straightest bend in degrees, what a stance knee that never
+    straightens raises."""
+    rotations, translations = np.array(cycle.motion.rotations), np.array(cycle.motion.translations)
+    fps = cycle.motion.fps
+    largest = {"knee": 0.0, "elbow": 0.0}
+    straightest = {}
+    for hinge in hinges:
+        bend = signed_bend(rotations, translations, hinge)
+        if bend.size >= 3:
+            acceleration = (np.roll(bend, -1) - 2.0 * bend + np.roll(bend, 1)) * fps * fps
+            kind = hinge.name.split("_")[-1]
+            largest[kind] = max(largest.get(kind, 0.0), float(np.abs(acceleration).max()))
+        if hinge.name.endswith("_knee"):
+            straightest[hinge.name.split("_")[0]] = round(float(bend.min()), 3)
+    return {"largest_angular_acceleration": {k: round(v, 1) for k, v in largest.items()},
+            "straightest_knee_deg": straightest}
+
+
+def stance_shares(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, float | None]:
+    """Per foot, the share of the loop cycle its contact span (contact.py's rule: ankle or toe low and slow)
+    takes; None where the foot has no clear contact span."""
+    positions = cycle.pose.positions
+    shares: dict[str, float | None] = {}
+    for side in SIDES:
+        ankle, toe = rig.joints.get(f"{side}_ankle"), rig.joints.get(f"{side}_toe")
+        if ankle is None:
+            shares[side] = None
+            continue
+        toe_track = positions[:, toe] if toe is not None else positions[:, ankle]
+        span = longest_run(contact_mask(positions[:, ankle], toe_track, body, cycle.motion.fps))
+        shares[side] = None if span is None else round(span.length / cycle.frames, 4)
+    return shares
+
+
+def arm_swings(pose: Pose, rig: Rig, body: BodyMeasures, forward: np.ndarray) -> dict[str, float | None]:
+    """Per arm, the wrist's forward swing about the pelvis (peak to peak) in leg lengths."""
+    pelvis = pose.positions[:, rig["pelvis"]]
+    out: dict[str, float | None] = {}
+    for side in SIDES:
+        wrist = rig.joints.get(f"{side}_hand")
+        out[side] = None if wrist is None else round(float(np.ptp((pose.positions[:, wrist] - pelvis) @ forward))
+                                                     / body.leg_length, 4)
+    return out
+
+
 def measures(name: str, cycle: Cycle, rig: Rig, body: BodyMeasures, reference: Reference | None = None,
              hinges: tuple[Hinge, ...] | None = None) -> dict:
     """The naturalness measures M of one loop cycle (DESIGN.md "Judging naturalness"), JSON-ready."""
     pose = _looped_pose(cycle)
-    correlation = arm_leg_correlation(pose, rig, walking_direction(cycle, body))
+    forward = walking_direction(cycle, body)
+    correlation = arm_leg_correlation(pose, rig, forward)
     hinges = find_hinges(cycle.motion, rig) if hinges is None else hinges
+    shares = stance_shares(cycle, rig, body)
     return {"name": name,
             "max_frame_change_ratio": round(frame_change_ratio(pose, rig["pelvis"]), 4),
             "arm_leg_correlation": {k: None if v is None else round(v, 4) for k, v in correlation.items()},
+            "arm_swing": arm_swings(pose, rig, body, forward),
             "head_orientation_range_deg": round(head_range_deg(pose, rig["head"]), 3),
             "joint_range_violations": (range_violations(cycle.motion, reference) if reference is not None
                                        else {"count": 0, "worst_deg": 0.0}),
-            "hinge_violations": hinge_violations(cycle.motion, hinges)}
+            "hinge_violations": hinge_violations(cycle.motion, hinges),
+            "pelvis_speed": pelvis_speed(cycle, rig, body),
+            **hinge_measures(cycle, hinges),
+            "stance_share": shares,
+            "limp": (None if None in shares.values() else round(abs(shares["left"] - shares["right"]), 4))}

@@ -75,12 +75,15 @@ def _spans(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
     return cycle.memoised("cycle_spans", lambda: cycle_spans(cycle, rig, body), rig, body)
 
 
-def _ankle_flags(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
-    """The input cycle's planted-ankle flags (N,) per side, read on the middle of three copies; once per cycle."""
+def _planted_feet(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
+    """The input cycle's planted (ankle, toe) flags (N,) each per side, read on the middle of three copies; once
+    per cycle."""
     n = cycle.frames
-    return cycle.memoised("ankle_planted", lambda: {
-        side: planted_flags(looped_feet(cycle, rig, side), body, cycle.motion.fps, KeyTimeParams())[0][n:2 * n]
-        for side in SIDES}, rig, body)
+
+    def flags(side: str) -> tuple[np.ndarray, np.ndarray]:
+        ankle, toe = planted_flags(looped_feet(cycle, rig, side), body, cycle.motion.fps, KeyTimeParams())
+        return ankle[n:2 * n], toe[n:2 * n]
+    return cycle.memoised("feet_planted", lambda: {side: flags(side) for side in SIDES}, rig, body)
 
 
 def input_skate(cycle: Cycle, rig: Rig, body: BodyMeasures) -> float:
@@ -90,12 +93,12 @@ def input_skate(cycle: Cycle, rig: Rig, body: BodyMeasures) -> float:
 
 class _LegSetup(NamedTuple):
     """What contact.retime_legs reads that does not depend on how far the legs go: each foot's span in the input
-    and on the output as planned, the input's planted-ankle flags, each leg's swing-peak anchor, the input's
+    and on the output as planned, the input's planted (ankle, toe) flags, each leg's swing-peak anchor, the input's
     rotation track (N + 1, J, 4) and the pop guard."""
 
     input_spans: dict
     planned: dict
-    ankle_planted: dict
+    planted: dict
     anchors: dict
     track: np.ndarray
     pop_guard: tuple
@@ -116,7 +119,7 @@ def _leg_setup(result: TimingResult, target: Analysis, analysed: Sequence[Analys
                             source.cycle.frames, n_out))
     input_spans = _spans(cycle, rig, body)
     planned = planned_spans(spans, maps, [s.cycle.frames for s in analysed], weights / weights.sum(), n_out)
-    flags = _ankle_flags(cycle, rig, body)
+    flags = _planted_feet(cycle, rig, body)
     body_times = dict(zip(result.labels, result.target_times))
     # MS is the other foot's swing peak: each leg's swing peak stays where the body's warp puts it.
     anchors = {side: body_times.get(f"MS_{'R' if side == 'left' else 'L'}") for side in SIDES}
@@ -133,7 +136,7 @@ def retime_legs_to_sources(result: TimingResult, target: Analysis, setup: _LegSe
     n_in, n_out = cycle.frames, result.motion.frame_count
     input_spans, planned = setup.input_spans, setup.planned
     legs = retime_legs(cycle, rig, body, result.motion.rotations, setup.track, result.warp, input_spans, planned,
-                       setup.ankle_planted, setup.pop_guard, setup.anchors, strengths)
+                       setup.planted, setup.pop_guard, setup.anchors, strengths)
     if legs is None:
         return result, None
     joints = leg_joints(rig, cycle.motion.skeleton)
@@ -251,13 +254,17 @@ def leg_warp(body_warp: np.ndarray, n_input: float, input_span: Span, planned: S
     # The copy of the body-warp span nearest the planned one, so the correction stays a small shift.
     start += n_output * round((reached.centre - (start + 0.5 * length)) / n_output)
     x, y = [reached.start, reached.start + wanted], [start, start + length]
+    correction = _periodic(np.array(x), np.array(y), n_output, n_output)
     if anchor is not None:
-        # The copy of the anchor after the span's end; kept only if it lies in both swings.
+        # The copy of the anchor after the span's end; kept only if it lies in both swings, and only if the
+        # correction through it stays within LEG_BOUND (an anchor next to the span's end would make the leg
+        # whip through the start of its swing: a knee snapping in one frame).
         at = reached.start + wanted + (anchor - reached.start - wanted) % n_output
         if start + length < at < start + n_output and at < reached.start + n_output:
-            x.append(at)
-            y.append(at)
-    correction = _periodic(np.array(x), np.array(y), n_output, n_output)
+            anchored = _periodic(np.array(x + [at]), np.array(y + [at]), n_output, n_output)
+            slopes = np.diff(anchored(np.linspace(0.0, n_output, 8 * int(n_output) + 1))) * 8
+            if slopes.max() <= LEG_BOUND and slopes.min() >= 1.0 / LEG_BOUND:
+                correction = anchored
     body = _periodic(out_times[:-1], body_warp[:-1], n_output, n_input)
     return body(correction(out_times)), reached
 
@@ -302,12 +309,14 @@ def foot_shift(cycle: Cycle, rig: Rig, body: BodyMeasures, leg: np.ndarray, reac
 
 
 def foot_plan(cycle: Cycle, rig: Rig, body: BodyMeasures, side: str, leg: np.ndarray, body_warp: np.ndarray,
-              reached: Span, ankle_planted: np.ndarray) -> FootPlan:
-    """One foot's FootPlan on its leg's warp `leg` (N_out + 1,); `ankle_planted` (N,) the input cycle's flags."""
+              reached: Span, planted: tuple[np.ndarray, np.ndarray]) -> FootPlan:
+    """One foot's FootPlan on its leg's warp `leg` (N_out + 1,); `planted` the input cycle's (ankle, toe) planted
+    flags (N,) each."""
     ankle, toe = foot_positions(cycle.motion, cycle.pose, rig, side)
     times = leg[:-1]
     frames = body_warp.size - 1
-    held_ankle, held_toe = held_flags(reached, planted_on_warp(ankle_planted, leg), frames)
+    held_ankle, held_toe = held_flags(reached, planted_on_warp(planted[0], leg), planted_on_warp(planted[1], leg),
+                                      frames)
     _, shift = _contact_offset(cycle, rig, body, leg, reached, body_warp)
     rotations = looped_rotations_at(cycle.pose.rotations[:, rig[f"{side}_ankle"]], cycle, times)
     return FootPlan(held_ankle, held_toe, looped_at(ankle, cycle, times) + shift, looped_at(toe, cycle, times) + shift,
@@ -316,12 +325,12 @@ def foot_plan(cycle: Cycle, rig: Rig, body: BodyMeasures, side: str, leg: np.nda
 
 def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.ndarray, track: np.ndarray,
                 body_warp: np.ndarray, input_spans: dict[str, Span | None], planned: dict[str, Span | None],
-                ankle_planted: dict[str, np.ndarray], pop_guard: tuple[dict, float] | None = None,
+                planted: dict[str, tuple[np.ndarray, np.ndarray]], pop_guard: tuple[dict, float] | None = None,
                 anchors: dict[str, float | None] | None = None,
                 strengths: Sequence[float] = STRENGTHS) -> LegTiming | None:
     """Each leg of the input loop cycle on its own warp (see leg_warp): `body_rotations` (N_out, J, 4) sampled on
-    the body's warp, `track` (N + 1, J, 4) the input cycle's local rotations with its wrap frame, `ankle_planted`
-    the input cycle's planted-ankle flags (N,) per side. `pop_guard`: the input cycle's frame moves relative to
+    the body's warp, `track` (N + 1, J, 4) the input cycle's local rotations with its wrap frame, `planted`
+    the input cycle's planted (ankle, toe) flags (N,) per side. `pop_guard`: the input cycle's frame moves relative to
     the pelvis (N,) of each leg's joints and of the rest ("left", "right", "body"), and the largest frame change
     over its median allowed: the legs go only as far toward the plan (STRENGTHS) as keeps within it. `anchors`:
     per side, the output time of its swing peak on the body's warp (see leg_warp); `strengths`: those tried,
@@ -345,7 +354,7 @@ def retime_legs(cycle: Cycle, rig: Rig, body: BodyMeasures, body_rotations: np.n
         sampled, _ = sample_track(track[:, joints], np.zeros((track.shape[0], len(joints), 3)),
                                   np.mod(warp[:-1], n_input))
         rotations[:, joints] = sampled
-        flags[side] = foot_plan(cycle, rig, body, side, warp, body_warp, reached[side], ankle_planted[side])
+        flags[side] = foot_plan(cycle, rig, body, side, warp, body_warp, reached[side], planted[side])
     return LegTiming(rotations, warps, dict(planned), reached, flags, strength)
 
 

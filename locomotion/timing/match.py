@@ -40,11 +40,28 @@ def _in_input_order(input_frames: np.ndarray, n_in: int, source_frames: np.ndarr
 
 def _unwrapped(input_frames: np.ndarray, n_in: int, source_frames: np.ndarray, n_src: int) -> np.ndarray:
     """Source frames (K,), each a cycle earlier or later where that is nearer its input key time's place."""
-    expected = np.asarray(input_frames, dtype=float) / max(n_in, 1) * n_src
-    candidates = np.asarray(source_frames, dtype=float)[:, None] + n_src * np.array([-1.0, 0.0, 1.0])
-    unwrapped = candidates[np.arange(candidates.shape[0]), np.argmin(np.abs(candidates - expected[:, None]), axis=1)]
+    unwrapped = unwrapped_like(input_frames, n_in, source_frames, n_src)
     unwrapped[0] = 0.0
     return unwrapped
+
+
+def unwrapped_like(reference_frames: np.ndarray, n_reference: float, frames: np.ndarray, n: float) -> np.ndarray:
+    """Frames (K,) of a cycle of `n`, each a cycle earlier or later where that puts it nearer the place its
+    reference key time (K,) has in a cycle of `n_reference`."""
+    expected = np.asarray(reference_frames, dtype=float) / max(n_reference, 1) * n
+    candidates = np.asarray(frames, dtype=float)[:, None] + n * np.array([-1.0, 0.0, 1.0])
+    return candidates[np.arange(candidates.shape[0]), np.argmin(np.abs(candidates - expected[:, None]), axis=1)]
+
+
+def phases_in_order(reference_frames: np.ndarray, n_reference: float, frames: np.ndarray,
+                    n: float) -> tuple[np.ndarray, np.ndarray]:
+    """Phase lengths (K,) between key times `frames` (K,) of a cycle of `n`, in the order their labels have in
+    the reference cycle: each >= 0, summing to `n`. Key times whose order differs from the reference's meet
+    halfway (isotonic regression), as in the matching: returns the phases and a (K,) mask of those key times."""
+    unwrapped = unwrapped_like(reference_frames, n_reference, frames, n)
+    ordered = isotonic_regression(unwrapped).x
+    ordered = np.minimum(ordered, ordered[0] + n)
+    return np.diff(np.append(ordered, ordered[0] + n)), np.abs(ordered - unwrapped) > 1e-9
 
 
 def match_keytimes(input_cycle: Cycle, source_cycle: Cycle) -> Correspondence:

@@ -7,7 +7,7 @@ import numpy as np
 from locomotion.gait.cycle import Cycle, repeated_pose, side_of
 from locomotion.gait.keytimes import detect_keytimes
 from locomotion.gait.rig import BodyMeasures, Rig
-from locomotion.timing.phases import phase_lengths
+from locomotion.timing.match import phases_in_order
 from locomotion.timing.types import TimingResult
 from locomotion.timing.warp import output_time
 
@@ -61,10 +61,13 @@ def measure_output(result: TimingResult, input_cycle: Cycle, rig: Rig, body: Bod
                 (output_time(result.leg_warps[side_of(x)], input_cycle.frames, f) if result.leg_warps else
                  float(np.interp(f % input_cycle.frames, result.warp, out_frames)))
                 for x, f in zip(result.labels, input_found)]
-    phases = None
+    phases, reordered = None, []
     if all(f is not None for f in found):
-        phases = [round(float(v), 4) for v in phase_lengths(np.array(found), n)]
-    return {"keytimes": found, "phases": phases,
+        lengths, moved = phases_in_order(np.array([input_keys[x] for x in result.labels], dtype=float),
+                                         input_cycle.frames, np.array(found), n)
+        phases = [round(float(v), 4) for v in lengths]
+        reordered = [x for x, m in zip(result.labels, moved) if m]
+    return {"keytimes": found, "phases": phases, "reordered": reordered,
             "expected_keytimes": [None if e is None else round(e, 4) for e in expected],
             "errors": [None if f is None else round(f - t, 4) for f, t in zip(found, result.target_times)],
             "errors_expected": [None if f is None or e is None else round(f - e, 4) for f, e in zip(found, expected)]}

@@ -46,6 +46,10 @@ class TransferOptions:
     leg_timing: bool = field(default=True, metadata=_help(
         "methods rhythm and shares: each leg on a time warp of its own, so each foot's ground contact takes the "
         "source's share and place (false: one warp for the whole body)"))
+    pelvis: bool = field(default=True, metadata=_help(
+        "methods rhythm and shares: time the pelvis as the source does: its forward progress follows the shape of "
+        "the source's speed profile at the input's stride, its bob and sway peak where the source's do (false: the "
+        "input's pelvis path played on the time warp)"))
     shift: bool = field(default=True, metadata=_help("transfer the upper-body peak shifts"))
     scale: bool = field(default=True, metadata=_help("transfer the upper-body amplitude ratios"))
     cycles: int = field(default=1, metadata=_help("how many loop cycles the output holds, laid end to end",
@@ -67,7 +71,7 @@ class TransferOptions:
             value = getattr(self, name)
             if value not in choices:
                 raise TransferError(f"unknown {name} {value!r}; use one of {', '.join(choices)}")
-        for name in ("leg_timing", "shift", "scale", "mirror_half", "measure", "lock"):
+        for name in ("leg_timing", "pelvis", "shift", "scale", "mirror_half", "measure", "lock"):
             if not isinstance(getattr(self, name), bool):
                 raise TransferError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if isinstance(self.cycles, bool) or not isinstance(self.cycles, int) or not 1 <= self.cycles <= MAX_CYCLES:
@@ -90,6 +94,12 @@ class TransferOptions:
         with the linear warp, nor unlocked, and only for the methods that carry the source's contact shares."""
         return self.leg_timing and self.lock and self.method in LEG_METHODS and self.warp != "linear" \
             and not self.stretch
+
+    @property
+    def pelvis_rhythm(self) -> bool:
+        """Whether the pelvis takes the sources' rhythm (pelvis.py): for the methods that carry the sources'
+        contact shares, not under phase edits (the caller's own timing)."""
+        return self.pelvis and self.method in LEG_METHODS and not self.stretch
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any] | None, *, public_only: bool = True) -> "TransferOptions":

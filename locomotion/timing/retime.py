@@ -83,7 +83,8 @@ class _Timing(NamedTuple):
 
 def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
            sources: Sequence[tuple[Cycle, Rig, BodyMeasures, float]] = (), *, method: str = "rhythm",
-           stretch: dict[str, float] | None = None, fps: float | None = None, warp: str = "paced") -> TimingResult:
+           stretch: dict[str, float] | None = None, fps: float | None = None, warp: str = "paced",
+           pelvis_follows: bool = False) -> TimingResult:
     """Re-time the input loop cycle with the (weighted) timing of source cycles, then apply phase edits.
 
     With no source the input's own phase lengths are the target (phase edits only). method: "rhythm"
@@ -94,6 +95,8 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     piecewise linear through the key times, unbounded).
     The steps: `_targets` (key times matched, the phases aimed at), `_guarded` (the warp through them, with
     the pop guard and the rhythm choice; `_arclength` for the baseline), `_sampled` (the input on the warp).
+    `pelvis_follows`: the pelvis will take the sources' speed profile afterwards (pelvis.py), so the rhythm
+    choice judges the candidates by their contacts alone.
     """
     if method not in METHODS:
         raise TransferError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
@@ -109,7 +112,7 @@ def retime(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
     aims = _targets(input_cycle, input_rig, input_body, sources, weights, method, output_fps)
     factors = parse_stretch(stretch, aims.labels)
     if method in ("rhythm", "ratio", "shares") or not sources:
-        timing = _guarded(aims, input_cycle, input_rig, sources, method, warp, factors)
+        timing = _guarded(aims, input_cycle, input_rig, sources, method, warp, factors, pelvis_follows)
     else:
         timing = _arclength(aims, sources, factors)
     return _sampled(input_cycle, aims, timing, method, output_fps)
@@ -180,7 +183,7 @@ def _targets(input_cycle: Cycle, input_rig: Rig, input_body: BodyMeasures,
 
 
 def _guarded(aims: _Targets, input_cycle: Cycle, input_rig: Rig, sources: Sequence, method: str, warp_kind: str,
-             factors: np.ndarray) -> _Timing:
+             factors: np.ndarray, pelvis_follows: bool = False) -> _Timing:
     """The warp through the target phases (methods "rhythm", "ratio", "shares", or no source): with sources on
     a smooth or paced warp, guarded against pops (warp.guarded_warp) and, for "rhythm", the blend whose rhythm
     is most the source's (rhythm.rhythm_choice); phase edits come after the guard."""
@@ -200,7 +203,8 @@ def _guarded(aims: _Targets, input_cycle: Cycle, input_rig: Rig, sources: Sequen
     chosen: dict = {}
     if method == "rhythm" and sources:
         chosen, best = rhythm_choice(aims.targets, aims.ratio_targets, aims.weights, sources, aims.correspondences,
-                                     input_cycle, aims.input_arc, [arc for _, arc, _ in aims.paces], setup)
+                                     input_cycle, aims.input_arc, [arc for _, arc, _ in aims.paces], setup,
+                                     pelvis_follows)
     else:
         best = guarded_warp(np.sum([wk * t for wk, t in zip(aims.weights, aims.targets)], axis=0), PACE_SHARE,
                             setup, None if guarded else factors)

@@ -74,10 +74,11 @@ def preference(candidate: np.ndarray, source: np.ndarray, given: np.ndarray) -> 
 
 def rhythm_choice(targets: list, ratio_targets: list, w: np.ndarray, sources: Sequence, correspondences: Sequence,
                    input_cycle: Cycle, input_arc: np.ndarray, source_arcs: list,
-                   setup: WarpSetup) -> tuple[dict, Warp]:
+                   setup: WarpSetup, pelvis_follows: bool = False) -> tuple[dict, Warp]:
     """Method "rhythm": of the blends of the source's shares and Eq. (1) (with the default pacing), then of the
     pacing strengths for the best blend, the guarded warp whose predicted rhythm is most clearly the source's
-    (see rhythm.py); its report entry and the warp."""
+    (see rhythm.py); its report entry and the warp. `pelvis_follows`: the pelvis takes the sources' speed
+    profile after the warp (pelvis.py), so every candidate's pelvis-speed variation is predicted as theirs."""
     shares = np.sum([wk * t for wk, t in zip(w, targets)], axis=0)
     ratio = np.sum([wk * t for wk, t in zip(w, ratio_targets)], axis=0)
     source = np.sum([wk * cycle_rhythm(s[0], arc, c.mirrored)
@@ -90,6 +91,8 @@ def rhythm_choice(targets: list, ratio_targets: list, w: np.ndarray, sources: Se
         nonlocal best
         candidate = guarded_warp(blend(shares, ratio, weight), pace, setup, None)
         predicted = rhythm(setup.labels, candidate.knots, np.interp(candidate.warp, frames, input_arc))
+        if pelvis_follows:
+            predicted[2] = source[2]
         score = preference(predicted, source, given)
         if best is None or score < best[0]:
             best = (score, candidate, {"blend": name, "pace": pace, "input": _listed(given),

@@ -20,6 +20,7 @@ from locomotion.timing.legs import legs_locked
 from locomotion.timing.measure import detected_events
 from locomotion.timing.measure import measure_output
 from locomotion.timing.options import TransferOptions
+from locomotion.timing.pelvis import pelvis_rhythm
 from locomotion.timing.retime import retime
 from locomotion.timing.types import TimingResult, UpperBodyResult
 from locomotion.timing.upper_body import upper_body
@@ -68,7 +69,11 @@ def transfer(input: Clip, sources: Sequence[tuple[Clip, float]], options: Transf
     analysed = _analysed_sources(sources, target.cycle.foot, options.mirror_half, tell)
     tell(0.5, "global timing transfer")
     result = retime(target.cycle, target.rig, target.body, [(a.cycle, a.rig, a.body, w) for a, w in analysed],
-                    method=options.method, stretch=options.stretch, fps=options.fps, warp=options.warp)
+                    method=options.method, stretch=options.stretch, fps=options.fps, warp=options.warp,
+                    pelvis_follows=options.pelvis_rhythm)
+    pelvis = None
+    if options.pelvis_rhythm and analysed:
+        result, pelvis = pelvis_rhythm(result, target, analysed)
     result, unlocked, foot_lock, plans = _locked(result, target, analysed, options, tell)
     tell(0.7, "upper-body timing transfer")
     upper = upper_body(result, target, analysed, method=options.succession, shift=options.shift,
@@ -80,6 +85,7 @@ def transfer(input: Clip, sources: Sequence[tuple[Clip, float]], options: Transf
     cycle = upper.cycle
     output = repeat(cycle, options.cycles) if options.cycles > 1 else cycle.motion
     report = _report(result, upper, target, analysed, options, global_errors, foot_lock)
+    report["pelvis"] = pelvis
     tell(1.0, "done")
     return output, report
 

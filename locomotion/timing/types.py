@@ -64,6 +64,7 @@ class TimingResult:
                 "target_phases": rounded(self.target_phases),
                 "target_keytimes": rounded(self.target_times),
                 "output_phases": measured.get("phases"), "output_keytimes": measured.get("keytimes"),
+                "output_reordered_keytimes": measured.get("reordered"),
                 "output_keytime_errors": measured.get("errors"),
                 "expected_keytimes": measured.get("expected_keytimes"),
                 "expected_keytime_errors": measured.get("errors_expected"),

@@ -34,12 +34,16 @@ def test_roles_carried_by_the_clip_are_used_and_checked(walk):
 
 def test_transfer_uses_the_timing_clips_own_overrides(walk):
     source = synth_walk("tired", cycles=3, fps=30)
-    plain, plain_report = pipeline.run_transfer(walk.motion, [(source.motion, 1.0)], {"cycles": 1})
+    # Method "shares" on one warp: the output's key times are where the source's shares put them (method "rhythm"
+    # may pick another blend for the edited source, and legs on warps of their own move their feet's key times
+    # with the contacts).
+    options = {"cycles": 1, "method": "shares", "leg_timing": False}
+    plain, plain_report = pipeline.run_transfer(walk.motion, [(source.motion, 1.0)], options)
     # Hand-set key times on the source (every mid-stance 3 frames later) change the phases it gives.
     rows = [{"foot": t.foot, "ss": t.ss, "ff": t.ff, "ms": t.ms + 3, "ho": max(t.ho, t.ms + 3), "es": t.es}
             for t in source.stances]
     edited, edited_report = pipeline.run_transfer(walk.motion, [(_with_meta(source.motion, stances=rows), 1.0)],
-                                                  {"cycles": 1})
+                                                  options)
     assert edited_report["source_phases"] != plain_report["source_phases"]
     moved = dict(zip(edited_report["labels"], edited_report["target_keytimes"]))
     before = dict(zip(plain_report["labels"], plain_report["target_keytimes"]))

@@ -20,8 +20,10 @@ from locomotion.gait.analysis import analyse
 from locomotion.timing.transfer import transfer
 from locomotion.timing.warp import PACE_RAMP, PACE_SHARE, PHASE_BOUND, bound_phases, check_phases, paced_warp, smooth_warp, speed_range
 
-MEASURE_KEYS = {"name", "max_frame_change_ratio", "arm_leg_correlation", "head_orientation_range_deg",
-                "joint_range_violations", "hinge_violations"}
+MEASURE_KEYS = {"name", "max_frame_change_ratio", "arm_leg_correlation", "arm_swing", "head_orientation_range_deg",
+                "joint_range_violations", "hinge_violations", "pelvis_speed", "largest_angular_acceleration",
+                "straightest_knee_deg", "stance_share", "limp"}
+GAIT_WARNINGS = ("pelvis surge:", "snap:", "knees:", "limp:", "arms:")
 QUALITY_KEYS = {"input", "sources", "output", "phase_factors", "most_compressed", "most_stretched", "warnings"}
 
 
@@ -230,9 +232,10 @@ def test_real_pairs_stay_natural(real_reports):
                                                         src["head_orientation_range_deg"]) + HEAD_WARN_SLACK_DEG, where
         assert out["hinge_violations"]["count"] == 0, where
         assert out["joint_range_violations"]["count"] == 0, where
-        # Only timing notes may remain: near-zero source phases (spread, not snapped) and legs that could not take
-        # the whole of the source's contact share.
-        assert all(w.startswith(("timing source phase", "legs:")) for w in quality["warnings"]), \
+        # Of issue 9's checks only timing notes may remain: near-zero source phases (spread, not snapped) and legs
+        # that could not take the whole of the source's contact share. Issue 20's gait checks are judged in
+        # tests/locomotion/quality and by bench/bench_naturalness.py.
+        assert all(w.startswith(("timing source phase", "legs:") + GAIT_WARNINGS) for w in quality["warnings"]), \
             (where, quality["warnings"])
 
 

@@ -43,7 +43,7 @@ def test_options_from_a_job_mapping_reject_unknown_and_library_only_keys():
     with pytest.raises(TransferError, match=r"\['measure'\]"):
         TransferOptions.from_mapping({"measure": False})
     assert TransferOptions.from_mapping({"measure": False}, public_only=False).measure is False
-    assert set(TransferOptions().to_dict()) == {"method", "succession", "warp", "leg_timing", "shift", "scale",
+    assert set(TransferOptions().to_dict()) == {"method", "succession", "warp", "leg_timing", "pelvis", "shift", "scale",
                                                 "cycles", "stretch", "fps", "mirror_half"}
 
 

@@ -17,7 +17,7 @@ from locomotion.timing.warp import GUARD_STEPS
 from locomotion.errors import CycleError, TransferError
 from locomotion.gait.analysis import analyse
 from locomotion.timing.transfer import transfer
-from locomotion.timing.match import match_keytimes
+from locomotion.timing.match import match_keytimes, phases_in_order
 from locomotion.timing.phases import parse_stretch, ratio_phases
 from locomotion.timing.retime import retime
 
@@ -91,6 +91,21 @@ def test_match_keytimes_keeps_frames_where_orders_agree():
                        _fake_cycle(source, [0, 6, 10, 22, 27, 33], "left", 44))
     np.testing.assert_array_equal(c.source_frames, [0, 6, 10, 22, 27, 33])
     assert not c.reordered
+
+
+def test_output_phases_follow_the_reference_order_across_the_seam():
+    # The output's start key time found one frame before the seam (at 37 of 37), its last one just past it
+    # (at 0), and SS_R a frame before ES_L where the reference has ES_L first: differencing in label order
+    # gave [-30, 13, -1, 6, -25, 37].
+    reference = np.array([0, 4, 16, 16.25, 20, 31], dtype=float)
+    found = np.array([37, 7, 20, 19, 25, 0], dtype=float)
+    phases, moved = phases_in_order(reference, 32, found, 37)
+    assert phases.min() >= 0 and phases.sum() == pytest.approx(37)
+    assert phases.tolist() == pytest.approx([7, 12.5, 0, 5.5, 12, 0])
+    assert moved.tolist() == [False, False, True, True, False, False]
+    in_order = np.array([1, 5, 17, 18, 22, 33], dtype=float)
+    phases, moved = phases_in_order(reference, 32, in_order, 36)
+    assert phases.tolist() == pytest.approx([4, 12, 1, 4, 11, 4]) and not moved.any()
 
 
 def test_match_keytimes_names_the_mismatch():
@@ -309,6 +324,14 @@ def test_real_walk_foot_skate_and_key_times(real_walks):
         # move a key time by up to 2.5 frames (30 fps) from where the time warp alone put it.
         locked = np.array(report["output_keytime_errors"], dtype=float)
         assert np.nanmax(np.abs(locked - errors)) <= 2.5, (name, report["labels"], locked, errors)
+
+
+def test_real_output_phases_are_lengths_that_fill_the_cycle(real_walks):
+    for a, b in permutations(SUBSET[:3], 2):
+        _, report = transfer(real_walks[a], [(real_walks[b], 1.0)])
+        phases = np.array(report["output_phases"], dtype=float)
+        assert phases.min() >= 0 and phases.sum() == pytest.approx(report["output_frames"]), (a, b, phases)
+        assert set(report["output_reordered_keytimes"]) <= set(report["labels"])
 
 
 def test_real_non_walk_source_names_the_problem(real_walks, shared_data):
