@@ -23,7 +23,8 @@ from locomotion.core.ik import Leg, solve_legs
 from locomotion.core.ops import with_rotations, with_translations
 from locomotion.core.quat import circular_mean
 from locomotion.gait.analysis import Analysis
-from locomotion.gait.cycle import Cycle, looped_track, parent_transform
+from locomotion.gait.contact import span_mask
+from locomotion.gait.cycle import Cycle, cycle_spans, looped_track, parent_transform
 from locomotion.gait.joints import walking_direction
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig
 from locomotion.timing.match import match_keytimes
@@ -148,16 +149,27 @@ def pelvis_rhythm(result: TimingResult, target: Analysis, sources: Sequence[tupl
     translations = np.array(result.motion.translations, copy=True)
     translations[:, root] += world @ parent_rotation
     motion = with_translations(result.motion, [root], translations)
-    motion = _feet_kept(motion, result.cycle.pose, rig, translations)
+    motion = _feet_kept(motion, result.cycle, rig, body, translations, world)
     return replace(result, motion=motion, cycle=replace(result.cycle, motion=motion)), report
 
 
-def _feet_kept(motion, pose, rig: Rig, translations: np.ndarray):
-    """The motion with both legs solved (two-bone IK, every frame) so each ankle keeps the place and
-    orientation `pose` gives it: the pelvis moves, the feet's paths over the ground do not (a foot carried
-    along would land and lift at the pelvis's new speed, not its own)."""
-    legs = [Leg(rig[f"{side}_hip"], rig[f"{side}_knee"], rig[f"{side}_ankle"], pose.positions[:, rig[f"{side}_ankle"]],
-                np.ones(motion.frame_count), pose.rotations[:, rig[f"{side}_ankle"]]) for side in SIDES]
+def _feet_kept(motion, cycle: Cycle, rig: Rig, body: BodyMeasures, translations: np.ndarray, shift: np.ndarray):
+    """The motion with both legs solved (two-bone IK, every frame) so each foot keeps its path over the ground
+    and its orientation from `cycle` (before the pelvis moved by `shift` (N, 3)), the whole path moved by the
+    pelvis's mean ground shift over the foot's contact: a foot carried along with the pelvis would land and
+    lift at the pelvis's new speed, not its own, and a foot left where it was would make the leg take up the
+    whole shift; moved by the mean, the leg takes up only what the pelvis departs from it during the contact
+    (a constant move of a whole foot path keeps the loop closed and the planted foot still)."""
+    pose = cycle.pose
+    spans = cycle_spans(cycle, rig, body)
+    legs = []
+    for side in SIDES:
+        ankle = rig[f"{side}_ankle"]
+        span = spans[side]
+        inside = span_mask(span, cycle.frames) if span is not None else np.ones(cycle.frames, dtype=bool)
+        moved = body.horizontal(shift[inside].mean(axis=0))
+        legs.append(Leg(rig[f"{side}_hip"], rig[f"{side}_knee"], ankle, pose.positions[:, ankle] + moved,
+                        np.ones(motion.frame_count), pose.rotations[:, ankle]))
     rotations = solve_legs(motion.skeleton, np.array(motion.rotations), translations, legs)
     joints = sorted({j for leg in legs for j in (leg.hip, leg.knee, leg.ankle)})
     return with_rotations(motion, joints, rotations)

@@ -38,8 +38,8 @@ from locomotion.gait.joints import (
     walking_direction,
 )
 from locomotion.gait.rig import ARM_ROLES, SIDES, role_names, upper_pairs
-from locomotion.quality.measures import RANGE_MARGIN_DEG
-from locomotion.quality.report import ARM_LIMIT
+from locomotion.quality.measures import RANGE_MARGIN_DEG, arm_swings
+from locomotion.quality.report import ARM_COORDINATION_SLACK, ARM_LIMIT, SWINGING
 from locomotion.timing.options import SUCCESSION_METHODS
 from locomotion.timing.succession import transfer_upper_body
 from locomotion.timing.types import TimingResult, UpperBodyResult
@@ -314,14 +314,15 @@ def _coordinate_arms(rotations: np.ndarray, translations: np.ndarray, motion, ta
         values, factors = [], []
         for m in measured:
             ratio = m[f"{side}_swing"] / max(own[f"{side}_swing"], 1e-12)
-            if m[f"{side}_coherence"] >= COHERENT:
-                values.append(m[side])
-                factors.append(1.0)
-            elif ratio < HANGING:
-                # Arms hanging in the source (a sad walk): the arm swings as little as the source's, with its
-                # timing; so small a swing reads as the source's, whichever leg it follows.
+            if ratio < HANGING:
+                # Arms that barely swing in the source (a sad walk), with a clear rhythm or none: the arm swings
+                # as little as the source's, with its timing; so small a swing reads as the source's, whichever
+                # leg it follows (the input's full swing at the source's timing would swing out of step).
                 values.append(m[side])
                 factors.append(max(ratio, HANGING_FLOOR))
+            elif m[f"{side}_coherence"] >= COHERENT:
+                values.append(m[side])
+                factors.append(1.0)
             else:
                 # A large swing without a clear once-per-cycle rhythm has no arm-leg relation to give: the
                 # input's stays, so a full swing never goes with the same-side leg.
@@ -362,17 +363,24 @@ def _opposition(skeleton, rotations: np.ndarray, translations: np.ndarray, cycle
 def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, target: Analysis,
                        sources: list, applied: dict[str, float]) -> list[dict]:
     """Where input and sources swing an arm against the opposite leg (correlation >= quality.ARM_LIMIT) but the
-    shifted output does not, take back as little of the arm's shift as brings it there (in place)."""
+    shifted output does not, take back as little of the arm's shift as brings it there (in place). Where one of
+    them does not (an arm that barely swings, or swings out of step), an output arm that still swings visibly
+    (quality.SWINGING) is brought the same way to no more than ARM_COORDINATION_SLACK below the least
+    coordinated of them: a coordination seen in input or source, never one worse than both."""
     have = _opposition(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)
     rows = []
-    given = None
+    given = [_opposition(a.cycle.motion.skeleton, a.cycle.motion.rotations, a.cycle.motion.translations,
+                         a.cycle, a.rig, a.body, a.cycle.pose) for a in [target] + list(sources)]
     for side, total in applied.items():
-        if abs(total) < 0.05 or have[side] is None or have[side] >= ARM_LIMIT + ARM_MARGIN:
+        if abs(total) < 0.05 or have[side] is None or any(g[side] is None for g in given):
             continue
-        if given is None:   # the clips' own opposition, only once an arm falls short
-            given = [_opposition(a.cycle.motion.skeleton, a.cycle.motion.rotations, a.cycle.motion.translations,
-                                 a.cycle, a.rig, a.body, a.cycle.pose) for a in [target] + list(sources)]
-        if any(g[side] is None or g[side] < ARM_LIMIT for g in given):
+        if all(g[side] >= ARM_LIMIT for g in given):
+            floor = ARM_LIMIT + ARM_MARGIN
+        elif _wrist_swing(rotations, translations, motion, target, side) >= SWINGING:
+            floor = min(g[side] for g in given) - ARM_COORDINATION_SLACK + ARM_MARGIN
+        else:
+            continue
+        if have[side] >= floor:
             continue
         joints = _arm_joints(target.rig, side)
         start = {joint: rotations[:, joint].copy() for joint in joints}
@@ -382,7 +390,7 @@ def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, 
                 rotations[:, joint] = cyclic_shift(start[joint], -(1.0 - kept) * total)
             now = _opposition(motion.skeleton, rotations, translations, target.cycle, target.rig, target.body)[side]
             best = max(best, (now, -(1.0 - kept) * total))
-            if now >= ARM_LIMIT + ARM_MARGIN:
+            if now >= floor:
                 break
         for joint in joints:   # the least take-back that got there, or the best one tried
             rotations[:, joint] = cyclic_shift(start[joint], best[1]) if best[1] else start[joint]
@@ -390,6 +398,14 @@ def _keep_arms_opposed(rotations: np.ndarray, translations: np.ndarray, motion, 
             rows.append({"arm": side, "shift_frames": round(float(best[1]), 3),
                          "limited_by": f"arm-leg opposition {best[0]:.2f}"})
     return rows
+
+
+def _wrist_swing(rotations: np.ndarray, translations: np.ndarray, motion, target: Analysis, side: str) -> float:
+    """The wrist's forward swing about the pelvis (peak to peak) in leg lengths, as quality.arm_swings reads it."""
+    rig = target.rig
+    pose = forward_kinematics(motion.skeleton, rotations, translations, joints=[rig["pelvis"], rig[f"{side}_hand"]])
+    swing = arm_swings(pose, rig, target.body, walking_direction(target.cycle, target.body))[side]
+    return 0.0 if swing is None else swing
 
 
 def _arm_joints(rig, side: str) -> list[int]:

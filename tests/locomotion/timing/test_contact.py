@@ -10,7 +10,7 @@ import pytest
 
 from locomotion.io.bvh import read_bvh
 from locomotion.timing.legs import LEG_BOUND, STRENGTHS, leg_warp
-from locomotion.gait.contact import Span, contact_mask, longest_run, span_mask
+from locomotion.gait.contact import Span, contact_mask, held_flags, longest_run, span_mask
 from locomotion.gait.cycle import cycle_spans, looped_at, looped_feet
 from locomotion.gait.cycle import repeat
 from locomotion.core.ik import pelvis_drop, solve_leg, toe_pivot
@@ -153,6 +153,41 @@ def test_toe_pivot_keeps_the_toe_and_puts_the_ankle_within_reach():
                                (goal[0] - toe[0]) / np.linalg.norm(goal[0] - toe[0]), atol=1e-9)
     np.testing.assert_allclose(goal[1], ankle[1])
     np.testing.assert_allclose(orientation[1], np.eye(3))
+
+
+def test_toe_pivot_eases_out_by_its_weight():
+    hip = np.array([[0.0, 90.0, 0.0]] * 3)
+    ankle = np.array([[-40.0, 8.0, 0.0]] * 3)                     # out of reach (90.6 > 88) in every frame
+    toe = ankle + np.array([15.0, -6.0, 0.0])
+    full, _ = toe_pivot(hip, ankle, toe, np.full(3, 88.0), np.broadcast_to(np.eye(3), (3, 3, 3)))
+    eased, turn = toe_pivot(hip, ankle, toe, np.full(3, 88.0), np.broadcast_to(np.eye(3), (3, 3, 3)),
+                            np.array([1.0, 0.5, 0.0]))
+    np.testing.assert_allclose(eased[0], full[0])
+    np.testing.assert_allclose(eased[1], 0.5 * (ankle[1] + full[1]))
+    np.testing.assert_allclose(eased[2], ankle[2])
+    np.testing.assert_allclose(turn[2], np.eye(3))
+
+
+def test_the_lock_holds_a_foot_only_where_it_is_planted_within_its_span():
+    frames = 20
+    span = Span(4.0, 10.0)                              # frames 4-13, and 3 and 14 beside it
+    ankle = np.zeros(frames, dtype=bool)
+    ankle[6:10] = True                                  # the heel lands two frames into the span
+    toe = np.zeros(frames, dtype=bool)
+    toe[7:13] = True                                    # the toe is down from 7 and rolls off at 12
+    held_ankle, held_toe = held_flags(span, ankle, toe, frames)
+    # The ankle from its first planted frame to its last; the toe where it is planted or the ankle held. The
+    # slow approach (frames 3-5) and lift (13-14) the span also holds are left to the leg.
+    assert np.flatnonzero(held_ankle).tolist() == [6, 7, 8, 9]
+    assert np.flatnonzero(held_toe).tolist() == [6, 7, 8, 9, 10, 11, 12]
+    # A toe walker: the toe lands first, and the ankle is held from there.
+    toe_first = np.zeros(frames, dtype=bool)
+    toe_first[5:13] = True
+    held_ankle, _ = held_flags(span, ankle, toe_first, frames)
+    assert np.flatnonzero(held_ankle).tolist() == [5, 6, 7, 8, 9]
+    # Across the loop's seam.
+    shifted = held_flags(Span(14.0, 10.0), np.roll(ankle, 10), np.roll(toe, 10), frames)
+    assert np.flatnonzero(shifted[0]).tolist() == sorted((np.arange(6, 10) + 10) % frames)
 
 
 def test_pelvis_drop_lowers_only_where_a_leg_cannot_reach_and_is_bounded():

@@ -316,3 +316,20 @@ def test_cli_transfer_takes_the_succession_by_name_and_reports_quality(shared_da
         assert report["succession"] == succession and report["warp"]["kind"] == "linear"
         _check_schema(report["quality"])
     capsys.readouterr()
+
+
+def test_an_arm_that_barely_swings_in_the_source_swings_as_little_in_the_output():
+    # The source's arms swing 2 degrees with a clear rhythm: the input's full swing at the source's timing would
+    # swing out of step with the legs; it swings as little as the source's instead (HANGING).
+    walk = synth_walk("basic", cycles=3, fps=30).motion
+    still = synth_walk("basic", cycles=3, fps=30, arm_swing=2.0).motion
+    _, report = transfer(walk, [(still, 1.0)])
+    quality = report["quality"]
+    rows = [r for r in report["upper_body"] if r.get("limited_by") == "source arm hangs"]
+    assert {r["arm"] for r in rows} == {"left", "right"}, report["upper_body"]
+    for side in ("left", "right"):
+        given, source, output = (m["arm_swing"][side] for m in (quality["input"], quality["sources"][0],
+                                                                   quality["output"]))
+        # The arm's joints swing 0.15 of theirs; the trunk's own turn still carries the wrist a little.
+        assert output <= 0.35 * given, (side, given, source, output)
+    assert not any(w.startswith("arms:") for w in quality["warnings"]), quality["warnings"]
