@@ -122,7 +122,6 @@ def stance_features(keytimes: KeyTimes, skeleton: Skeleton, pose: Pose, rig: Rig
             # Over one gait cycle and halved: the pelvis swings either way with each step.
             a, b = facing[previous[-1].ms], facing[s.ms]
             turn[k] = float(np.arctan2(np.cross(a, b) @ body.up, a @ b)) / 2
-    pelvis = rig["pelvis"]
     ms = np.array([s.ms for s in stances], dtype=int)
     posture = body_relative(positions[ms], facing[ms], skeleton, rig, body).reshape(count, -1)
     return {"stance": stance_len, "swing": swing, "step": step, "turn": turn, "posture": posture}

@@ -254,7 +254,7 @@ def leg_warp(body_warp: np.ndarray, n_input: float, input_span: Span, planned: S
     # The copy of the body-warp span nearest the planned one, so the correction stays a small shift.
     start += n_output * round((reached.centre - (start + 0.5 * length)) / n_output)
     x, y = [reached.start, reached.start + wanted], [start, start + length]
-    correction = _periodic(np.array(x), np.array(y), n_output, n_output)
+    correction = None
     if anchor is not None:
         # The copy of the anchor after the span's end; kept only if it lies in both swings, and only if the
         # correction through it stays within LEG_BOUND (an anchor next to the span's end would make the leg
@@ -262,9 +262,11 @@ def leg_warp(body_warp: np.ndarray, n_input: float, input_span: Span, planned: S
         at = reached.start + wanted + (anchor - reached.start - wanted) % n_output
         if start + length < at < start + n_output and at < reached.start + n_output:
             anchored = _periodic(np.array(x + [at]), np.array(y + [at]), n_output, n_output)
-            slopes = np.diff(anchored(np.linspace(0.0, n_output, 8 * int(n_output) + 1))) * 8
+            slopes = anchored.derivative()(np.linspace(0.0, n_output, 4 * int(n_output) + 1))
             if slopes.max() <= LEG_BOUND and slopes.min() >= 1.0 / LEG_BOUND:
                 correction = anchored
+    if correction is None:
+        correction = _periodic(np.array(x), np.array(y), n_output, n_output)
     body = _periodic(out_times[:-1], body_warp[:-1], n_output, n_input)
     return body(correction(out_times)), reached
 
