@@ -22,6 +22,7 @@ from locomotion.timing.measure import measure_output
 from locomotion.timing.options import TransferOptions
 from locomotion.timing.pelvis import pelvis_rhythm
 from locomotion.timing.retime import retime
+from locomotion.timing.snaps import ease_snaps
 from locomotion.timing.types import TimingResult, UpperBodyResult
 from locomotion.timing.upper_body import upper_body
 
@@ -75,6 +76,9 @@ def transfer(input: Clip, sources: Sequence[tuple[Clip, float]], options: Transf
     if options.pelvis_rhythm and analysed:
         result, pelvis = pelvis_rhythm(result, target, analysed)
     result, unlocked, foot_lock, plans = _locked(result, target, analysed, options, tell)
+    snaps = None
+    if analysed and options.lock:
+        result, snaps = ease_snaps(result, target, analysed)
     tell(0.7, "upper-body timing transfer")
     upper = upper_body(result, target, analysed, method=options.succession, shift=options.shift,
                        scale=options.scale)
@@ -86,6 +90,7 @@ def transfer(input: Clip, sources: Sequence[tuple[Clip, float]], options: Transf
     output = repeat(cycle, options.cycles) if options.cycles > 1 else cycle.motion
     report = _report(result, upper, target, analysed, options, global_errors, foot_lock)
     report["pelvis"] = pelvis
+    report["eased_snaps"] = snaps
     tell(1.0, "done")
     return output, report
 

@@ -70,3 +70,4 @@ def test_the_papers_method_and_phase_edits_leave_the_pelvis_on_the_warp():
     for options in ({"method": "ratio"}, {"method": "arclength"}, {"stretch": {"MS-ES": 1.3}}):
         _, report = transfer(walk, [(source, 1.0)], **options)
         assert report["pelvis"] is None, options
+
