@@ -29,6 +29,7 @@ from locomotion.gait.joints import walking_direction
 from locomotion.gait.rig import SIDES, BodyMeasures, Rig
 from locomotion.timing.match import match_keytimes
 from locomotion.timing.types import TimingResult
+from locomotion.timing.upper_body import harmonic
 
 COHERENT = 0.5      # a bob or sway curve whose harmonic explains less of it than this keeps the input's timing
 STILL = 0.004       # leg lengths of bob or sway amplitude below which its phase is noise
@@ -54,10 +55,6 @@ def _components(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndar
     line = np.linspace(0.0, 1.0, n + 1)[:, None] * local[-1]
     cyclic = (local - line)[:n]
     return {"progress": local[:, 0], "sway": cyclic[:, 1], "bob": cyclic[:, 2]}
-
-
-def _harmonic(curve: np.ndarray, order: int) -> complex:
-    return complex(np.fft.rfft(curve)[order] / curve.size)
 
 
 def _alignment(result: TimingResult, target: Analysis, source: Analysis) -> tuple[float, bool]:
@@ -99,7 +96,8 @@ def _cyclic_delay(curve: np.ndarray, frames: float) -> np.ndarray:
 def pelvis_rhythm(result: TimingResult, target: Analysis, sources: Sequence[tuple[Analysis, float]]
                   ) -> tuple[TimingResult, dict]:
     """The re-timed cycle with the pelvis's progress, bob and sway timed as the sources' (see the module text),
-    and what was done: per component, the input's and the sources' phase and the shift in output frames."""
+    and what was done: the progress's largest shift (leg lengths), and per bob and sway its harmonic's order,
+    its shift in output frames and what kept it where it was ("still", "no clear rhythm"), if anything."""
     n_out = result.motion.frame_count
     body, rig = target.body, target.rig
     mine = _components(result.cycle, rig, body)
@@ -126,7 +124,7 @@ def pelvis_rhythm(result: TimingResult, target: Analysis, sources: Sequence[tupl
         report["progress"] = {"largest_shift": round(float(np.abs(shift[:, 0]).max()), 4)}
     for name, k, order in COMPONENTS:
         source_curve = np.tensordot(w, np.array(laid[name]), axes=1)
-        own, wanted = _harmonic(mine[name], order), _harmonic(source_curve, order)
+        own, wanted = harmonic(mine[name], order), harmonic(source_curve, order)
         row = {"order": order, "shift_frames": 0.0, "limited_by": None}
         report[name] = row
         if min(abs(own), abs(wanted)) * 2 < STILL:
