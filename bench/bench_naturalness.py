@@ -19,7 +19,8 @@ kinematics, roles, contact rule; nothing from the library's measures). Checks, e
   <= 1.2x theirs and its variation over the cycle (std/mean, FEATURES' pelvis_speed_cv) <= theirs + 0.1;
 - snap: the largest angular acceleration of a knee or elbow (second difference of its flexion x fps^2,
   over the whole repeat, so the loop seams are inside) <= 1.5x theirs;
-- knees: each knee at its straightest (smallest flexion over the cycle) <= theirs + 6 degrees;
+- knees: each knee at its straightest while its foot is down (smallest flexion over its stance) <= theirs
+  + 6 degrees;
 - limp: |stance share L - stance share R| <= theirs + 0.06;
 - arm coordination: each arm that swings in the output (wrist range relative to the pelvis >= 5 % L)
   has an arm-leg correlation >= the smaller of input's and source's - 0.2;

@@ -20,8 +20,9 @@ What `measure` reads (L = leg length, hip to knee to ankle at frame 0):
   |stance share L - stance share R|;
 - pelvis_peak: largest pelvis ground speed between consecutive frames, L/s (seams included);
 - hinge angles: each elbow's and knee's flexion, degrees, signed about the clip's own hinge axis
-  (0 = straight, negative = bent backwards); knee_straightest: each knee's smallest flexion over
-  the cycle; snap: the largest |second difference| of any of the four flexions times fps^2,
+  (0 = straight, negative = bent backwards); knee_straightest: each knee's smallest flexion while
+  its foot is down (over the whole cycle it passed a knee that straightens at the strike and stays
+  bent through the stance); snap: the largest |second difference| of any of the four flexions times fps^2,
   deg/s^2, over the whole repeat, with where it happens (snap_at);
 - swing_humps: per foot, the number of maxima of the swing ankle's speed in each swing (the
   contact rule's off-ground runs of the middle copy, one frame either side), after a 3-frame
@@ -106,7 +107,7 @@ class Measured:
     arm_swing: dict | None = None         # side -> range of the wrist's forward position relative to the pelvis, L
     pelvis_peak: float = 0.0        # largest pelvis ground speed between frames over the whole repeat, L/s
     hinge_angles: dict | None = None      # hinge -> (F,) signed flexion over the whole repeat, degrees
-    knee_straightest: dict | None = None  # "l"/"r" -> smallest knee flexion over the cycle, degrees
+    knee_straightest: dict | None = None  # "l"/"r" -> smallest knee flexion while its foot is down, degrees
     snap: float = 0.0               # largest |second difference| of a hinge flexion, deg/s^2
     snap_at: tuple = ()             # (hinge, frame in the cycle, frames per cycle) of that snap
     swing_humps: dict | None = None       # "l"/"r" -> list of speed maxima counts, one per swing of the cycle
@@ -256,7 +257,9 @@ def measure(motion, copies: int, reference_axes: dict | None = None) -> Measured
     arm_swing = {"left": float(np.ptp(fwd("l_wrist"))) / leg, "right": float(np.ptp(fwd("r_wrist"))) / leg}
     pelvis_peak = float(np.linalg.norm(np.diff(pelvis[:, flat], axis=0), axis=1).max()) * fps / leg
     angles = {key: flexion(positions, matrices, r, key, axes[key]) for key in HINGES}
-    knee_straightest = {s: float(angles[f"{s}_knee"][mid].min()) for s in "lr"}
+    # While the foot is down: a knee that straightens only at the strike stays bent through the stance.
+    knee_straightest = {s: float(angles[f"{s}_knee"][mid][down[s]].min() if down[s].any()
+                                 else angles[f"{s}_knee"][mid].min()) for s in "lr"}
     snap_value, snap_hinge, snap_frame = snap(angles, fps)
 
     # Swing-foot speed maxima: the off-ground runs that start in the middle copy (a whole run, one frame either side).

@@ -235,3 +235,31 @@ def test_bandai2_pairs_pair_other_takes_of_every_style_pair():
     assert len(counts) == 42 and set(counts.values()) == {2}
     assert {(split(a)[1], split(b)[1]) for a, b in pairs} == {(1, 2), (3, 4)}
     assert len(take_pairs(names, len(TAKE_PAIRS))) == 42 * 12
+
+
+def test_knees_are_judged_while_their_foot_is_down(even):
+    """A knee straightened in the swing alone leaves knee_straightest as it was: the stance is what counts (a
+    knee that straightens only at the strike and stays bent through the stance must not pass)."""
+    motion, period = even
+    before = measure(motion, COPIES)
+    # In mid-swing (the ankle at its highest) the left knee is straightened past its stance's straightest, over
+    # five frames of every copy: over the whole cycle that would be the knee's straightest.
+    positions = global_pose(motion).positions
+    names = list(motion.skeleton.names)
+    ankle = positions[:, names.index("Foot_L")]
+    swing = int(np.argmax(ankle[period:2 * period, 1]))
+    flexion = before.hinge_angles["l_knee"]
+    bump = np.zeros(motion.frame_count)
+    for copy in range(COPIES):
+        frames = np.arange(swing - 2, swing + 3) + copy * period
+        frames = frames[(frames >= 0) & (frames < motion.frame_count)]
+        bump[frames] = before.knee_straightest["l"] - 5.0 - flexion[frames]
+    after = measure(_edited(motion, "LowerLeg_L", "Xrotation", bump), COPIES)
+    assert after.hinge_angles["l_knee"].min() == pytest.approx(before.knee_straightest["l"] - 5.0, abs=0.01)
+    assert after.knee_straightest["l"] == pytest.approx(before.knee_straightest["l"], abs=1e-6)
+    # Bent 10 degrees further only while the foot is down, it reads 10 degrees later.
+    down = np.zeros(motion.frame_count)
+    heights = ankle[:, 1]
+    down[heights - heights.min() < 0.03 * (heights.max() - heights.min()) + 1e-9] = 10.0
+    stance = measure(_edited(motion, "LowerLeg_L", "Xrotation", down), COPIES)
+    assert stance.knee_straightest["l"] >= before.knee_straightest["l"] + 5.0
