@@ -144,10 +144,11 @@ def pelvis_speed(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
     return {"peak": round(float(speed.max()), 4), "variation": round(float(speed.std()) / max(mean, 1e-12), 4)}
 
 
-def hinge_measures(cycle: Cycle, hinges: tuple[Hinge, ...]) -> dict:
+def hinge_measures(cycle: Cycle, hinges: tuple[Hinge, ...], down: dict[str, np.ndarray] | None = None) -> dict:
     """Per hinge kind, the largest angular acceleration (degrees/s², cyclic: the loop seam is inside), what a
-    one-frame snap raises; per knee, its straightest bend in degrees, what a stance knee that never
-    straightens raises."""
+    one-frame snap raises; per knee, its straightest bend in degrees while its foot is down (`down`: side ->
+    (N,) contact mask; the whole cycle where none is given), what a stance knee that never straightens
+    raises (over the whole cycle, a knee straight only at the strike would pass)."""
     rotations, translations = np.array(cycle.motion.rotations), np.array(cycle.motion.translations)
     fps = cycle.motion.fps
     largest = {"knee": 0.0, "elbow": 0.0}
@@ -159,24 +160,32 @@ def hinge_measures(cycle: Cycle, hinges: tuple[Hinge, ...]) -> dict:
             kind = hinge.name.split("_")[-1]
             largest[kind] = max(largest.get(kind, 0.0), float(np.abs(acceleration).max()))
         if hinge.name.endswith("_knee"):
-            straightest[hinge.name.split("_")[0]] = round(float(bend.min()), 3)
+            side = hinge.name.split("_")[0]
+            mask = (down or {}).get(side)
+            stance = bend[mask] if mask is not None and mask.any() else bend
+            straightest[side] = round(float(stance.min()), 3)
     return {"largest_angular_acceleration": {k: round(v, 1) for k, v in largest.items()},
             "straightest_knee_deg": straightest}
 
 
-def stance_shares(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, float | None]:
-    """Per foot, the share of the loop cycle its contact span (contact.py's rule: ankle or toe low and slow)
-    takes; None where the foot has no clear contact span."""
+def contact_masks(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray | None]:
+    """Per foot, (N,) where it is down on the loop cycle (contact.py's rule: ankle or toe low and slow)."""
     positions = cycle.pose.positions
-    shares: dict[str, float | None] = {}
+    masks: dict[str, np.ndarray | None] = {}
     for side in SIDES:
         ankle, toe = rig.joints.get(f"{side}_ankle"), rig.joints.get(f"{side}_toe")
-        if ankle is None:
-            shares[side] = None
-            continue
-        toe_track = positions[:, toe] if toe is not None else positions[:, ankle]
-        span = longest_run(contact_mask(positions[:, ankle], toe_track, body, cycle.motion.fps))
-        shares[side] = None if span is None else round(span.length / cycle.frames, 4)
+        toe_track = None if ankle is None else positions[:, toe if toe is not None else ankle]
+        masks[side] = None if ankle is None else contact_mask(positions[:, ankle], toe_track, body, cycle.motion.fps)
+    return masks
+
+
+def stance_shares(masks: dict[str, np.ndarray | None]) -> dict[str, float | None]:
+    """Per foot, the share of the loop cycle its longest contact span (`contact_masks`) takes; None where the
+    foot has no clear contact span."""
+    shares: dict[str, float | None] = {}
+    for side, mask in masks.items():
+        span = None if mask is None else longest_run(mask)
+        shares[side] = None if span is None else round(span.length / mask.size, 4)
     return shares
 
 
@@ -198,7 +207,8 @@ def measures(name: str, cycle: Cycle, rig: Rig, body: BodyMeasures, reference: R
     forward = walking_direction(cycle, body)
     correlation = arm_leg_correlation(pose, rig, forward)
     hinges = find_hinges(cycle.motion, rig) if hinges is None else hinges
-    shares = stance_shares(cycle, rig, body)
+    down = contact_masks(cycle, rig, body)
+    shares = stance_shares(down)
     return {"name": name,
             "max_frame_change_ratio": round(frame_change_ratio(pose, rig["pelvis"]), 4),
             "arm_leg_correlation": {k: None if v is None else round(v, 4) for k, v in correlation.items()},
@@ -208,6 +218,6 @@ def measures(name: str, cycle: Cycle, rig: Rig, body: BodyMeasures, reference: R
                                        else {"count": 0, "worst_deg": 0.0}),
             "hinge_violations": hinge_violations(cycle.motion, hinges),
             "pelvis_speed": pelvis_speed(cycle, rig, body),
-            **hinge_measures(cycle, hinges),
+            **hinge_measures(cycle, hinges, {k: v for k, v in down.items() if v is not None}),
             "stance_share": shares,
             "limp": (None if None in shares.values() else round(abs(shares["left"] - shares["right"]), 4))}

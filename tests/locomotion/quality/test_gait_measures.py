@@ -130,3 +130,26 @@ def _half_cycle_arms(analysis):
     rotations = np.array(motion.rotations)
     rotations[:, joints] = np.roll(rotations[:, joints], analysis.cycle.frames // 2, axis=0)
     return with_rotations(motion, joints, rotations)
+
+
+def test_a_knee_is_judged_while_its_foot_is_down(basic):
+    # Straightened past its stance's straightest in the swing alone, the knee reads as before: a knee straight
+    # only at the strike and bent through the stance must not pass as straight.
+    from locomotion.gait.joints import signed_bend
+    from locomotion.quality.measures import contact_masks
+    cycle = basic.cycle
+    reference = _measured(basic)
+    knees = {h.name.split("_")[0]: h for h in find_hinges(cycle.motion, basic.rig) if h.name.endswith("_knee")}
+    down = contact_masks(cycle, basic.rig, basic.body)["left"]
+    bend = signed_bend(np.array(cycle.motion.rotations), np.array(cycle.motion.translations), knees["left"])
+    change = np.where(down, 0.0, (reference["straightest_knee_deg"]["left"] - 5.0) - bend)
+    motion = cycle.motion
+    rotations = np.array(motion.rotations)
+    h = knees["left"]
+    rotations[:, h.joint] = (Rotation.from_quat(rotations[:, h.joint])
+                             * Rotation.from_rotvec(np.radians(change)[:, None] * h.axis)).as_quat()
+    turned = replace(cycle, motion=with_rotations(motion, [h.joint], rotations))
+    after = _measured(basic, turned)
+    straight = signed_bend(np.array(turned.motion.rotations), np.array(turned.motion.translations), h)
+    assert straight.min() == pytest.approx(reference["straightest_knee_deg"]["left"] - 5.0, abs=0.1)
+    assert after["straightest_knee_deg"]["left"] == pytest.approx(reference["straightest_knee_deg"]["left"], abs=0.1)
