@@ -144,6 +144,11 @@ def pelvis_speed(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict:
     return {"peak": round(float(speed.max()), 4), "variation": round(float(speed.std()) / max(mean, 1e-12), 4)}
 
 
+def angular_acceleration(bend: np.ndarray, fps: float) -> np.ndarray:
+    """(N,) the cyclic second difference of a hinge's bend (N,) in degrees, in degrees/s²."""
+    return (np.roll(bend, -1) - 2.0 * bend + np.roll(bend, 1)) * fps * fps
+
+
 def hinge_measures(cycle: Cycle, hinges: tuple[Hinge, ...], down: dict[str, np.ndarray] | None = None) -> dict:
     """Per hinge kind, the largest angular acceleration (degrees/s², cyclic: the loop seam is inside), what a
     one-frame snap raises; per knee, its straightest bend in degrees while its foot is down (`down`: side ->
@@ -156,7 +161,7 @@ def hinge_measures(cycle: Cycle, hinges: tuple[Hinge, ...], down: dict[str, np.n
     for hinge in hinges:
         bend = signed_bend(rotations, translations, hinge)
         if bend.size >= 3:
-            acceleration = (np.roll(bend, -1) - 2.0 * bend + np.roll(bend, 1)) * fps * fps
+            acceleration = angular_acceleration(bend, fps)
             kind = hinge.name.split("_")[-1]
             largest[kind] = max(largest.get(kind, 0.0), float(np.abs(acceleration).max()))
         if hinge.name.endswith("_knee"):

@@ -21,16 +21,12 @@ from locomotion.gait.analysis import Analysis
 from locomotion.gait.contact import contact_mask
 from locomotion.gait.joints import find_hinges, signed_bend
 from locomotion.gait.rig import SIDES, foot_positions, leg_joints
+from locomotion.quality.measures import angular_acceleration
 from locomotion.timing.types import TimingResult
 
 SNAP_EASE = 1.3      # a knee accelerating past this times the largest of input's and sources' is eased
 NEIGHBOURS = 2       # frames either side of a snapping frame that are smoothed with it
 PASSES = 3           # smoothing passes at most
-
-
-def _knee_acceleration(bend: np.ndarray, fps: float) -> np.ndarray:
-    """(N,) the cyclic second difference of a knee's bend (degrees) in degrees/s²."""
-    return (np.roll(bend, -1) - 2.0 * bend + np.roll(bend, 1)) * fps * fps
 
 
 def _largest(analysis: Analysis) -> float:
@@ -40,7 +36,7 @@ def _largest(analysis: Analysis) -> float:
     def compute() -> float:
         rotations, translations = np.array(cycle.motion.rotations), np.array(cycle.motion.translations)
         knees = [h for h in find_hinges(cycle.motion, analysis.rig) if h.name.endswith("_knee")]
-        return max([float(np.abs(_knee_acceleration(signed_bend(rotations, translations, h),
+        return max([float(np.abs(angular_acceleration(signed_bend(rotations, translations, h),
                                                     cycle.motion.fps)).max()) for h in knees] or [0.0])
     return cycle.memoised("largest_knee_acceleration", compute, analysis.rig)
 
@@ -79,7 +75,7 @@ def ease_snaps(result: TimingResult, target: Analysis, sources: Sequence[tuple[A
         joints = leg_joints(target.rig, motion.skeleton, side)
         for _ in range(PASSES):
             bend = signed_bend(rotations, translations, hinge)
-            snapping = np.abs(_knee_acceleration(bend, motion.fps)) > limit
+            snapping = np.abs(angular_acceleration(bend, motion.fps)) > limit
             frames = binary_dilation(snapping, iterations=NEIGHBOURS) & ~planted
             if not frames.any():
                 break
