@@ -111,6 +111,16 @@ class Rig:
         return pairs
 
 
+def _given_or_above(skeleton: Skeleton, given: dict, role: str, below: int, side: str, parsed) -> int:
+    """The joint of `{side}_{role}`: as given, else the nearest ancestor of `below` named so, else `below`'s
+    parent."""
+    joint = given.get(f"{side}_{role}")
+    if joint is None:
+        joint = _nearest_ancestor(skeleton, below, role, side, parsed)
+        joint = int(skeleton.parents[below]) if joint is None else joint
+    return joint
+
+
 def _nearest_ancestor(skeleton: Skeleton, joint: int, role: str, side: str | None, parsed, limit: int = 3):
     for steps, candidate in enumerate(ancestors(skeleton, joint)):
         if steps >= limit:
@@ -152,14 +162,8 @@ def find_rig(skeleton: Skeleton, overrides: dict[str, str] | None = None) -> Rig
             if not found:
                 raise missing(f"{side}_ankle", [j for j, (s, w) in enumerate(parsed) if _matches(w, "ankle")])
             ankle = min(found, key=lambda j: len(ancestors(skeleton, j)))
-        knee = given.get(f"{side}_knee")
-        if knee is None:
-            knee = _nearest_ancestor(skeleton, ankle, "knee", side, parsed)
-            knee = int(skeleton.parents[ankle]) if knee is None else knee
-        hip = given.get(f"{side}_hip")
-        if hip is None:
-            hip = _nearest_ancestor(skeleton, knee, "hip", side, parsed)
-            hip = int(skeleton.parents[knee]) if hip is None else hip
+        knee = _given_or_above(skeleton, given, "knee", ankle, side, parsed)
+        hip = _given_or_above(skeleton, given, "hip", knee, side, parsed)
         if hip < 0 or knee < 0 or parsed[hip][0] != side and f"{side}_hip" not in given:
             raise missing(f"{side}_hip", [j for j, (s, w) in enumerate(parsed) if _matches(w, "hip")])
         toe = given.get(f"{side}_toe")
@@ -198,14 +202,8 @@ def find_rig(skeleton: Skeleton, overrides: dict[str, str] | None = None) -> Rig
             if not found:
                 raise missing(f"{side}_hand", [j for j, (s, w) in enumerate(parsed) if _matches(w, "hand")])
             hand = min(found, key=lambda j: len(ancestors(skeleton, j)))
-        forearm = given.get(f"{side}_forearm")
-        if forearm is None:
-            forearm = _nearest_ancestor(skeleton, hand, "forearm", side, parsed)
-            forearm = int(skeleton.parents[hand]) if forearm is None else forearm
-        upper_arm = given.get(f"{side}_upper_arm")
-        if upper_arm is None:
-            upper_arm = _nearest_ancestor(skeleton, forearm, "upper_arm", side, parsed)
-            upper_arm = int(skeleton.parents[forearm]) if upper_arm is None else upper_arm
+        forearm = _given_or_above(skeleton, given, "forearm", hand, side, parsed)
+        upper_arm = _given_or_above(skeleton, given, "upper_arm", forearm, side, parsed)
         shoulder = given.get(f"{side}_shoulder")
         if shoulder is None:
             shoulder = _nearest_ancestor(skeleton, upper_arm, "shoulder", side, parsed, limit=2)
