@@ -48,13 +48,14 @@ def _frames(cycle: Cycle, rig: Rig, body: BodyMeasures) -> tuple[np.ndarray, np.
 
 def _components(cycle: Cycle, rig: Rig, body: BodyMeasures) -> dict[str, np.ndarray]:
     """The pelvis's progress (N + 1,) from frame 0 along the walking direction, and its bob and sway (N,) with
-    the straight line from frame 0 to the wrap frame taken out (so they are cyclic), in leg lengths."""
+    the straight line from frame 0 to the wrap frame taken out (so they are cyclic), in leg lengths; and the
+    cycle's axes (3, 3) they are read along (`_frames`)."""
     track, axes = _frames(cycle, rig, body)
     local = (track - track[0]) @ axes.T / body.leg_length
     n = cycle.frames
     line = np.linspace(0.0, 1.0, n + 1)[:, None] * local[-1]
     cyclic = (local - line)[:n]
-    return {"progress": local[:, 0], "sway": cyclic[:, 1], "bob": cyclic[:, 2]}
+    return {"progress": local[:, 0], "sway": cyclic[:, 1], "bob": cyclic[:, 2], "axes": axes}
 
 
 def _alignment(result: TimingResult, target: Analysis, source: Analysis) -> tuple[float, bool]:
@@ -140,8 +141,7 @@ def pelvis_rhythm(result: TimingResult, target: Analysis, sources: Sequence[tupl
         delay = float((delay + period / 2) % period - period / 2)
         shift[:, k] = _cyclic_delay(mine[name], delay) - mine[name]
         row["shift_frames"] = round(delay, 3)
-    _, axes = _frames(result.cycle, rig, body)
-    world = shift @ axes * body.leg_length
+    world = shift @ mine["axes"] * body.leg_length
     root = result.cycle.root_joint
     parent_rotation, _ = parent_transform(result.motion, root)
     translations = np.array(result.motion.translations, copy=True)
